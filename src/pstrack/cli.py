@@ -1,0 +1,69 @@
+"""``pstrack <command>``: the command line. Each command lives in ``pstrack.commands``.
+
+Bad input raises :class:`~pstrack.errors.PstrackError`; here it becomes one line on
+stderr and exit status 2, without a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+import warnings
+
+# command name -> (module, one-line help). Modules are imported only when used, so that
+# `pstrack --help` and light commands start fast.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "synth": ("pstrack.commands.synth", "write synthetic MOTChallenge sequences"),
+    "points": ("pstrack.commands.points", "synthesise point labels from gt boxes"),
+    "eval": ("pstrack.commands.evaluate", "score tracker output (HOTA, CLEAR, Identity, OSPA)"),
+    "demo": ("pstrack.commands.demo", "run the pipeline end to end on synthetic data"),
+}
+
+
+def _format_warning(message, category, filename, lineno, line=None):
+    return f"warning: {message}\n"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from pstrack import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="pstrack", description="Point-supervised multi-object tracking (PS-Track).")
+    parser.add_argument("--version", action="version", version=f"pstrack {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    chosen = sys.argv[1] if len(sys.argv) > 1 else None
+    for name, (module, help_text) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        if name == chosen or chosen in (None, "-h", "--help"):
+            if name == chosen:
+                importlib.import_module(module).add_arguments(p)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``pstrack`` command; returns the exit status."""
+    from pstrack.errors import PstrackError
+
+    warnings.formatwarning = _format_warning
+    if argv is not None:
+        sys.argv = [sys.argv[0], *argv]
+    parser = build_parser()
+    args = parser.parse_args(sys.argv[1:])
+    if not args.command:
+        parser.print_help()
+        return 0
+    module = importlib.import_module(COMMANDS[args.command][0])
+    try:
+        return int(module.run(args) or 0)
+    except PstrackError as exc:
+        print(f"pstrack {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"pstrack {args.command}: interrupted (finished work is kept; rerun to resume)",
+              file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Data layer: sequences (frames + labels), MOT text files, point labels, synthetic data."""
