@@ -1,0 +1,51 @@
+"""Small builders shared by the tests: tiny MOTChallenge sequences written to a tmp folder."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+SHARED_DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+
+
+def write_seqinfo(folder: Path, name: str, length: int, width: int, height: int,
+                  fps: float = 10, im_ext: str = ".jpg", drop: str | None = None) -> Path:
+    keys = {"name": name, "imDir": "img1", "frameRate": fps, "seqLength": length,
+            "imWidth": width, "imHeight": height, "imExt": im_ext}
+    if drop:
+        keys.pop(drop)
+    text = "[Sequence]\n" + "".join(f"{k}={v}\n" for k, v in keys.items())
+    path = folder / "seqinfo.ini"
+    path.write_text(text)
+    return path
+
+
+def make_sequence(root: Path, name: str = "seq01", frames: int = 5, width: int = 64, height: int = 48,
+                  pad: int = 6, ext: str = ".jpg", gt_rows: list[str] | None = None,
+                  video: bool = False) -> Path:
+    """A tiny sequence: gradient frames with a bright square (id 1) moving right."""
+    folder = root / name
+    (folder / "gt").mkdir(parents=True)
+    imgs = []
+    for k in range(1, frames + 1):
+        img = np.zeros((height, width, 3), np.uint8)
+        img[..., 0] = np.linspace(0, 255, width, dtype=np.uint8)[None, :]
+        img[10:20, 5 + k:15 + k] = 255
+        imgs.append(img)
+    if video:
+        writer = cv2.VideoWriter(str(folder / f"{name}.avi"), cv2.VideoWriter_fourcc(*"MJPG"), 10,
+                                 (width, height))
+        for img in imgs:
+            writer.write(img)
+        writer.release()
+    else:
+        (folder / "img1").mkdir()
+        for k, img in enumerate(imgs, start=1):
+            cv2.imwrite(str(folder / "img1" / f"{k:0{pad}d}{ext}"), img)
+    write_seqinfo(folder, name, frames, width, height, im_ext=ext)
+    if gt_rows is None:
+        gt_rows = [f"{k},1,{5 + k},10,10,10,1,1,1" for k in range(1, frames + 1)]
+    (folder / "gt" / "gt.txt").write_text("\n".join(gt_rows) + "\n")
+    return folder
