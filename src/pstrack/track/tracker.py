@@ -1,0 +1,139 @@
+"""Model + association -> tracks: run a trained detector over a sequence and link its
+detections with an association method (BYTE by default).
+
+Python: :func:`track_sequence` (one sequence) and :func:`track_dataset` (a root, a video,
+or an image folder). Output boxes are top-left xywh pixels of the original frames, in the
+MOT tracker format ``frame,id,x,y,w,h,score,-1,-1,-1``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from pstrack.boxes import xyxy_to_xywh
+from pstrack.data.motio import write_mot
+
+
+@dataclass
+class TrackResult:
+    """Tracks of one sequence plus timings.
+
+    Attributes:
+        frame, ids, scores: ``(N,)`` arrays, one row per track box.
+        xyxy: ``(N, 4)`` float32 boxes, pixels of the original frame.
+        detector_seconds / association_seconds: wall time of each stage.
+        frames: number of frames processed.
+    """
+
+    frame: np.ndarray
+    ids: np.ndarray
+    xyxy: np.ndarray
+    scores: np.ndarray
+    detector_seconds: float = 0.0
+    association_seconds: float = 0.0
+    frames: int = 0
+    detections: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def detector_fps(self) -> float:
+        return self.frames / max(self.detector_seconds, 1e-9)
+
+    @property
+    def association_fps(self) -> float:
+        return self.frames / max(self.association_seconds, 1e-9)
+
+    @property
+    def fps(self) -> float:
+        """End-to-end frames per second (detector + association, frame decoding excluded)."""
+        return self.frames / max(self.detector_seconds + self.association_seconds, 1e-9)
+
+    def write(self, path: str | Path) -> Path:
+        """Write the MOT tracker file (top-left xywh pixels)."""
+        return write_mot(path, self.frame, self.ids, xyxy_to_xywh(self.xyxy), self.scores)
+
+
+def make_association(name: str = "byte", frame_rate: float = 30.0, **params):
+    """An association method by name (``byte``), with its parameters."""
+    if name == "byte":
+        from pstrack.track.byte import ByteTracker
+
+        return ByteTracker(frame_rate=frame_rate, **params)
+    raise ValueError(f"unknown association method {name!r} (known: byte)")
+
+
+@torch.no_grad()
+def detect_frames(model, frames: list[np.ndarray], input_size: tuple[int, int], device: str = "cpu",
+                  bf16: bool = False) -> list[dict]:
+    """Run the detector on RGB uint8 frames; boxes come back as xyxy pixels of each frame.
+
+    Returns per frame ``{'boxes' (N,4) float32, 'scores' (N,), 'embeddings' (N,D)}``.
+    """
+    from pstrack.data.clips import boxes_to_frame, prepare_image
+
+    tensors, metas = [], []
+    for rgb in frames:
+        t, scale, pad = prepare_image(rgb, input_size)
+        tensors.append(t)
+        metas.append((scale, pad))
+    batch = torch.stack(tensors).to(device)
+    use_bf16 = bf16 and device == "cpu"
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=use_bf16):
+        outputs = model(batch)
+    result = []
+    for out, (scale, pad), rgb in zip(outputs, metas, frames):
+        boxes = boxes_to_frame(out["boxes"].float().cpu().numpy(), scale, pad)
+        h, w = rgb.shape[:2]
+        boxes[:, 0::2] = np.clip(boxes[:, 0::2], 0, w)
+        boxes[:, 1::2] = np.clip(boxes[:, 1::2], 0, h)
+        emb = out.get("embeddings")
+        result.append({"boxes": boxes.astype(np.float32), "scores": out["scores"].float().cpu().numpy(),
+                       "embeddings": None if emb is None else emb.float().cpu().numpy()})
+    return result
+
+
+def track_sequence(model, seq, input_size: tuple[int, int], association=None,
+                   frames: tuple[int, int] | None = None, device: str = "cpu", batch_size: int = 8,
+                   bf16: bool = False, use_embeddings: bool = False, keep_detections: bool = False
+                   ) -> TrackResult:
+    """Track one :class:`~pstrack.data.sequence.Sequence` (optionally only frames
+    ``first..last``, 1-based inclusive). ``association`` is a fresh tracker (see
+    :func:`make_association`); by default BYTE at the sequence's frame rate."""
+    from pstrack.track.base import Detections
+
+    tracker = association if association is not None else make_association("byte", seq.fps)
+    tracker.reset()
+    numbers = seq.frame_numbers
+    if frames is not None:
+        numbers = [k for k in numbers if frames[0] <= k <= frames[1]]
+    model.eval()
+    rows_f, rows_id, rows_box, rows_s = [], [], [], []
+    t_det = t_assoc = 0.0
+    kept = {}
+    for start in range(0, len(numbers), batch_size):
+        chunk = numbers[start:start + batch_size]
+        images = [seq.frame(k) for k in chunk]
+        t0 = time.perf_counter()
+        dets = detect_frames(model, images, input_size, device, bf16)
+        t_det += time.perf_counter() - t0
+        for k, d in zip(chunk, dets):
+            if keep_detections:
+                kept[k] = d
+            t0 = time.perf_counter()
+            tracks = tracker.update(Detections(d["boxes"], d["scores"],
+                                               d["embeddings"] if use_embeddings else None))
+            t_assoc += time.perf_counter() - t0
+            n = len(tracks.ids)
+            if n:
+                rows_f.append(np.full(n, k))
+                rows_id.append(np.asarray(tracks.ids))
+                rows_box.append(np.asarray(tracks.xyxy, np.float32))
+                rows_s.append(np.asarray(tracks.scores, np.float32))
+    cat = (lambda xs, shape: np.concatenate(xs) if xs else np.zeros(shape))
+    return TrackResult(cat(rows_f, (0,)).astype(np.int64), cat(rows_id, (0,)).astype(np.int64),
+                       cat(rows_box, (0, 4)).astype(np.float32), cat(rows_s, (0,)).astype(np.float32),
+                       t_det, t_assoc, len(numbers), kept)
