@@ -100,7 +100,7 @@ def ospa2_from_similarity(gt_ids: Seq[np.ndarray], pred_ids: Seq[np.ndarray],
             "OSPA_card": float(card_p ** (1.0 / p))}
 
 
-def _per_frame(frame: np.ndarray, frames: np.ndarray) -> list[np.ndarray]:
+def rows_per_frame(frame: np.ndarray, frames: np.ndarray) -> list[np.ndarray]:
     """Indices of the rows of each frame in ``frames`` (``frame``: one number per row)."""
     order = np.argsort(frame, kind="stable")
     f = frame[order]
@@ -132,8 +132,8 @@ def track_ospa(gt_frame, gt_id, gt_xyxy, pred_frame, pred_id, pred_xyxy,
         if len(np.unique(pairs, axis=0)) != len(pairs):
             raise ValueError(f"the {name} track set has an id twice in one frame")
     frames = np.union1d(gt_frame, pred_frame)
-    g_rows = _per_frame(gt_frame, frames)
-    p_rows = _per_frame(pred_frame, frames)
+    g_rows = rows_per_frame(gt_frame, frames)
+    p_rows = rows_per_frame(pred_frame, frames)
     sims = [iou_matrix(g_box[a], p_box[b]) for a, b in zip(g_rows, p_rows)]
     return ospa2_from_similarity([g_idx[a] for a in g_rows], [p_idx[b] for b in p_rows], sims,
                                  int(g_idx.max(initial=-1)) + 1, int(p_idx.max(initial=-1)) + 1, c, p)
