@@ -19,19 +19,27 @@ import numpy as np
 
 
 def xyxy_to_xyah(boxes: np.ndarray) -> np.ndarray:
-    """xyxy pixels ``(..., 4)`` -> ``(cx, cy, w/h, h)`` (pixels, ratio, pixels)."""
+    """xyxy pixels ``(..., 4)`` -> ``(cx, cy, w/h, h)`` (pixels, ratio, pixels), float64."""
     b = np.asarray(boxes, dtype=np.float64)
-    w = b[..., 2] - b[..., 0]
-    h = np.maximum(b[..., 3] - b[..., 1], 1e-6)
-    return np.stack([(b[..., 0] + b[..., 2]) / 2, (b[..., 1] + b[..., 3]) / 2, w / h, h], axis=-1)
+    out = np.empty(b.shape[:-1] + (4,))
+    out[..., :2] = b[..., :2] + b[..., 2:4]
+    out[..., :2] *= 0.5
+    out[..., 3] = np.maximum(b[..., 3] - b[..., 1], 1e-6)
+    out[..., 2] = (b[..., 2] - b[..., 0]) / out[..., 3]
+    return out
 
 
 def xyah_to_xyxy(xyah: np.ndarray) -> np.ndarray:
-    """``(cx, cy, w/h, h)`` ``(..., >=4)`` -> xyxy pixels ``(..., 4)``."""
+    """``(cx, cy, w/h, h)`` ``(..., >=4)`` (pixels, ratio, pixels) -> xyxy pixels ``(..., 4)``,
+    float64 (columns past the 4th, e.g. velocities, are ignored)."""
     s = np.asarray(xyah, dtype=np.float64)
-    h = s[..., 3]
-    w = s[..., 2] * h
-    return np.stack([s[..., 0] - w / 2, s[..., 1] - h / 2, s[..., 0] + w / 2, s[..., 1] + h / 2], axis=-1)
+    half = np.empty(s.shape[:-1] + (2,))
+    half[..., 1] = s[..., 3] * 0.5
+    half[..., 0] = s[..., 2] * half[..., 1]
+    out = np.empty(s.shape[:-1] + (4,))
+    np.subtract(s[..., :2], half, out=out[..., :2])
+    np.add(s[..., :2], half, out=out[..., 2:])
+    return out
 
 
 @dataclass
@@ -57,14 +65,18 @@ class KalmanBoxFilter:
 
     # -- noise models ---------------------------------------------------------------
     def _std(self, h: np.ndarray, pos_scale: float, vel_scale: float, aspect: float, aspect_v: float):
+        """``(N, 8)`` standard deviations: position/velocity entries scale with the box
+        height ``h`` (pixels); the aspect entries are the constants given."""
         sp, sv = self.std_position * pos_scale, self.std_velocity * vel_scale
-        return np.stack([sp * h, sp * h, np.full_like(h, aspect), sp * h,
-                         sv * h, sv * h, np.full_like(h, aspect_v), sv * h], axis=-1)
+        scale = np.array([sp, sp, 0.0, sp, sv, sv, 0.0, sv])
+        offset = np.array([0.0, 0.0, aspect, 0.0, 0.0, 0.0, aspect_v, 0.0])
+        return np.asarray(h, dtype=np.float64)[:, None] * scale + offset
 
     def initiate(self, measurement: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """New tracks from ``(N, 4)`` ``(cx, cy, a, h)`` measurements; zero velocity.
 
-        Returns ``mean (N, 8)`` and ``cov (N, 8, 8)``.
+        Returns ``mean (N, 8)`` and ``cov (N, 8, 8)`` (diagonal: position std ``2 h / 20``,
+        velocity std ``10 h / 160``, aspect std ``1e-2``, aspect-velocity std ``1e-5``).
         """
         z = np.atleast_2d(np.asarray(measurement, dtype=np.float64))
         mean = np.concatenate([z, np.zeros_like(z)], axis=1)
@@ -72,32 +84,57 @@ class KalmanBoxFilter:
         return mean, _diag(std ** 2)
 
     def predict(self, mean: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """One frame ahead: ``x' = F x``, ``P' = F P F^T + Q`` (Q from the height)."""
-        mean = np.atleast_2d(mean)
-        q = _diag(self._std(mean[:, 3], 1.0, 1.0, 1e-2, self.std_aspect_velocity) ** 2)
-        new_mean = mean @ self.F.T
-        new_cov = self.F @ cov @ self.F.T + q
+        """One frame ahead: ``x' = F x``, ``P' = F P F^T + Q`` (Q from the height).
+
+        ``F = [[I, I], [0, I]]`` (constant velocity, one frame). Inputs are not modified.
+        """
+        mean = np.atleast_2d(np.asarray(mean, dtype=np.float64))
+        cov = np.asarray(cov, dtype=np.float64).reshape(-1, 8, 8)
+        new_mean = mean.copy()
+        new_mean[:, :4] += mean[:, 4:]
+        new_cov = self.F @ cov @ self.F.T
+        q = self._std(mean[:, 3], 1.0, 1.0, 1e-2, self.std_aspect_velocity) ** 2
+        new_cov.reshape(-1, 64)[:, ::9] += q         # the diagonal
         return new_mean, new_cov
 
-    def project(self, mean: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """State -> measurement space: ``(N, 4)`` mean and ``(N, 4, 4)`` innovation cov."""
-        mean = np.atleast_2d(mean)
-        h = mean[:, 3]
+    def _measurement_var(self, h: np.ndarray) -> np.ndarray:
+        """``(N, 4)`` measurement variances R for boxes of height ``h`` (pixels)."""
         sp = self.std_position
-        r = np.stack([sp * h, sp * h, np.full_like(h, self.std_aspect), sp * h], axis=-1) ** 2
-        return mean[:, :4], cov[:, :4, :4] + _diag(r)
+        return (h[:, None] * np.array([sp, sp, 0.0, sp]) + np.array([0.0, 0.0, self.std_aspect, 0.0])) ** 2
+
+    def project(self, mean: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """State -> measurement space: ``(N, 4)`` mean and ``(N, 4, 4)`` innovation cov
+        ``S = H P H^T + R`` (R: std ``h / 20`` on cx, cy, h; ``std_aspect`` on a)."""
+        mean = np.atleast_2d(mean)
+        cov = np.asarray(cov, dtype=np.float64).reshape(-1, 8, 8)
+        s = cov[:, :4, :4].copy()
+        s.reshape(-1, 16)[:, ::5] += self._measurement_var(mean[:, 3])
+        return mean[:, :4], s
 
     def update(self, mean: np.ndarray, cov: np.ndarray, measurement: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray]:
-        """Correct ``N`` predicted states with ``(N, 4)`` ``(cx, cy, a, h)`` measurements."""
-        mean = np.atleast_2d(mean)
+        """Correct ``N`` predicted states with ``(N, 4)`` ``(cx, cy, a, h)`` measurements.
+
+        ``K = P H^T S^-1``, ``x' = x + K (z - H x)``, ``P' = P - K S K^T`` (written as
+        ``P - (H P)^T S^-1 (H P)``). Returns the new ``(N, 8)`` means and ``(N, 8, 8)`` covs.
+        """
+        mean = np.atleast_2d(np.asarray(mean, dtype=np.float64))
+        cov = np.asarray(cov, dtype=np.float64).reshape(-1, 8, 8)
         z = np.atleast_2d(np.asarray(measurement, dtype=np.float64))
+        if len(mean) == 0:
+            return mean.copy(), cov.copy()
         proj_mean, s = self.project(mean, cov)
-        pht = cov[:, :, :4]                                   # P H^T, (N, 8, 4)
-        gain = np.linalg.solve(s, pht.transpose(0, 2, 1)).transpose(0, 2, 1)   # P H^T S^-1
-        innov = z - proj_mean
-        new_mean = mean + np.einsum("nij,nj->ni", gain, innov)
-        new_cov = cov - gain @ s @ gain.transpose(0, 2, 1)
+        hp = cov[:, :4, :]                                   # H P, (N, 4, 8)
+        flat = s.reshape(-1, 16)
+        if flat[:, _OFF4].any():
+            x = np.linalg.solve(s, hp)                       # S^-1 H P = K^T
+        else:
+            # S is diagonal whenever P is the model's own (cx, cy, a, h are independent
+            # coordinates: F, Q, H and R never couple them), so S^-1 is a division.
+            x = hp / flat[:, ::5, None]
+        innov = (z - proj_mean)[:, None, :]                  # (N, 1, 4)
+        new_mean = mean + (innov @ x)[:, 0, :]
+        new_cov = cov - hp.transpose(0, 2, 1) @ x
         return new_mean, new_cov
 
     def smooth(self, measurements: np.ndarray, observed: np.ndarray
@@ -133,11 +170,16 @@ class KalmanBoxFilter:
                 m, c = self.update(m, c, z[t:t + 1])
             fm[t], fc[t] = m[0], c[0]
         sm = fm.copy(); sc = fc.copy()
+        # RTS gains G_t = P_{t|t} F^T P_{t+1|t}^-1 depend on the forward pass only: one batch.
+        gains = fc[:-1] @ self.F.T @ np.linalg.inv(pc[1:]) if T > 1 else np.zeros((0, 8, 8))
         for t in range(T - 2, -1, -1):
-            gain = fc[t] @ self.F.T @ np.linalg.inv(pc[t + 1])
+            gain = gains[t]
             sm[t] = fm[t] + gain @ (sm[t + 1] - pm[t + 1])
             sc[t] = fc[t] + gain @ (sc[t + 1] - pc[t + 1]) @ gain.T
         return sm, sc
+
+
+_OFF4 = np.flatnonzero(~np.eye(4, dtype=bool))   # off-diagonal entries of a flat 4x4
 
 
 def _diag(std2: np.ndarray) -> np.ndarray:
