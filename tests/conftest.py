@@ -1,4 +1,4 @@
-"""Shared pytest setup: make ``tests/helpers.py`` importable and quiet thread counts."""
+"""Shared pytest setup: make ``tests/helpers.py`` importable."""
 
 import sys
 from pathlib import Path

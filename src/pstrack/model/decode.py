@@ -1,0 +1,68 @@
+"""Dense head outputs -> per-image detections (boxes, scores, embeddings), batched.
+
+Peaks are cells whose heat-map score equals the maximum of its 3x3 neighbourhood (max-pool
+NMS); the ``k`` best peaks of each image are kept, then those scoring at least ``threshold``.
+A peak at cell ``(row, col)`` has its reference point at the cell centre
+``((col + 0.5) * stride, (row + 0.5) * stride)`` pixels, and its box is that point minus /
+plus the predicted side distances.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+
+def gather_cells(maps: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """Values of ``maps`` ``(B, C, H, W)`` at flat cell indices ``index`` ``(B, K)``
+    (``row * W + col``) -> ``(B, K, C)``."""
+    b, c = maps.shape[:2]
+    flat = maps.reshape(b, c, -1)
+    return flat.gather(2, index.unsqueeze(1).expand(b, c, index.shape[1])).transpose(1, 2)
+
+
+def cell_centres(index: torch.Tensor, width: int, stride: float) -> torch.Tensor:
+    """Pixel ``(x, y)`` of the centres of flat cell indices ``(B, K)`` on a map ``width``
+    cells wide -> ``(B, K, 2)`` float32."""
+    col = (index % width).float()
+    row = torch.div(index, width, rounding_mode="floor").float()
+    return torch.stack([(col + 0.5) * stride, (row + 0.5) * stride], dim=-1)
+
+
+def ltrb_to_xyxy(centres: torch.Tensor, ltrb: torch.Tensor) -> torch.Tensor:
+    """Boxes from reference points ``(..., 2)`` and side distances ``(..., 4)`` (pixels) ->
+    ``(..., 4)`` xyxy pixels."""
+    return torch.cat([centres - ltrb[..., :2], centres + ltrb[..., 2:]], dim=-1)
+
+
+@torch.no_grad()
+def decode_detections(heatmap_logits: torch.Tensor, ltrb: torch.Tensor, embedding: torch.Tensor,
+                      stride: float, image_size: tuple[int, int], k: int = 100,
+                      threshold: float = 0.05) -> list[dict[str, torch.Tensor]]:
+    """Decode a batch of dense outputs.
+
+    Args:
+        heatmap_logits: ``(B, 1, h, w)`` logits.
+        ltrb: ``(B, 4, h, w)`` side distances in input pixels.
+        embedding: ``(B, D, h, w)`` raw embeddings.
+        stride: input pixels per cell.
+        image_size: ``(H, W)`` of the input tensor; boxes are clipped to it.
+        k: at most this many detections per image; ``threshold``: minimum score.
+
+    Returns:
+        per image ``{'boxes': (N, 4) xyxy input pixels, 'scores': (N,) in [0, 1] sorted
+        descending, 'embeddings': (N, D) L2-normalised}`` (float32).
+    """
+    heat = torch.sigmoid(heatmap_logits.float())
+    b, _, h, w = heat.shape
+    peak = F.max_pool2d(heat, 3, stride=1, padding=1) == heat
+    heat = (heat * peak).reshape(b, -1)
+    scores, index = heat.topk(min(k, h * w), dim=1)                      # (B, K)
+    boxes = ltrb_to_xyxy(cell_centres(index, w, stride), gather_cells(ltrb.float(), index))
+    hh, ww = image_size
+    boxes[..., 0::2] = boxes[..., 0::2].clamp(0, ww)
+    boxes[..., 1::2] = boxes[..., 1::2].clamp(0, hh)
+    emb = F.normalize(gather_cells(embedding.float(), index), dim=-1)
+    keep = scores >= threshold
+    return [{"boxes": boxes[i][keep[i]], "scores": scores[i][keep[i]],
+             "embeddings": emb[i][keep[i]]} for i in range(b)]
