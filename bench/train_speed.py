@@ -1,0 +1,161 @@
+"""Training throughput with PEWA on and off, and inference speed of the two trained models.
+
+Usage::
+
+    .venv/bin/python bench/train_speed.py [--input-size 288x384] [--batch-size 4]
+        [--blocks 5] [--steps 4] [--device auto] [--amp auto] [--threads 0]
+
+Builds a small synthetic dataset (box labels, augmentation on: the trainer's real data
+path), two detectors from the same initial weights, one with PEWA and one without, and
+times the trainer's own optimizer step (:func:`pstrack.train.trainer.train_step`, data
+loading included) in alternating blocks of ``--steps`` steps after a warm-up, the order
+inside each round swapped every round, so that both variants see the same machine load.
+Prints per-block figures, the median images/s of each, their ratio and PEWA's cost. Then
+times eval-mode inference (the tracker's path: ``prepare_image`` + forward + decode, frames
+per second) of the PEWA-trained and the PEWA-free weights the same way. The target of the
+issue: PEWA costs <= 5 % of training throughput; inference should not change (PEWA is
+bypassed in eval mode).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+
+
+def _size(text: str) -> tuple[int, int]:
+    h, w = (int(v) for v in text.lower().split("x"))
+    return h, w
+
+
+def main(argv=None) -> int:
+    from pstrack.data.clips import Augment, build_frame_dataset, collate_frames, prepare_image
+    from pstrack.data.sequence import find_sequences
+    from pstrack.data.synthetic import generate_dataset
+    from pstrack.model.detector import DetectorConfig, PointDetector
+    from pstrack.track.tracker import resolve_device
+    from pstrack.train.trainer import amp_dtype, param_groups, train_step
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--input-size", type=_size, default=(288, 384), help="H x W (default 288x384)")
+    ap.add_argument("--batch-size", type=int, default=4)
+    ap.add_argument("--blocks", type=int, default=5, help="timed blocks per variant")
+    ap.add_argument("--steps", type=int, default=4, help="steps per timed block")
+    ap.add_argument("--warmup", type=int, default=3, help="untimed steps per variant first")
+    ap.add_argument("--infer-batch", type=int, default=8, help="frames per inference call (the tracker's 8)")
+    ap.add_argument("--device", default="auto")
+    ap.add_argument("--amp", default="auto", choices=("auto", "bf16", "fp16", "off"))
+    ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    ap.add_argument("--backbone", default="resnet18")
+    args = ap.parse_args(argv)
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    device = resolve_device(args.device)
+    dtype = amp_dtype(args.amp, device)
+    H, W = args.input_size
+    print(f"device {device}, autocast {dtype}, torch threads {torch.get_num_threads()}, "
+          f"input {H}x{W}, batch {args.batch_size}, backbone {args.backbone}")
+
+    with tempfile.TemporaryDirectory() as tmp:
+        generate_dataset(Path(tmp) / "data", num_seqs=2, num_frames=24, num_objects=6, width=W, height=H, seed=0)
+        seqs = find_sequences(Path(tmp) / "data")
+        ds = build_frame_dataset(seqs, "box", (H, W), augment=Augment(), seed=0, progress=False)
+        raw_frames = [seqs[0].frame(k) for k in seqs[0].frame_numbers[:args.infer_batch]]
+
+    def loader_for(epoch: int):
+        ds.set_epoch(epoch)
+        g = torch.Generator().manual_seed(epoch)
+        return iter(torch.utils.data.DataLoader(ds, batch_size=args.batch_size, shuffle=True, generator=g,
+                                                collate_fn=collate_frames, drop_last=True))
+
+    variants = {}
+    for name, pewa in (("PEWA on", True), ("PEWA off", False)):
+        torch.manual_seed(0)
+        model = PointDetector(DetectorConfig(backbone=args.backbone, num_ids=ds.num_ids, use_pewa=pewa)).to(device)
+        model.train()
+        opt = torch.optim.AdamW(param_groups(model, 1e-3, 0.1, 5e-4), lr=1e-3)
+        scaler = torch.amp.GradScaler("cuda", enabled=dtype == torch.float16)
+        variants[name] = {"model": model, "opt": opt, "scaler": scaler, "epoch": 0, "it": loader_for(0),
+                          "train": [], "infer": []}
+
+    def next_batch(v):
+        try:
+            return next(v["it"])
+        except StopIteration:
+            v["epoch"] += 1
+            v["it"] = loader_for(v["epoch"])
+            return next(v["it"])
+
+    def run_steps(v, n: int) -> float:
+        if device.startswith("cuda"):
+            torch.cuda.synchronize()
+        t = time.perf_counter()
+        for _ in range(n):
+            images, targets, _ = next_batch(v)
+            train_step(v["model"], v["opt"], v["scaler"], images, targets, device, dtype, 0.1)
+        if device.startswith("cuda"):
+            torch.cuda.synchronize()
+        return n * args.batch_size / (time.perf_counter() - t)
+
+    names = list(variants)
+    for name in names:
+        run_steps(variants[name], args.warmup)
+    for r in range(args.blocks):
+        for name in (names if r % 2 == 0 else names[::-1]):
+            variants[name]["train"].append(run_steps(variants[name], args.steps))
+
+    @torch.no_grad()
+    def infer(v) -> float:
+        model = v["model"].eval()
+        if device.startswith("cuda"):
+            torch.cuda.synchronize()
+        t = time.perf_counter()
+        batch = torch.stack([prepare_image(f, (H, W))[0] for f in raw_frames]).to(device)
+        with torch.autocast("cuda" if device.startswith("cuda") else "cpu", dtype=dtype or torch.float32,
+                            enabled=dtype is not None and device.startswith("cuda")):
+            model(batch)
+        if device.startswith("cuda"):
+            torch.cuda.synchronize()
+        return len(raw_frames) / (time.perf_counter() - t)
+
+    for name in names:
+        infer(variants[name])                      # warm-up
+    for r in range(args.blocks):
+        for name in (names if r % 2 == 0 else names[::-1]):
+            variants[name]["infer"].append(infer(variants[name]))
+
+    print("\ntraining images/s per block (after warm-up):")
+    for name in names:
+        print(f"  {name:9s} " + "  ".join(f"{x:6.2f}" for x in variants[name]["train"]))
+    med = {n: statistics.median(variants[n]["train"]) for n in names}
+    ratio = med["PEWA on"] / med["PEWA off"]
+    paired = statistics.median(a / b for a, b in zip(variants["PEWA on"]["train"], variants["PEWA off"]["train"]))
+    print(f"median: PEWA on {med['PEWA on']:.2f} images/s, PEWA off {med['PEWA off']:.2f} images/s, "
+          f"ratio on/off {ratio:.3f} -> PEWA costs {100 * (1 - ratio):.1f} % of training throughput "
+          f"(target <= 5 %)")
+    print(f"median of the per-round ratios (blocks run back to back): {paired:.3f} "
+          f"-> {100 * (1 - paired):.1f} %")
+    spread = max(max(v["train"]) / min(v["train"]) for v in variants.values())
+    if spread > 1.3:
+        print(f"warning: block timings vary {spread:.1f}x (a busy machine?); rerun, e.g. with --threads 1")
+    print(f"\ninference frames/s per block (eval mode, batch {len(raw_frames)}, "
+          f"{'fp32' if not (dtype and device.startswith('cuda')) else dtype}):")
+    for name in names:
+        print(f"  {name:9s} " + "  ".join(f"{x:6.2f}" for x in variants[name]["infer"]))
+    imed = {n: statistics.median(variants[n]["infer"]) for n in names}
+    print(f"median: PEWA-trained {imed['PEWA on']:.2f} fps, PEWA-free {imed['PEWA off']:.2f} fps, "
+          f"ratio {imed['PEWA on'] / imed['PEWA off']:.3f}")
+    params = {n: sum(p.numel() for p in variants[n]["model"].parameters()) for n in names}
+    print(f"parameters: PEWA on {params['PEWA on'] / 1e6:.2f} M, PEWA off {params['PEWA off'] / 1e6:.2f} M")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

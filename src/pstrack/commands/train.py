@@ -1,0 +1,93 @@
+"""``pstrack train``: train the point-supervised detector into a run folder.
+
+The work is done by :func:`pstrack.train.train` with a :class:`pstrack.train.TrainConfig`
+(defaults, then ``--config`` YAML, then flags); see :mod:`pstrack.train.trainer` for the run
+folder's files. ``--resume`` continues an interrupted run; without ``--config`` it reads the
+run's own ``config.yaml``, so ``pstrack train --out RUN --resume`` is enough. Several GPUs:
+``torchrun --nproc_per_node N -m pstrack.cli train ...``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from pstrack.errors import PstrackError
+
+# flag destination -> TrainConfig field
+_FLAGS = {"data": "data", "split": "split", "seqmap": "seqmap", "labels": "labels",
+          "points": "points", "pseudo": "pseudo", "out": "out", "train_frames": "train_frames",
+          "epochs": "epochs", "batch_size": "batch_size", "lr": "lr", "device": "device",
+          "amp": "amp", "workers": "num_workers", "threads": "threads", "seed": "seed",
+          "input_size": "input_size"}
+
+
+def _input_size(text: str) -> tuple[int, int]:
+    try:
+        h, w = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected HxW, e.g. 288x384, got {text!r}") from None
+    return h, w
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from pstrack.train import TrainConfig
+
+    d = TrainConfig()
+    parser.add_argument("--data", help="dataset root, sequence folder or video (see find_sequences)")
+    parser.add_argument("--split", help="split folder under the dataset root (e.g. train)")
+    parser.add_argument("--seqmap", help="seqmap file (or name under ROOT/seqmaps/) of the sequences to use")
+    parser.add_argument("--labels", choices=("points", "box"),
+                        help="'points': point labels + pseudo boxes (default); 'box': gt boxes (baseline)")
+    parser.add_argument("--points", help="points folder (<dir>/<seq>.txt), label mode 'points'")
+    parser.add_argument("--pseudo", help="pseudo-box folder (<dir>/<seq>.txt), label mode 'points'")
+    parser.add_argument("--out", required=True, help="run folder to write (or to resume)")
+    parser.add_argument("--config", help="YAML file of TrainConfig keys (flags override it)")
+    parser.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
+    parser.add_argument("--epochs", type=int, help=f"epochs (default {d.epochs})")
+    parser.add_argument("--batch-size", dest="batch_size", type=int,
+                        help=f"images per step and process (default {d.batch_size})")
+    parser.add_argument("--lr", type=float, help=f"base learning rate (default {d.lr:g}; backbone x {d.backbone_lr_mult:g})")
+    parser.add_argument("--train-frames", dest="train_frames",
+                        help="train on frames FIRST-LAST only (1-based, inclusive), e.g. 1-397")
+    parser.add_argument("--input-size", dest="input_size", type=_input_size,
+                        help="network input HxW in pixels, multiples of 32 (default %dx%d)" % d.input_size)
+    parser.add_argument("--device", choices=("auto", "cpu", "cuda"), help="default auto")
+    parser.add_argument("--amp", choices=("auto", "bf16", "fp16", "off"),
+                        help="mixed precision (default auto: bf16, or fp16 on GPUs without bf16)")
+    parser.add_argument("--workers", type=int, help="data-loader worker processes (default 0)")
+    parser.add_argument("--threads", type=int, help="torch CPU threads (default: torch's choice)")
+    parser.add_argument("--seed", type=int, help=f"random seed (default {d.seed})")
+    parser.add_argument("--no-augment", dest="augment", action="store_false", default=None,
+                        help="train without augmentation")
+    parser.add_argument("--quiet", action="store_true", help="no progress bars or epoch lines")
+    g = parser.add_argument_group("model (DetectorConfig)")
+    g.add_argument("--backbone", help="resnet18 (default), resnet34 or resnet50")
+    g.add_argument("--pretrained", help="'torchvision' or a state-dict file for the backbone")
+    g.add_argument("--box-loss", dest="box_loss", choices=("ugl", "l1", "giou"), help="default ugl")
+    g.add_argument("--no-pewa", dest="use_pewa", action="store_false", default=None,
+                   help="train without PEWA")
+
+
+def run(args: argparse.Namespace) -> int:
+    from pstrack.train import load_train_config, train
+
+    overrides = {field: getattr(args, flag) for flag, field in _FLAGS.items()}
+    overrides["augment"] = args.augment
+    if args.quiet:
+        overrides["progress"] = False
+    yaml_path = args.config
+    saved = Path(args.out) / "config.yaml"
+    if args.resume and yaml_path is None and saved.is_file():
+        yaml_path = saved
+    cfg = load_train_config(yaml_path, overrides, {"backbone": args.backbone, "pretrained": args.pretrained,
+                                                   "box_loss": args.box_loss, "use_pewa": args.use_pewa})
+    if cfg.data is None:
+        raise PstrackError("no training data: pass --data ROOT")
+    run_dir = train(cfg, resume=args.resume)
+    from pstrack.train import ddp
+
+    if ddp.env_dist_info().is_main:
+        print(f"trained model: {run_dir / 'model.pt'} (config {run_dir / 'config.yaml'}, "
+              f"losses {run_dir / 'losses.csv'})")
+    return 0

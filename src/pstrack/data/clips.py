@@ -1,0 +1,560 @@
+"""Training samples: labelled frames, the image transform shared with the tracker, and augmentation.
+
+The detector is dense and per-frame, so a sample is one frame with its labels.
+
+**Image transform (letterbox).** A frame of ``w x h`` pixels becomes a network input of
+``input_size = (H, W)`` pixels (multiples of 32) by one uniform scale
+``s = min(H / h, W / w)`` (the frame resized to ``round(w s) x round(h s)`` with area
+interpolation) and a centred, integer padding ``pad = (pad_x, pad_y)`` filled with grey
+:data:`PAD_VALUE`. A frame pixel coordinate ``u`` maps to ``u * s + pad``; the tracker
+uses :func:`prepare_image` and :func:`boxes_to_frame`, the trainer the same two steps
+(:func:`letterbox_params`, :func:`resize_frame`), so that training and tracking see the
+same pixels.
+
+**Label modes** (:func:`point_labels`, :func:`box_labels`):
+
+- ``points``: the points folder (``<points>/<seq>.txt``) and the pseudo-box folder
+  (``<pseudo>/<seq>.txt``, rows ``frame,id,x,y,w,h,score,s_seg,iou_prior``). A point
+  without a pseudo-box row, or whose pseudo box has ``score <= 0``, keeps its heat-map
+  target and gets box score 0 (no box regression). No ground truth is opened.
+- ``box``: the box-supervised baseline: gt boxes (``conf != 0``) with score 1, points =
+  box centres.
+
+**Augmentation** (paper appendix A; :class:`Augment`): scale jitter and random crop are one
+random affine map per sample (a zoom factor ``f`` on the letterboxed frame, then a random
+placement: with ``f > 1`` the canvas is a random crop of the zoomed frame, with ``f < 1``
+the frame lies at a random place on the canvas), then a horizontal flip, then colour jitter
+(brightness, contrast, saturation, hue). Points and boxes go through the same map; objects
+whose point leaves the canvas are dropped, boxes are clipped to the visible frame area and a
+box clipped to less than one pixel of width or height keeps its point but gets box score 0.
+With augmentation off a sample is exactly ``prepare_image`` of the frame.
+
+All coordinates are pixels; boxes are ``xyxy``; points ``(x, y)``. Continuous coordinates
+put pixel ``i`` on ``[i, i + 1)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from pstrack.boxes import xywh_to_xyxy
+from pstrack.data.motio import read_rows
+from pstrack.data.points import load_sequence_points
+from pstrack.errors import PstrackError
+
+DEFAULT_INPUT_SIZE = (288, 384)   # H x W: 4:3, multiples of 32, cheap enough for CPU training
+PAD_VALUE = 114                   # grey of the letterbox padding (uint8)
+LABEL_MODES = ("points", "box")
+
+
+# -- the image transform shared with the tracker ----------------------------------------
+def check_input_size(input_size) -> tuple[int, int]:
+    """``(H, W)`` as ints; both must be positive multiples of 32 (the detector's stride)."""
+    try:
+        h, w = (int(v) for v in input_size)
+    except (TypeError, ValueError):
+        raise PstrackError(f"input_size must be two integers (H, W), got {input_size!r}") from None
+    if h <= 0 or w <= 0 or h % 32 or w % 32:
+        raise PstrackError(f"input_size (H, W) must be positive multiples of 32, got {h}x{w}")
+    return h, w
+
+
+def letterbox_params(width: int, height: int, input_size) -> tuple[float, tuple[int, int], tuple[int, int]]:
+    """Letterbox of a ``width x height`` frame into ``input_size = (H, W)``.
+
+    Returns ``(scale, pad, size)``: frame pixels times ``scale`` plus ``pad = (pad_x, pad_y)``
+    are input pixels; ``size = (w', h')`` is the resized frame's size in input pixels.
+    """
+    H, W = check_input_size(input_size)
+    scale = min(H / height, W / width)
+    nw, nh = min(W, max(1, round(width * scale))), min(H, max(1, round(height * scale)))
+    return scale, ((W - nw) // 2, (H - nh) // 2), (nw, nh)
+
+
+def resize_frame(rgb: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Resize an RGB uint8 frame to ``size = (w', h')`` pixels (area interpolation when
+    shrinking, bilinear when enlarging)."""
+    h, w = rgb.shape[:2]
+    if (w, h) == tuple(size):
+        return np.ascontiguousarray(rgb)
+    interp = cv2.INTER_AREA if size[0] < w else cv2.INTER_LINEAR
+    return cv2.resize(rgb, tuple(int(v) for v in size), interpolation=interp)
+
+
+def place_on_canvas(img: np.ndarray, input_size, pad: tuple[int, int]) -> np.ndarray:
+    """Put a resized uint8 frame on a grey ``(H, W, 3)`` canvas at offset ``pad``."""
+    H, W = input_size
+    canvas = np.full((H, W, 3), PAD_VALUE, np.uint8)
+    h, w = img.shape[:2]
+    canvas[pad[1]:pad[1] + h, pad[0]:pad[0] + w] = img
+    return canvas
+
+
+def to_tensor(canvas: np.ndarray) -> torch.Tensor:
+    """uint8 ``(H, W, 3)`` RGB -> float ``(3, H, W)`` in [0, 1] (``x / 255``, as the trainer does)."""
+    chw = np.ascontiguousarray(canvas.transpose(2, 0, 1)).astype(np.float32)
+    return torch.from_numpy(chw / np.float32(255.0))
+
+
+def prepare_image(rgb: np.ndarray, input_size=DEFAULT_INPUT_SIZE) -> tuple[torch.Tensor, float, tuple[int, int]]:
+    """A frame (RGB uint8 ``(h, w, 3)``) as the network input.
+
+    Returns ``(tensor, scale, pad)``: ``tensor`` float ``(3, H, W)`` RGB in [0, 1];
+    input pixel = frame pixel * ``scale`` + ``pad`` (``pad = (pad_x, pad_y)``, pixels).
+    Undo it on predicted boxes with :func:`boxes_to_frame`.
+    """
+    if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
+        raise PstrackError(f"prepare_image wants an RGB uint8 (h, w, 3) frame, got {rgb.dtype} {rgb.shape}")
+    input_size = check_input_size(input_size)
+    scale, pad, size = letterbox_params(rgb.shape[1], rgb.shape[0], input_size)
+    canvas = place_on_canvas(resize_frame(rgb, size), input_size, pad)
+    return to_tensor(canvas), scale, pad
+
+
+def boxes_to_frame(xyxy, scale: float, pad: tuple[int, int]) -> np.ndarray:
+    """xyxy boxes in input pixels -> xyxy boxes in frame pixels (inverse of the letterbox)."""
+    b = np.asarray(xyxy, dtype=np.float32).reshape(-1, 4)
+    off = np.array([pad[0], pad[1], pad[0], pad[1]], np.float32)
+    return (b - off) / np.float32(scale)
+
+
+def boxes_to_input(xyxy, scale: float, pad: tuple[int, int]) -> np.ndarray:
+    """xyxy boxes in frame pixels -> xyxy boxes in input pixels (the letterbox)."""
+    b = np.asarray(xyxy, dtype=np.float32).reshape(-1, 4)
+    off = np.array([pad[0], pad[1], pad[0], pad[1]], np.float32)
+    return b * np.float32(scale) + off
+
+
+def points_to_input(xy, scale: float, pad: tuple[int, int]) -> np.ndarray:
+    """``(N, 2)`` points in frame pixels -> input pixels (the letterbox)."""
+    p = np.asarray(xy, dtype=np.float32).reshape(-1, 2)
+    return p * np.float32(scale) + np.array(pad, np.float32)
+
+
+# -- labels ------------------------------------------------------------------------------
+@dataclass
+class FrameLabels:
+    """Labels of one frame, frame pixels.
+
+    Attributes:
+        points: ``(N, 2)`` float32, the object points (x, y).
+        ids: ``(N,)`` int64, track ids (the dataset maps them to identity classes).
+        boxes: ``(N, 4)`` float32 xyxy; meaningless where ``box_scores <= 0``.
+        box_scores: ``(N,)`` float32, S_joint in [0, 1] (1 for gt boxes; 0: no box target).
+    """
+
+    points: np.ndarray
+    ids: np.ndarray
+    boxes: np.ndarray
+    box_scores: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def select(self, mask) -> "FrameLabels":
+        return FrameLabels(self.points[mask], self.ids[mask], self.boxes[mask], self.box_scores[mask])
+
+    def scaled(self, scale: float) -> "FrameLabels":
+        """The same labels with every coordinate times ``scale``."""
+        s = np.float32(scale)
+        return FrameLabels(self.points * s, self.ids, self.boxes * s, self.box_scores)
+
+
+def parse_frame_range(text) -> tuple[int, int] | None:
+    """``"1-397"`` (or ``[1, 397]``, or ``None``) -> ``(1, 397)``: first and last frame, 1-based, inclusive."""
+    if text is None:
+        return None
+    try:
+        if isinstance(text, str):
+            a, b = text.replace(":", "-").split("-")
+        else:
+            a, b = text
+        first, last = int(a), int(b)
+    except (TypeError, ValueError):
+        raise PstrackError(f"frame range must be 'FIRST-LAST' (e.g. 1-397), got {text!r}") from None
+    if first < 1 or last < first:
+        raise PstrackError(f"frame range must have 1 <= FIRST <= LAST, got {first}-{last}")
+    return first, last
+
+
+def _in_range(frames: np.ndarray, frame_range) -> np.ndarray:
+    if frame_range is None:
+        return np.ones(len(frames), bool)
+    return (frames >= frame_range[0]) & (frames <= frame_range[1])
+
+
+def _group(frames: np.ndarray, labels: FrameLabels) -> dict[int, FrameLabels]:
+    order = np.argsort(frames, kind="stable")
+    frames = frames[order]
+    labels = labels.select(order)
+    out: dict[int, FrameLabels] = {}
+    uniq, start = np.unique(frames, return_index=True)
+    bounds = list(start[1:]) + [len(frames)]
+    for k, a, b in zip(uniq, start, bounds):
+        out[int(k)] = labels.select(slice(a, b))
+    return out
+
+
+@dataclass
+class PseudoBoxes:
+    """Rows of a pseudo-box file: ``frame,id,x,y,w,h,score,s_seg,iou_prior``.
+
+    Attributes: ``frame`` ``(N,)`` int, ``id`` ``(N,)`` int, ``xyxy`` ``(N, 4)`` float32
+    pixels, ``score`` ``(N,)`` float32 (S_joint; <= 0 is a failed pseudo box), ``line``
+    ``(N,)`` 1-based line numbers.
+    """
+
+    frame: np.ndarray
+    id: np.ndarray
+    xyxy: np.ndarray
+    score: np.ndarray
+    line: np.ndarray
+
+
+def read_pseudo_boxes(path: str | Path, seq=None) -> PseudoBoxes:
+    """Read a pseudo-box file (top-left xywh pixels in the file, returned as xyxy).
+
+    Frames must be integers >= 1 (and have an image in ``seq`` when given), widths and
+    heights >= 0, scores <= 1, one row per (frame, id); a bad line raises
+    :class:`PstrackError` naming file and line. A missing file is an error.
+    """
+    path = Path(path)
+    rows, lines = read_rows(path, 9, "pseudo-box")
+    frame = rows[:, 0]
+    bad = np.flatnonzero((frame < 1) | (frame != np.round(frame)))
+    if len(bad):
+        raise PstrackError("malformed pseudo-box line: frame must be an integer >= 1", path, int(lines[bad[0]]))
+    bad = np.flatnonzero((rows[:, 4] < 0) | (rows[:, 5] < 0))
+    if len(bad):
+        raise PstrackError("malformed pseudo-box line: negative box width or height", path, int(lines[bad[0]]))
+    bad = np.flatnonzero(rows[:, 6] > 1)
+    if len(bad):
+        raise PstrackError("malformed pseudo-box line: score (column 7) must be <= 1", path, int(lines[bad[0]]))
+    key = rows[:, 0] * 1e9 + rows[:, 1]
+    uniq, counts = np.unique(key, return_counts=True)
+    if np.any(counts > 1):
+        dup = np.flatnonzero(key == uniq[counts > 1][0])[1]
+        raise PstrackError("duplicate pseudo box: this frame and id already have one", path, int(lines[dup]))
+    if seq is not None:
+        seq.check_labelled_frames(frame.astype(np.int64), lines, path, "pseudo-box")
+    return PseudoBoxes(frame.astype(np.int64), rows[:, 1].astype(np.int64),
+                       xywh_to_xyxy(rows[:, 2:6]), rows[:, 6].astype(np.float32), lines)
+
+
+def point_labels(seq, points_dir: str | Path, pseudo_dir: str | Path,
+                 frame_range: tuple[int, int] | None = None) -> dict[int, FrameLabels]:
+    """Labels of the ``points`` mode: frame -> :class:`FrameLabels` (frame pixels).
+
+    Reads ``<points_dir>/<seq>.txt`` and ``<pseudo_dir>/<seq>.txt`` only (never the gt).
+    Each point takes the pseudo box of the same (frame, id) with its score; a point without
+    one gets box score 0. ``frame_range`` keeps frames ``first..last`` (inclusive).
+    """
+    pts = load_sequence_points(points_dir, seq)
+    pseudo_path = Path(pseudo_dir) / f"{seq.name}.txt"
+    if not pseudo_path.is_file():
+        raise PstrackError(f"no pseudo-box file for sequence '{seq.name}' "
+                           "(make one with the pseudo-labelling step)", pseudo_path)
+    pb = read_pseudo_boxes(pseudo_path, seq)
+    keep = _in_range(pts.frame, frame_range)
+    pts = pts.select(keep)
+    n = len(pts)
+    boxes = np.zeros((n, 4), np.float32)
+    boxes[:, :2] = pts.xy
+    boxes[:, 2:] = pts.xy
+    scores = np.zeros(n, np.float32)
+    lookup = {(int(f), int(i)): j for j, (f, i) in enumerate(zip(pb.frame, pb.id))}
+    for j, (f, i) in enumerate(zip(pts.frame, pts.id)):
+        r = lookup.get((int(f), int(i)))
+        if r is not None and pb.score[r] > 0:
+            boxes[j] = pb.xyxy[r]
+            scores[j] = pb.score[r]
+    return _group(pts.frame, FrameLabels(pts.xy.astype(np.float32), pts.id.astype(np.int64), boxes, scores))
+
+
+def box_labels(seq, frame_range: tuple[int, int] | None = None) -> dict[int, FrameLabels]:
+    """Labels of the ``box`` mode (box-supervised baseline): gt rows with conf != 0, box
+    score 1, points at the box centres. Frame pixels; ``frame_range`` as in :func:`point_labels`."""
+    gt = seq.read_gt(evaluated_only=True)
+    gt = gt.select(_in_range(gt.frame, frame_range))
+    boxes = gt.xyxy.astype(np.float32)
+    centres = (boxes[:, :2] + boxes[:, 2:]) / 2
+    return _group(gt.frame, FrameLabels(centres.astype(np.float32), gt.id.astype(np.int64), boxes,
+                                        np.ones(len(gt), np.float32)))
+
+
+def sequence_labels(seq, mode: str, points_dir=None, pseudo_dir=None,
+                    frame_range: tuple[int, int] | None = None) -> dict[int, FrameLabels]:
+    """Labels of one sequence in label ``mode`` (``points`` or ``box``), frame pixels."""
+    if mode == "points":
+        if points_dir is None or pseudo_dir is None:
+            raise PstrackError("label mode 'points' needs a points folder and a pseudo-box folder")
+        return point_labels(seq, points_dir, pseudo_dir, frame_range)
+    if mode == "box":
+        return box_labels(seq, frame_range)
+    raise PstrackError(f"unknown label mode {mode!r} (known: {', '.join(LABEL_MODES)})")
+
+
+def identity_classes(labels: dict[str, dict[int, FrameLabels]]) -> dict[tuple[str, int], int]:
+    """Contiguous identity classes ``0..K-1`` over the (sequence name, track id) pairs of a
+    training set (sorted by name, then id). Negative track ids get no class."""
+    pairs = sorted({(name, int(i)) for name, frames in labels.items()
+                    for lab in frames.values() for i in lab.ids if i >= 0})
+    return {p: c for c, p in enumerate(pairs)}
+
+
+# -- augmentation ------------------------------------------------------------------------
+@dataclass
+class Augment:
+    """Random augmentation of a training sample (paper appendix A).
+
+    Attributes:
+        hflip_p: probability of a horizontal flip.
+        scale_range: ``(lo, hi)`` zoom factor on the letterboxed frame, drawn uniformly;
+            ``hi > 1`` gives random crops. The paper's short side 480-800 around 640 is about
+            (0.75, 1.25).
+        brightness, contrast, saturation: factors drawn from ``[1 - v, 1 + v]``.
+        hue: shift drawn from ``[-v, v]`` of the hue circle (v <= 0.5).
+    """
+
+    hflip_p: float = 0.5
+    scale_range: tuple[float, float] = (0.75, 1.25)
+    brightness: float = 0.2
+    contrast: float = 0.2
+    saturation: float = 0.2
+    hue: float = 0.02
+
+    def __post_init__(self):
+        self.scale_range = tuple(float(v) for v in self.scale_range)
+        lo, hi = self.scale_range
+        if not (0 < lo <= hi):
+            raise PstrackError(f"scale_range must be 0 < lo <= hi, got {self.scale_range}")
+        if not 0 <= self.hflip_p <= 1:
+            raise PstrackError(f"hflip_p must be in [0, 1], got {self.hflip_p}")
+        if not 0 <= self.hue <= 0.5 or min(self.brightness, self.contrast, self.saturation) < 0:
+            raise PstrackError("colour jitter amounts must be >= 0 (hue <= 0.5)")
+
+
+@dataclass
+class Affine:
+    """``x' = a * x + bx``, ``y' = d * y + by`` (pixels); ``a < 0`` is a horizontal flip."""
+
+    a: float
+    bx: float
+    d: float
+    by: float
+
+    def cv2_matrix(self) -> np.ndarray:
+        # cv2 puts pixel centres on integers: c = u - 0.5 in continuous coordinates.
+        return np.array([[self.a, 0.0, self.bx + 0.5 * self.a - 0.5],
+                         [0.0, self.d, self.by + 0.5 * self.d - 0.5]], np.float64)
+
+    def points(self, xy: np.ndarray) -> np.ndarray:
+        return (xy * np.array([self.a, self.d], np.float32) + np.array([self.bx, self.by], np.float32)).astype(np.float32)
+
+    def boxes(self, xyxy: np.ndarray) -> np.ndarray:
+        p1 = self.points(xyxy[:, :2])
+        p2 = self.points(xyxy[:, 2:])
+        return np.concatenate([np.minimum(p1, p2), np.maximum(p1, p2)], axis=1)
+
+
+def sample_affine(size: tuple[int, int], pad: tuple[int, int], input_size, aug: Augment | None,
+                  rng: np.random.Generator) -> Affine:
+    """The map from the resized frame (``size = (w', h')`` pixels) to the canvas: zoom,
+    random placement (a crop when the zoomed frame is larger than the canvas), flip.
+    Without ``aug`` it is the letterbox placement at ``pad``."""
+    H, W = input_size
+    if aug is None:
+        return Affine(1.0, float(pad[0]), 1.0, float(pad[1]))
+    f = float(rng.uniform(*aug.scale_range))
+    sw, sh = size[0] * f, size[1] * f
+    tx = float(rng.uniform(min(0.0, W - sw), max(0.0, W - sw)))
+    ty = float(rng.uniform(min(0.0, H - sh), max(0.0, H - sh)))
+    if rng.random() < aug.hflip_p:
+        return Affine(-f, W - tx, f, ty)
+    return Affine(f, tx, f, ty)
+
+
+def color_jitter(img: np.ndarray, aug: Augment, rng: np.random.Generator) -> np.ndarray:
+    """Brightness, contrast, saturation and hue jitter of an RGB uint8 image (new array)."""
+    b = rng.uniform(1 - aug.brightness, 1 + aug.brightness)
+    c = rng.uniform(1 - aug.contrast, 1 + aug.contrast)
+    s = rng.uniform(1 - aug.saturation, 1 + aug.saturation)
+    h = rng.uniform(-aug.hue, aug.hue)
+    luma = np.array([0.299, 0.587, 0.114], np.float32)
+    x = img.astype(np.float32) * np.float32(b)
+    mean = np.float32((x @ luma).mean())
+    x = (x - mean) * np.float32(c) + mean
+    grey = (x @ luma)[..., None]
+    x = (x - grey) * np.float32(s) + grey
+    out = np.clip(x, 0, 255).astype(np.uint8)
+    shift = int(round(h * 180))
+    if shift:
+        hsv = cv2.cvtColor(out, cv2.COLOR_RGB2HSV)
+        hsv[..., 0] = ((hsv[..., 0].astype(np.int16) + shift) % 180).astype(np.uint8)
+        out = cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)
+    return out
+
+
+def augment_sample(img: np.ndarray, labels: FrameLabels, input_size, pad: tuple[int, int],
+                   aug: Augment | None, rng: np.random.Generator) -> tuple[np.ndarray, FrameLabels]:
+    """Build one training canvas from a resized frame.
+
+    ``img`` is the frame resized by the letterbox scale (uint8 ``(h', w', 3)``) and ``labels``
+    are in its pixels; returns the uint8 ``(H, W, 3)`` canvas and the labels in canvas pixels
+    (objects whose point left the canvas dropped, boxes clipped to the visible frame,
+    boxes clipped below one pixel of extent get box score 0).
+    """
+    H, W = input_size
+    h0, w0 = img.shape[:2]
+    A = sample_affine((w0, h0), pad, input_size, aug, rng)
+    if aug is not None and (A.a != 1.0 or A.bx != round(A.bx) or A.by != round(A.by)):
+        canvas = cv2.warpAffine(img, A.cv2_matrix(), (W, H), flags=cv2.INTER_LINEAR,
+                                borderMode=cv2.BORDER_CONSTANT, borderValue=(PAD_VALUE,) * 3)
+    else:
+        canvas = np.full((H, W, 3), PAD_VALUE, np.uint8)
+        x0, y0 = int(A.bx), int(A.by)
+        sx0, sy0 = max(0, -x0), max(0, -y0)
+        dx0, dy0 = max(0, x0), max(0, y0)
+        cw, ch = min(W - dx0, w0 - sx0), min(H - dy0, h0 - sy0)
+        if cw > 0 and ch > 0:
+            canvas[dy0:dy0 + ch, dx0:dx0 + cw] = img[sy0:sy0 + ch, sx0:sx0 + cw]
+    if aug is not None and (aug.brightness or aug.contrast or aug.saturation or aug.hue):
+        canvas = color_jitter(canvas, aug, rng)
+    pts = A.points(labels.points)
+    inside = (pts[:, 0] >= 0) & (pts[:, 0] < W) & (pts[:, 1] >= 0) & (pts[:, 1] < H)
+    out = FrameLabels(pts, labels.ids, A.boxes(labels.boxes), labels.box_scores.copy()).select(inside)
+    # the visible frame area on the canvas
+    vis = A.boxes(np.array([[0, 0, w0, h0]], np.float32))[0]
+    vis = np.clip(vis, [0, 0, 0, 0], [W, H, W, H]).astype(np.float32)
+    out.boxes[:, 0::2] = np.clip(out.boxes[:, 0::2], vis[0], vis[2])
+    out.boxes[:, 1::2] = np.clip(out.boxes[:, 1::2], vis[1], vis[3])
+    tiny = ((out.boxes[:, 2] - out.boxes[:, 0]) < 1) | ((out.boxes[:, 3] - out.boxes[:, 1]) < 1)
+    out.box_scores[tiny] = 0.0
+    return canvas, out
+
+
+# -- the dataset ---------------------------------------------------------------------------
+def _uncached(seq):
+    """A view of ``seq`` that keeps no full-size decoded frames (they are cached resized here)."""
+    from pstrack.data.sequence import FrameCache
+
+    return dataclasses.replace(seq, _cache=FrameCache(0))
+
+
+@dataclass
+class FrameDataset(torch.utils.data.Dataset):
+    """Labelled frames as training samples; frames decoded once and kept resized (uint8) in memory.
+
+    Build it with :func:`build_frame_dataset`. ``dataset[i]`` is a dict: ``image`` uint8
+    tensor ``(3, H, W)`` RGB, ``points`` ``(N, 2)`` float32, ``ids`` ``(N,)`` int64 identity
+    class (or -1), ``boxes`` ``(N, 4)`` float32 xyxy, ``box_scores`` ``(N,)`` float32 — all
+    pixels of the input canvas — and ``seq`` / ``frame`` naming the frame. Sample ``i`` of
+    epoch ``e`` draws its augmentation from ``(seed, e, i)``, so samples do not depend on
+    worker count or order (call :meth:`set_epoch` each epoch).
+
+    Memory: about ``H * W * 3`` bytes per frame (0.33 MB at 288x384).
+    """
+
+    input_size: tuple[int, int]
+    items: list[tuple[str, int]]                  # (sequence name, frame) per sample
+    images: list[np.ndarray] = field(repr=False)  # resized uint8 frames, one per sample
+    labels: list[FrameLabels] = field(repr=False)  # in resized-frame pixels, ids = classes
+    pads: list[tuple[int, int]] = field(repr=False)
+    scales: list[float] = field(repr=False)
+    id_classes: dict[tuple[str, int], int] = field(repr=False)
+    augment: Augment | None = None
+    seed: int = 0
+    epoch: int = 0
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    @property
+    def num_ids(self) -> int:
+        """Number of identity classes."""
+        return len(self.id_classes)
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def __getitem__(self, i: int) -> dict:
+        rng = np.random.default_rng([self.seed, self.epoch, int(i)])
+        canvas, lab = augment_sample(self.images[i], self.labels[i], self.input_size, self.pads[i],
+                                     self.augment, rng)
+        seq, frame = self.items[i]
+        return {
+            "image": torch.from_numpy(np.ascontiguousarray(canvas.transpose(2, 0, 1))),   # numpy: cheaper
+            "points": torch.from_numpy(lab.points.astype(np.float32)).reshape(-1, 2),
+            "ids": torch.from_numpy(lab.ids.astype(np.int64)),
+            "boxes": torch.from_numpy(lab.boxes.astype(np.float32)).reshape(-1, 4),
+            "box_scores": torch.from_numpy(lab.box_scores.astype(np.float32)),
+            "seq": seq,
+            "frame": frame,
+        }
+
+
+def build_frame_dataset(sequences, mode: str, input_size=DEFAULT_INPUT_SIZE, points_dir=None,
+                        pseudo_dir=None, frame_range=None, augment: Augment | None = None,
+                        seed: int = 0, include_empty: bool = False, progress: bool = True) -> FrameDataset:
+    """Training frames of ``sequences`` in label ``mode`` (``points`` or ``box``).
+
+    ``frame_range`` ``(first, last)`` keeps those frames (1-based, inclusive). A frame is a
+    sample when it has at least one label (``include_empty`` also keeps the unlabelled frames
+    of the range: all background). Frames are decoded once, resized by the letterbox scale
+    and kept in memory. Identity classes are contiguous over (sequence, track id) pairs.
+    """
+    from tqdm import tqdm
+
+    input_size = check_input_size(input_size)
+    frame_range = parse_frame_range(frame_range) if frame_range is not None else None
+    seqs = list(sequences)
+    if not seqs:
+        raise PstrackError("no training sequences")
+    all_labels = {s.name: sequence_labels(s, mode, points_dir, pseudo_dir, frame_range) for s in seqs}
+    classes = identity_classes(all_labels)
+    items, images, labels, pads, scales = [], [], [], [], []
+    total = 0
+    plan = []
+    for s in seqs:
+        frames = sorted(all_labels[s.name])
+        if include_empty:
+            frames = [k for k in s.frame_numbers if frame_range is None or frame_range[0] <= k <= frame_range[1]]
+        plan.append((s, frames))
+        total += len(frames)
+    if total == 0:
+        raise PstrackError(f"no labelled frames to train on ({mode} labels"
+                           + (f", frames {frame_range[0]}-{frame_range[1]}" if frame_range else "") + ")")
+    bar = tqdm(total=total, desc="caching frames", unit="frame", disable=not progress, leave=False)
+    empty = FrameLabels(np.zeros((0, 2), np.float32), np.zeros(0, np.int64),
+                        np.zeros((0, 4), np.float32), np.zeros(0, np.float32))
+    for s, frames in plan:
+        view = _uncached(s)
+        scale, pad, size = letterbox_params(s.width, s.height, input_size)
+        for k in frames:
+            lab = all_labels[s.name].get(k, empty)
+            cls = np.array([classes.get((s.name, int(i)), -1) for i in lab.ids], np.int64)
+            lab = FrameLabels(lab.points, cls, lab.boxes, lab.box_scores).scaled(scale)
+            items.append((s.name, k))
+            images.append(resize_frame(view.frame(k), size))
+            labels.append(lab)
+            pads.append(pad)
+            scales.append(scale)
+            bar.update()
+        if hasattr(view.source, "close"):
+            view.source.close()
+    bar.close()
+    return FrameDataset(input_size, items, images, labels, pads, scales, classes, augment, seed)
+
+
+def collate_frames(samples: list[dict]) -> tuple[torch.Tensor, list[dict], list[tuple[str, int]]]:
+    """Batch samples: ``(images uint8 (B, 3, H, W), targets, [(seq, frame), ...])`` where each
+    target holds ``points``, ``ids``, ``boxes``, ``box_scores`` (input pixels)."""
+    images = torch.stack([s["image"] for s in samples])
+    targets = [{k: s[k] for k in ("points", "ids", "boxes", "box_scores")} for s in samples]
+    return images, targets, [(s["seq"], s["frame"]) for s in samples]

@@ -1,0 +1,237 @@
+"""Training: losses fall on point labels without any gt file, runs repeat exactly, resume
+continues exactly, DDP runs on CPU, and the run folder rebuilds the model for tracking."""
+
+from __future__ import annotations
+
+import csv
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from pstrack.cli import main
+from pstrack.data.clips import FrameDataset, prepare_image
+from pstrack.data.points import points_path, synthesize_points, write_points
+from pstrack.data.sequence import Sequence, find_sequences
+from pstrack.errors import PstrackError, PstrackWarning
+from pstrack.train import TrainConfig, load_model, load_train_config, train
+from pstrack.train.trainer import amp_dtype, lr_factor, param_groups
+
+INPUT = (96, 128)
+TINY_MODEL = {"head_channels": 32, "embed_dim": 16}
+
+
+def _pseudo_from_gt(seq, out_dir: Path, rng) -> None:
+    """Test fixture only: pseudo boxes = gt boxes with 5 % noise, scores in [0.3, 1], a tenth
+    failed (score 0). The real pseudo boxes come from the TFP module."""
+    gt = seq.read_gt()
+    xywh = gt.xywh + rng.normal(0, 0.05, gt.xywh.shape) * gt.xywh[:, [2, 3, 2, 3]]
+    score = rng.uniform(0.3, 1.0, len(gt))
+    score[rng.random(len(gt)) < 0.1] = 0.0
+    rows = [f"{f},{i},{x:.2f},{y:.2f},{w:.2f},{h:.2f},{s:.3f},0.9,0.8"
+            for f, i, (x, y, w, h), s in zip(gt.frame, gt.id, xywh, score)]
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / f"{seq.name}.txt").write_text("\n".join(rows) + "\n")
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    """Two synthetic sequences of 12 frames (128x96, 3 figures): ``data`` with gt, and
+    ``nogt``, a copy whose gt files are deleted, with ``points`` and ``pseudo`` folders."""
+    from pstrack.data.synthetic import generate_dataset
+
+    root = tmp_path_factory.mktemp("train")
+    generate_dataset(root / "data", num_seqs=2, num_frames=12, num_objects=3, width=128, height=96, seed=5)
+    rng = np.random.default_rng(0)
+    for seq in find_sequences(root / "data"):
+        write_points(points_path(root / "points", seq.name), synthesize_points(seq.read_gt(), seq.width, seq.height))
+        _pseudo_from_gt(seq, root / "pseudo", rng)
+    shutil.copytree(root / "data", root / "nogt")
+    for gt in (root / "nogt").glob("*/gt"):
+        shutil.rmtree(gt)
+    return root
+
+
+def _cfg(root: Path, out: Path, **kw) -> TrainConfig:
+    base = dict(data=str(root / "nogt"), labels="points", points=str(root / "points"),
+                pseudo=str(root / "pseudo"), out=str(out), input_size=INPUT, epochs=2, batch_size=4,
+                progress=False, seed=0, threads=1, warmup=0.25, model=dict(TINY_MODEL))
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _keep_thread_count():
+    """The runs here use one torch thread (steadier on a busy 2-core machine); restore it."""
+    n = torch.get_num_threads()
+    yield
+    torch.set_num_threads(n)
+
+
+def _no_gt(monkeypatch):
+    def refuse(*a, **k):
+        raise AssertionError("a gt file was read in points mode")
+    monkeypatch.setattr(Sequence, "read_gt", refuse)
+
+
+def _rows(path: Path) -> list[list[str]]:
+    with open(path) as fh:
+        return list(csv.reader(fh))
+
+
+@pytest.fixture(scope="module")
+def straight_run(dataset, tmp_path_factory):
+    """Two epochs in points mode on the copy without gt files, gt reads refused."""
+    mp = pytest.MonkeyPatch()
+    _no_gt(mp)
+    try:
+        run = train(_cfg(dataset, tmp_path_factory.mktemp("runs") / "straight"))
+    finally:
+        mp.undo()
+    return run
+
+
+def test_points_training_without_gt_loss_falls(straight_run):
+    run = straight_run
+    for name in ("config.yaml", "checkpoint.pt", "model.pt", "losses.csv", "epochs.csv", "losses.png"):
+        assert (run / name).is_file(), name
+    epochs = _rows(run / "epochs.csv")
+    assert epochs[0][:2] == ["epoch", "loss"] and len(epochs) == 3
+    first, second = float(epochs[1][1]), float(epochs[2][1])
+    assert second < first
+    steps = _rows(run / "losses.csv")
+    assert steps[0] == ["epoch", "step", "lr", "loss", "loss_cls", "loss_reg", "loss_id"]
+    assert len(steps) == 1 + 2 * 6                                 # 24 frames / batch 4, 2 epochs
+    lrs = [float(r[2]) for r in steps[1:]]
+    assert lrs[0] < lrs[2] and lrs[-1] < max(lrs)                  # warm-up, then step decay
+    cfg = yaml.safe_load((run / "config.yaml").read_text())
+    assert cfg["labels"] == "points" and cfg["input_size"] == list(INPUT)
+    assert cfg["model"]["num_ids"] == 6 and cfg["model"]["head_channels"] == 32
+
+
+def test_load_model_rebuilds_the_detector(straight_run, dataset):
+    model, cfg = load_model(straight_run)
+    assert not model.training and cfg["model"]["num_ids"] == 6
+    seq = find_sequences(dataset / "nogt")[0]
+    tensor, scale, pad = prepare_image(seq.frame(1), cfg["input_size"])
+    with torch.no_grad():
+        (det,) = model(tensor[None])
+    assert det["boxes"].shape[1] == 4 and det["embeddings"].shape[1] == 16
+    saved = torch.load(straight_run / "model.pt", weights_only=True)
+    for k, v in model.state_dict().items():
+        assert torch.equal(v, saved[k]), k
+
+
+def test_same_seed_same_losses(dataset, tmp_path):
+    runs = [train(_cfg(dataset, tmp_path / name, epochs=1, seed=seed)) for name, seed in
+            (("a", 3), ("b", 3), ("c", 4))]
+    a, b, c = ((r / "losses.csv").read_text() for r in runs)
+    assert a == b
+    assert a != c
+
+
+def test_interrupted_run_resumes_exactly(dataset, straight_run, tmp_path, monkeypatch):
+    _no_gt(monkeypatch)
+    out = tmp_path / "resumed"
+    original = FrameDataset.__getitem__
+
+    def crash_in_second_epoch(self, i):
+        if self.epoch == 1:
+            raise KeyboardInterrupt
+        return original(self, i)
+
+    monkeypatch.setattr(FrameDataset, "__getitem__", crash_in_second_epoch)
+    with pytest.raises(KeyboardInterrupt):
+        train(_cfg(dataset, out))
+    assert (out / "checkpoint.pt").is_file() and not (out / "model.pt").exists()
+    with pytest.warns(PstrackWarning, match="no model.pt"):
+        load_model(out)
+    with pytest.raises(PstrackError, match="already holds a run"):
+        train(_cfg(dataset, out))
+    monkeypatch.setattr(FrameDataset, "__getitem__", original)
+    train(_cfg(dataset, out), resume=True)
+    assert (out / "losses.csv").read_text() == (straight_run / "losses.csv").read_text()
+    a = torch.load(out / "model.pt", weights_only=True)
+    b = torch.load(straight_run / "model.pt", weights_only=True)
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    with pytest.raises(PstrackError, match="other settings for batch_size"):
+        train(_cfg(dataset, out, batch_size=2, epochs=3), resume=True)
+
+
+def test_cli_box_baseline_and_errors(dataset, tmp_path, capsys):
+    out = tmp_path / "box"
+    args = ["train", "--data", str(dataset / "data"), "--labels", "box", "--out", str(out), "--epochs", "1",
+            "--input-size", "96x128", "--batch-size", "8", "--train-frames", "1-6", "--no-pewa",
+            "--box-loss", "giou", "--threads", "1", "--quiet"]
+    cfg_file = tmp_path / "tiny.yaml"
+    cfg_file.write_text(yaml.safe_dump({"model": TINY_MODEL, "lr": 5e-4}))
+    assert main(args + ["--config", str(cfg_file)]) == 0
+    cfg = yaml.safe_load((out / "config.yaml").read_text())
+    assert cfg["labels"] == "box" and cfg["train_frames"] == "1-6" and cfg["lr"] == 5e-4
+    assert cfg["model"]["use_pewa"] is False and cfg["model"]["box_loss"] == "giou"
+    assert len(_rows(out / "losses.csv")) == 1 + 2                # 12 frames / batch 8
+    # more epochs on the same run: --resume reads the run's own config
+    assert main(["train", "--out", str(out), "--resume", "--epochs", "2", "--threads", "1", "--quiet"]) == 0
+    assert len(_rows(out / "losses.csv")) == 1 + 4
+    capsys.readouterr()
+    assert main(["train", "--data", str(dataset / "nogt"), "--labels", "points", "--points",
+                 str(dataset / "points"), "--out", str(tmp_path / "x"), "--quiet"]) == 2
+    assert "needs --points DIR and --pseudo DIR" in capsys.readouterr().err
+    assert main(["train", "--data", str(dataset / "nogt"), "--labels", "box", "--out", str(tmp_path / "y"),
+                 "--quiet"]) == 2
+    assert "no gt" in capsys.readouterr().err
+
+
+def test_config_checks(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump({"model": {"nonsense": 1}}))
+    with pytest.raises(PstrackError, match="unknown model settings: nonsense"):
+        load_train_config(bad).detector_config()
+    bad.write_text("epochz: 3\n")
+    with pytest.raises(PstrackError, match="unknown config keys: epochz") as err:
+        load_train_config(bad)
+    assert err.value.path == bad
+    with pytest.raises(PstrackError, match="multiples of 32"):
+        TrainConfig(input_size=(100, 128))
+    with pytest.raises(PstrackError, match="frame range"):
+        TrainConfig(train_frames="9-1")
+
+
+def test_schedule_groups_and_precision():
+    total = 100
+    f = [lr_factor(s, total, 0.1, (0.6, 0.9), 0.1) for s in range(total)]
+    assert f[0] == pytest.approx(0.1) and f[9] == pytest.approx(1.0) and f[30] == 1.0
+    assert f[60] == pytest.approx(0.1) and f[89] == pytest.approx(0.1) and f[95] == pytest.approx(0.01)
+    model = torch.nn.ModuleDict({"backbone": torch.nn.Conv2d(3, 4, 3), "head": torch.nn.Linear(4, 2)})
+    groups = param_groups(model, 1e-3, 0.1, 5e-4)
+    by = {(g["lr"], g["weight_decay"]): sum(p.numel() for p in g["params"]) for g in groups}
+    assert by == {(1e-4, 5e-4): 108, (1e-4, 0.0): 4, (1e-3, 5e-4): 8, (1e-3, 0.0): 2}
+    assert amp_dtype("auto", "cpu") == torch.bfloat16 and amp_dtype("off", "cpu") is None
+    with pytest.raises(PstrackError, match="fp16"):
+        amp_dtype("fp16", "cpu")
+
+
+def test_ddp_two_processes_on_cpu(dataset, tmp_path):
+    out = tmp_path / "ddp"
+    cfg_file = tmp_path / "tiny.yaml"
+    cfg_file.write_text(yaml.safe_dump({"model": TINY_MODEL}))
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
+           "-m", "pstrack.cli", "train", "--data", str(dataset / "nogt"), "--labels", "points",
+           "--points", str(dataset / "points"), "--pseudo", str(dataset / "pseudo"), "--out", str(out),
+           "--config", str(cfg_file), "--epochs", "1", "--input-size", "96x128", "--batch-size", "4",
+           "--device", "cpu", "--threads", "1", "--quiet"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=env)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-4000:]
+    assert proc.stdout.count("trained model:") == 1                # rank 0 alone reports and writes
+    steps = _rows(out / "losses.csv")
+    assert len(steps) == 1 + 3                                     # 24 frames / 2 processes / batch 4
+    assert all(np.isfinite(float(v)) for r in steps[1:] for v in r[3:])
+    model, cfg = load_model(out)
+    assert cfg["model"]["num_ids"] == 6 and not any(k.startswith("module.") for k in model.state_dict())
