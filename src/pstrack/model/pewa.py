@@ -79,10 +79,15 @@ class PEWA(nn.Module):
             raise PstrackError(f"PEWA built for {self.channels} channels got {x.shape[1]}")
         size = (x.shape[-2], x.shape[-1])
         m = self.excitation(self.heatmap(points, valid, size, stride))     # (B, K, h, w)
-        ll, high = dwt2(x)                                                  # high (B,C,3,h,w)
-        m = m.to(high.dtype)
-        if self.mask == "channel":
-            high = high * m.unsqueeze(2)            # same mask for LH, HL, HH of a channel
-        else:
-            high = high * m.unsqueeze(1)            # one mask per band, all channels
-        return idwt2(ll, high, size) + x
+        # The fixed Haar transforms run in float32 even under autocast: on the CPU a
+        # bf16 grouped convolution is ~2.5x slower than fp32, and fp32 keeps the inverse exact.
+        with torch.autocast(x.device.type, enabled=False):
+            xf = x.float()
+            ll, high = dwt2(xf)                                             # high (B,C,3,h,w)
+            m = m.float()
+            if self.mask == "channel":
+                high = high * m.unsqueeze(2)        # same mask for LH, HL, HH of a channel
+            else:
+                high = high * m.unsqueeze(1)        # one mask per band, all channels
+            out = idwt2(ll, high, size) + xf
+        return out.to(x.dtype)
