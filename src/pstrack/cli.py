@@ -16,8 +16,15 @@ import warnings
 COMMANDS: dict[str, tuple[str, str]] = {
     "synth": ("pstrack.commands.synth", "write synthetic MOTChallenge sequences"),
     "points": ("pstrack.commands.points", "synthesise point labels from gt boxes"),
+    "propagate": ("pstrack.commands.propagate", "fill the frames between keyframe points"),
     "eval": ("pstrack.commands.evaluate", "score tracker output (HOTA, CLEAR, Identity, OSPA)"),
+    "track": ("pstrack.commands.track", "track sequences or videos with a trained model"),
+    "run": ("pstrack.commands.run", "run the whole pipeline from one config file (resumable)"),
     "demo": ("pstrack.commands.demo", "run the pipeline end to end on synthetic data"),
+    "pseudo": ("pstrack.commands.pseudo", "points -> pseudo boxes with quality scores (TFP)"),
+    "pseudo-eval": ("pstrack.commands.pseudo_eval", "score pseudo boxes against gt boxes"),
+    "show": ("pstrack.commands.show", "draw labels on frames (show pseudo: pseudo boxes, Fig. 4)"),
+    "train": ("pstrack.commands.train", "train a point-supervised detector"),
 }
 
 

@@ -137,3 +137,49 @@ def track_sequence(model, seq, input_size: tuple[int, int], association=None,
     return TrackResult(cat(rows_f, (0,)).astype(np.int64), cat(rows_id, (0,)).astype(np.int64),
                        cat(rows_box, (0, 4)).astype(np.float32), cat(rows_s, (0,)).astype(np.float32),
                        t_det, t_assoc, len(numbers), kept)
+
+
+def track_dataset(run_dir: str | Path, data: str | Path, out: str | Path, device: str = "auto",
+                  split: str | None = None, frames: tuple[int, int] | None = None,
+                  render: bool = False, association_params: dict | None = None,
+                  use_embeddings: bool = False, batch_size: int = 8, progress: bool = True
+                  ) -> dict[str, TrackResult]:
+    """Track every sequence of ``data`` (a dataset root, a video file or an image folder)
+    with the model in ``run_dir``; write ``<out>/<seq>.txt`` (MOT tracker format) and,
+    with ``render``, ``<out>/<seq>.mp4``. Returns the results by sequence name."""
+    from tqdm import tqdm
+
+    from pstrack.data.sequence import find_sequences
+    from pstrack.train import load_model
+
+    device = resolve_device(device)
+    model, cfg = load_model(run_dir, device=device)
+    input_size = tuple(cfg["input_size"])
+    out = Path(out)
+    results = {}
+    seqs = find_sequences(data, split=split)
+    for seq in tqdm(seqs, desc="track", unit="seq", disable=not progress or len(seqs) < 2):
+        params = dict(association_params or {})
+        if use_embeddings:
+            params.setdefault("embedding_weight", 0.5)
+        assoc = make_association("byte", seq.fps, **params)
+        res = track_sequence(model, seq, input_size, assoc, frames, device, batch_size,
+                             bf16=False, use_embeddings=use_embeddings)
+        res.write(out / f"{seq.name}.txt")
+        if render:
+            from pstrack.viz.tracks import render_tracks
+
+            render_tracks(seq, res, out / f"{seq.name}.mp4", frames=frames)
+        results[seq.name] = res
+    return results
+
+
+def resolve_device(device: str) -> str:
+    """``auto`` -> ``cuda`` when available, else ``cpu``; other values pass through."""
+    if device == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if device == "cuda" and not torch.cuda.is_available():
+        from pstrack.errors import PstrackError
+
+        raise PstrackError("--device cuda asked for, but no CUDA device is available")
+    return device

@@ -1,0 +1,114 @@
+"""The tracker runner: a model's detections mapped back to frame pixels, linked by BYTE,
+written in the MOT format, rendered, and the `pstrack track` command."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from helpers import make_sequence
+from pstrack.cli import main
+from pstrack.config import save_config
+from pstrack.data.clips import boxes_to_input, letterbox_params
+from pstrack.data.motio import read_mot
+from pstrack.data.sequence import find_sequences, open_sequence
+from pstrack.eval.metrics import evaluate_sequence
+from pstrack.track.tracker import detect_frames, track_sequence
+
+INPUT = (96, 128)
+
+
+class OracleModel(torch.nn.Module):
+    """Stands in for the detector: returns the gt boxes of the frame it is shown, mapped
+    into input pixels (so that the runner's mapping back to frame pixels is tested)."""
+
+    def __init__(self, seq, order):
+        super().__init__()
+        self.gt = seq.read_gt()
+        self.order = list(order)
+        self.scale, self.pad, _ = letterbox_params(seq.width, seq.height, INPUT)
+
+    def forward(self, images):
+        out = []
+        for _ in range(images.shape[0]):
+            k = self.order.pop(0)
+            rows = self.gt.select(self.gt.frame == k)
+            boxes = boxes_to_input(rows.xyxy, self.scale, self.pad)
+            n = len(rows)
+            out.append({"boxes": torch.as_tensor(boxes), "scores": torch.full((n,), 0.9),
+                        "embeddings": torch.zeros(n, 4)})
+        return out
+
+
+def test_detections_come_back_in_frame_pixels(tmp_path):
+    seq = open_sequence(make_sequence(tmp_path, frames=3, width=64, height=48))
+    model = OracleModel(seq, [2])
+    (det,) = detect_frames(model, [seq.frame(2)], INPUT)
+    gt = seq.read_gt().select(seq.read_gt().frame == 2)
+    assert np.allclose(det["boxes"], gt.xyxy, atol=1e-3)
+    assert det["embeddings"].shape == (1, 4)
+
+
+def test_oracle_detections_track_perfectly(tmp_path):
+    from pstrack.data.synthetic import generate_dataset
+
+    generate_dataset(tmp_path / "d", num_seqs=1, num_frames=30, num_objects=3, width=128, height=96, seed=2)
+    (seq,) = find_sequences(tmp_path / "d")
+    res = track_sequence(OracleModel(seq, seq.frame_numbers), seq, INPUT, batch_size=4)
+    res.write(tmp_path / "out" / f"{seq.name}.txt")
+    pred = read_mot(tmp_path / "out" / f"{seq.name}.txt")
+    assert pred.xywh.shape[1] == 4 and set(np.unique(pred.frame)) <= set(seq.frame_numbers)
+    m = evaluate_sequence(seq.read_gt(), pred)
+    assert m["MOTA"] > 0.9 and m["IDSW"] == 0 and m["HOTA"] > 0.8
+    assert res.frames == 30 and res.detector_seconds > 0 and res.association_seconds > 0
+
+
+def test_frame_range(tmp_path):
+    seq = open_sequence(make_sequence(tmp_path, frames=6, width=64, height=48))
+    res = track_sequence(OracleModel(seq, [3, 4, 5]), seq, INPUT, frames=(3, 5))
+    assert res.frames == 3 and set(res.frame.tolist()) <= {3, 4, 5}
+
+
+@pytest.fixture
+def run_dir(tmp_path):
+    """A run folder as the trainer leaves it, with a tiny randomly initialised detector."""
+    from pstrack.model.detector import PointDetector
+    from pstrack.train import TrainConfig
+
+    torch.manual_seed(0)
+    cfg = TrainConfig(input_size=INPUT, model={"head_channels": 16, "embed_dim": 8, "score_threshold": 0.0})
+    run = tmp_path / "run"
+    run.mkdir()
+    save_config(cfg, run / "config.yaml")
+    torch.save(PointDetector(cfg.detector_config()).state_dict(), run / "model.pt")
+    return run
+
+
+def test_track_command_writes_mot_and_video(tmp_path, run_dir, capsys):
+    data = make_sequence(tmp_path / "data", frames=4, width=64, height=48)
+    out = tmp_path / "tracks"
+    assert main(["track", "--model", str(run_dir), "--data", str(data), "--out", str(out), "--render",
+                 "--device", "cpu"]) == 0
+    printed = capsys.readouterr().out
+    assert "detector" in printed and "association" in printed and "fps" in printed
+    text = (out / "seq01.txt").read_text()
+    for line in text.splitlines():
+        assert line.endswith(",-1,-1,-1") and len(line.split(",")) == 10
+    cap = cv2.VideoCapture(str(out / "seq01.mp4"))
+    assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 4
+    cap.release()
+
+
+def test_track_a_bare_video(tmp_path, run_dir):
+    folder = make_sequence(tmp_path / "v", frames=5, width=64, height=48, video=True)
+    assert main(["track", "--model", str(run_dir), "--data", str(folder / "seq01.avi"),
+                 "--out", str(tmp_path / "t"), "--device", "cpu"]) == 0
+    assert (tmp_path / "t" / "seq01.txt").is_file()
+
+
+def test_track_rejects_a_folder_that_is_no_run(tmp_path, capsys):
+    data = make_sequence(tmp_path / "data", frames=2)
+    assert main(["track", "--model", str(tmp_path), "--data", str(data), "--out", str(tmp_path / "o")]) == 2
+    assert "not a training run" in capsys.readouterr().err
