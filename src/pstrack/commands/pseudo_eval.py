@@ -1,0 +1,69 @@
+"""``pstrack pseudo-eval``: quality of pseudo boxes against gt boxes.
+
+Python: :func:`pseudo_eval` ``(gt_root, pseudo_dir, out=None) -> dict``.
+
+Per sequence and overall: mean IoU of the pseudo boxes to the gt boxes (matched by
+frame and id; a gt box without pseudo box counts 0), the fractions with IoU >= 0.5 and
+>= 0.7, and the Spearman correlation of ``score`` with the true IoU (what UGL's
+down-weighting relies on). gt is read here and nowhere else in the pseudo-label flow.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from pstrack.errors import PstrackError
+from pstrack.fsutil import atomic_write_text
+
+_FIELDS = ("n_gt", "n_matched", "n_failed", "mean_iou", "frac_iou50", "frac_iou70", "spearman")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--gt", required=True, help="dataset root with gt/gt.txt per sequence")
+    p.add_argument("--pseudo", required=True, help="pseudo-box folder (<sequence>.txt)")
+    p.add_argument("--out", help="write the figures as JSON to this file")
+
+
+def run(args: argparse.Namespace) -> int:
+    result = pseudo_eval(args.gt, args.pseudo, args.out)
+    print(format_report(result))
+    return 0
+
+
+def pseudo_eval(gt_root: str | Path, pseudo_dir: str | Path, out: str | Path | None = None) -> dict:
+    """Score every sequence of ``gt_root`` that has a pseudo-box file in ``pseudo_dir``.
+
+    Returns ``{"sequences": {name: figures}, "overall": figures}`` with the figures of
+    :func:`pstrack.pseudo.quality.pseudo_quality` (without the per-row arrays); written as
+    JSON to ``out`` when given.
+    """
+    from pstrack.data.sequence import find_sequences
+    from pstrack.pseudo.io import pseudo_path, read_pseudo
+    from pstrack.pseudo.quality import pseudo_quality, summarise
+
+    per = {}
+    for seq in find_sequences(gt_root):
+        path = pseudo_path(pseudo_dir, seq.name)
+        if not path.is_file() or seq.gt_path is None:
+            continue
+        per[seq.name] = pseudo_quality(read_pseudo(path), seq.read_gt())
+    if not per:
+        raise PstrackError("no sequence has both a gt file and a pseudo-box file", pseudo_dir)
+    result = {"sequences": {k: {f: v[f] for f in _FIELDS} for k, v in per.items()},
+              "overall": {f: summarise(per)[f] for f in _FIELDS}}
+    if out is not None:
+        atomic_write_text(out, json.dumps(result, indent=2) + "\n")
+    return result
+
+
+def format_report(result: dict) -> str:
+    """The figures of :func:`pseudo_eval` as a text table."""
+    head = f"{'sequence':<28} {'boxes':>6} {'failed':>6} {'meanIoU':>8} {'>=0.5':>6} {'>=0.7':>6} {'Spearman':>9}"
+    rows = [head]
+    items = list(result["sequences"].items()) + [("OVERALL", result["overall"])]
+    for name, r in items:
+        rows.append(f"{name:<28} {r['n_gt']:>6} {r['n_failed']:>6} {r['mean_iou']:>8.3f} "
+                    f"{r['frac_iou50']:>6.3f} {r['frac_iou70']:>6.3f} {r['spearman']:>9.3f}")
+    return "\n".join(rows)

@@ -1,0 +1,41 @@
+"""A static background image of a sequence, for the GrabCut backend's motion cue.
+
+Pseudo-labelling is offline, so every frame of a sequence is available: the per-pixel
+temporal median of frames sampled across the sequence removes the moving objects and
+leaves the background (for a fixed camera). :func:`is_static` checks that the camera is
+fixed enough for this to be meaningful.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def median_background(frames: list[np.ndarray]) -> np.ndarray:
+    """Per-pixel median of RGB uint8 frames ``(H, W, 3)`` -> float32 ``(H, W, 3)``."""
+    if not frames:
+        raise ValueError("median_background needs at least one frame")
+    return np.median(np.stack(frames), axis=0).astype(np.float32)
+
+
+def moving_fraction(frame: np.ndarray, background: np.ndarray, threshold: float) -> float:
+    """Fraction of pixels whose largest per-channel difference to ``background`` exceeds
+    ``threshold`` (grey levels, 0-255)."""
+    return float(np.mean(np.abs(frame.astype(np.float32) - background).max(axis=2) > threshold))
+
+
+def sequence_background(seq, num_samples: int = 30, threshold: float = 30.0,
+                        max_moving: float = 0.25) -> np.ndarray | None:
+    """The background image of a :class:`~pstrack.data.sequence.Sequence` (float32
+    RGB ``(H, W, 3)``), or ``None`` when the camera does not look static: the median of
+    ``num_samples`` frames spread over the sequence, rejected when on average more than
+    ``max_moving`` of the pixels of those frames differ from it by over ``threshold``
+    grey levels (a moving camera, or too few frames to remove the objects)."""
+    numbers = seq.frame_numbers
+    if len(numbers) < 3:
+        return None
+    pick = np.unique(np.linspace(0, len(numbers) - 1, min(num_samples, len(numbers))).round().astype(int))
+    frames = [seq.frame(numbers[i]) for i in pick]
+    bg = median_background(frames)
+    moving = np.mean([moving_fraction(f, bg, threshold) for f in frames])
+    return bg if moving <= max_moving else None

@@ -1,0 +1,58 @@
+"""Promptable segmenters behind one interface (:class:`Segmenter`).
+
+- ``grabcut``: OpenCV GrabCut, offline, no weights (the default);
+- ``sam``: segment-anything (SAM v1) with a user's checkpoint;
+- ``sam2``: sam2's image predictor with a user's checkpoint.
+
+The last two need ``pip install pstrack[sam]``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pstrack.errors import PstrackError
+from pstrack.pseudo.segmenters.base import Prompt, SegResult, Segmenter  # noqa: F401
+
+SEGMENTERS = ("grabcut", "sam", "sam2")
+
+
+def resolve_device(device: str) -> str:
+    """``auto`` -> ``cuda`` when available, else ``cpu``; other names pass through."""
+    if device == "auto":
+        import torch
+
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    return device
+
+
+def build_segmenter(name: str, checkpoint: str | Path | None = None, device: str = "auto",
+                    **options) -> Segmenter:
+    """The segmenter called ``name`` (one of :data:`SEGMENTERS`).
+
+    Args:
+        name: ``grabcut``, ``sam`` or ``sam2``.
+        checkpoint: weights file (required for ``sam`` / ``sam2``).
+        device: ``auto``, ``cpu`` or ``cuda`` (``sam`` / ``sam2``).
+        options: keyword arguments of the segmenter's class (e.g. GrabCut's
+            ``max_side``; SAM's ``model_type``; SAM2's ``config``).
+    """
+    if name == "grabcut":
+        from pstrack.pseudo.segmenters.grabcut import GrabCutSegmenter
+
+        return GrabCutSegmenter(**options)
+    if name in ("sam", "sam2"):
+        if checkpoint is None:
+            raise PstrackError(f"segmenter '{name}' needs --checkpoint PATH (its weights file)")
+        if not Path(checkpoint).is_file():
+            raise PstrackError("checkpoint file not found", checkpoint)
+        try:
+            if name == "sam":
+                from pstrack.pseudo.segmenters.sam import SamSegmenter as cls
+            else:
+                from pstrack.pseudo.segmenters.sam2 import Sam2Segmenter as cls
+        except ImportError as exc:
+            raise PstrackError(f"segmenter '{name}' needs the optional packages: "
+                               f"pip install 'pstrack[sam]' ({exc})") from None
+        return cls.from_checkpoint(checkpoint, device=resolve_device(device), **options)
+    raise PstrackError(f"unknown segmenter '{name}' (known: {', '.join(SEGMENTERS)})")

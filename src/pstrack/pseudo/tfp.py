@@ -1,0 +1,344 @@
+"""Temporal-Feedback Prompting (paper section 3.2): points -> pseudo boxes + ``S_joint``.
+
+Input: a sequence's frames and its point labels (``frame, id, x, y`` pixels); nothing
+else (no gt). Output: a :class:`~pstrack.pseudo.io.PseudoTable` with one row per point.
+
+Two variants of the temporal feedback (``mode``):
+
+``"causal"`` (the paper's): frames in order; per track the project's Kalman filter
+    (:class:`~pstrack.motion.kalman.KalmanBoxFilter`) predicts ``B_{t|t-1}``, which
+    prompts the segmenter as a box; the filter is updated with the new pseudo box.
+    A track's first appearance (or one after more than ``max_gap`` frames away) has no
+    prior. With GrabCut this loop drifts: a mask clipped at head and feet shrinks the
+    filter's box, which prompts a smaller mask next frame.
+
+``"offline"`` (the default; pseudo-labelling is offline, so feedback may look both ways):
+    1. every frame is segmented with the point and its negatives only;
+    2. per track, the running median (over ``+-size_window`` frames) of the masks'
+       aspect and height, placed at the points, is smoothed by the Kalman filter's
+       Rauch-Tung-Striebel smoother (forward filter plus backward pass), which also
+       fills frames whose mask failed: this is the prior ``B_prior`` of every frame;
+    3. every frame is segmented again, prompted with the point, negatives chosen with
+       the prior, and ``B_prior`` as box; ``S_seg`` and ``IoU(B_seg, B_prior)`` come
+       from this pass;
+    4. the written box is the prior (``fuse="prior"``), the pass-3 mask box
+       (``"segment"``) or their mean (``"mean"``).
+
+Negatives (``choose_negatives``): the other objects' points of the frame within
+``tau_dist`` pixels, nearest first, at most ``max_negatives``; when the target has a prior
+box, a neighbour whose point lies inside the central ``negative_core`` part of that box
+(it is on the target's own body, in front of or behind it) is not used, so that it
+cannot cut the target.
+
+Boxes are centred on the point when ``recentre`` (points are box centres in the paper's
+protocol; with noisy clicks this gain shrinks).
+
+Score: ``S_joint = S_seg * (alpha * IoU(B_seg, B_prior) + beta)``; without prior the
+IoU term is ``no_prior_iou``. Failures (no mask, a box under ``min_box_area`` pixels^2
+or wider/taller than ``max_box_fraction`` of the image): with a prior the prior box is
+written with ``s_seg = 0`` and ``score = fail_score``; without one, a zero-size box at
+the point with score 0 (the trainer skips its box regression). A ground-truth box is
+never written.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from pstrack.boxes import iou_pairs, xyxy_to_xywh
+from pstrack.data.points import PointTable
+from pstrack.motion.kalman import KalmanBoxFilter, xyah_to_xyxy, xyxy_to_xyah
+from pstrack.pseudo.io import PseudoTable
+from pstrack.pseudo.quality import joint_score
+from pstrack.pseudo.segmenters.base import Prompt, Segmenter
+
+MODES = ("offline", "causal")
+FUSE = ("prior", "segment", "mean")
+
+
+@dataclass
+class TFPConfig:
+    """Settings of the TFP loop (see the module docstring). Distances are pixels.
+
+    Attributes:
+        mode: ``offline`` (smoother, two passes; default) or ``causal`` (the paper's loop).
+        negatives: prompt with neighbours' points; ``tau_dist`` (default 80 px) is the
+            neighbourhood radius, ``max_negatives`` (default 4, 0 = all) the cap,
+            ``negative_core`` (0.5) the central part of the prior box whose points are
+            not negatives.
+        prior: use the Kalman motion prior (``--no-prior`` turns it off).
+        recentre: centre boxes on the point.
+        size_window: +- frames of the running median of mask size (offline).
+        fuse: which box is written in offline mode: ``prior``, ``segment`` or ``mean``.
+        alpha, beta: ``S_joint = S_seg * (alpha * IoU + beta)`` (defaults 0.8, 0.2, so
+            ``S_joint`` is in [0, 1]); ``no_prior_iou`` (0.5) is the IoU term without prior.
+        fail_score: score of a failed mask replaced by its prior.
+        min_box_area, max_box_fraction: masks outside these limits count as failed.
+        max_gap: causal mode: frames a track may be unseen before its filter restarts.
+        kalman_std_position, kalman_std_velocity: the filter's noise (ByteTrack's).
+    """
+
+    mode: str = "offline"
+    negatives: bool = True
+    tau_dist: float = 80.0
+    max_negatives: int = 4
+    negative_core: float = 0.5
+    prior: bool = True
+    recentre: bool = True
+    size_window: int = 10
+    fuse: str = "prior"
+    alpha: float = 0.8
+    beta: float = 0.2
+    no_prior_iou: float = 0.5
+    fail_score: float = 0.05
+    min_box_area: float = 16.0
+    max_box_fraction: float = 0.9
+    max_gap: int = 30
+    kalman_std_position: float = 1.0 / 20
+    kalman_std_velocity: float = 1.0 / 160
+
+    def __post_init__(self):
+        if self.mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, not {self.mode!r}")
+        if self.fuse not in FUSE:
+            raise ValueError(f"fuse must be one of {FUSE}, not {self.fuse!r}")
+
+
+def choose_negatives(xy: np.ndarray, i: int, tau_dist: float, max_negatives: int = 0,
+                     prior_box: np.ndarray | None = None, core: float = 0.5) -> np.ndarray:
+    """Negative points of object ``i`` among a frame's points.
+
+    Args:
+        xy: ``(N, 2)`` the frame's points (pixels).
+        i: index of the target.
+        tau_dist: neighbours strictly nearer than this (pixels) are candidates.
+        max_negatives: keep at most this many, nearest first (0: no cap).
+        prior_box: the target's prior box (xyxy pixels), or ``None``.
+        core: a candidate inside the prior box shrunk about its centre to this fraction
+            of its width and height is dropped (it lies on the target's body).
+
+    Returns:
+        ``(K, 2)`` float32 negative points, nearest first.
+    """
+    xy = np.asarray(xy, np.float32).reshape(-1, 2)
+    d = np.hypot(*(xy - xy[i]).T)
+    d[i] = np.inf
+    order = np.argsort(d, kind="stable")
+    keep = [j for j in order if d[j] < tau_dist]
+    if prior_box is not None and core > 0 and np.all(np.isfinite(prior_box)):
+        c = (prior_box[:2] + prior_box[2:]) / 2
+        half = (prior_box[2:] - prior_box[:2]) * core / 2
+        keep = [j for j in keep if not np.all(np.abs(xy[j] - c) <= half)]
+    if max_negatives and max_negatives > 0:
+        keep = keep[:max_negatives]
+    return xy[keep].reshape(-1, 2)
+
+
+def centre_on(box: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """The xyxy box of the same width and height as ``box`` centred on ``point``."""
+    half = (box[2:] - box[:2]) / 2
+    return np.concatenate([point - half, point + half]).astype(np.float32)
+
+
+class TFP:
+    """Temporal-Feedback Prompting over one sequence.
+
+    Args:
+        segmenter: the promptable segmenter (one call per frame).
+        config: :class:`TFPConfig`.
+    """
+
+    def __init__(self, segmenter: Segmenter, config: TFPConfig | None = None):
+        self.segmenter = segmenter
+        self.cfg = config or TFPConfig()
+        self.kf = KalmanBoxFilter(std_position=self.cfg.kalman_std_position,
+                                  std_velocity=self.cfg.kalman_std_velocity)
+
+    # -- public ---------------------------------------------------------------------
+    def run(self, frame: Callable[[int], np.ndarray], points: PointTable, width: int, height: int,
+            progress: Callable[[int], None] | None = None) -> PseudoTable:
+        """Pseudo boxes for ``points`` of one sequence.
+
+        Args:
+            frame: ``frame(k)`` -> RGB uint8 image of 1-based frame ``k``.
+            points: the sequence's points (pixels).
+            width, height: image size (pixels).
+            progress: called with the number of objects done after each frame and pass.
+
+        Returns:
+            a :class:`PseudoTable`, one row per point, sorted by frame and id.
+        """
+        pts = points.sorted()
+        self._size = (width, height)
+        if len(pts) == 0:
+            return PseudoTable.make([], [], np.zeros((0, 4)), [], [], [])
+        if self.cfg.mode == "causal":
+            return self._causal(frame, pts, progress)
+        return self._offline(frame, pts, progress)
+
+    # -- pieces ---------------------------------------------------------------------
+    def _usable(self, box) -> bool:
+        if box is None or not np.all(np.isfinite(box)):
+            return False
+        w, h = float(box[2] - box[0]), float(box[3] - box[1])
+        W, H = self._size
+        return (w * h >= self.cfg.min_box_area and w <= self.cfg.max_box_fraction * W
+                and h <= self.cfg.max_box_fraction * H)
+
+    def _prompts(self, pts: PointTable, rows: np.ndarray, priors: np.ndarray | None) -> list[Prompt]:
+        xy = pts.xy[rows]
+        out = []
+        for n, r in enumerate(rows):
+            prior = None if priors is None or not np.all(np.isfinite(priors[r])) else priors[r]
+            neg = (choose_negatives(xy, n, self.cfg.tau_dist, self.cfg.max_negatives, prior,
+                                    self.cfg.negative_core)
+                   if self.cfg.negatives else np.zeros((0, 2), np.float32))
+            out.append(Prompt(xy[n], neg, prior if self.cfg.prior else None))
+        return out
+
+    def _segment_all(self, frame, pts, groups, priors, progress):
+        boxes = np.full((len(pts), 4), np.nan, np.float32)
+        scores = np.zeros(len(pts), np.float32)
+        for k, rows in groups:
+            results = self.segmenter.segment(frame(int(k)), self._prompts(pts, rows, priors))
+            for r, res in zip(rows, results):
+                if self._usable(res.box):
+                    boxes[r] = res.box
+                    scores[r] = res.score
+            if progress is not None:
+                progress(len(rows))
+        return boxes, scores
+
+    def _finish(self, pts, boxes, s_seg, priors, fuse: str) -> PseudoTable:
+        """Rows from segmentation boxes (NaN: failed) and priors (NaN: none)."""
+        cfg = self.cfg
+        ok = np.all(np.isfinite(boxes), axis=1)
+        has_prior = np.all(np.isfinite(priors), axis=1)
+        seg = boxes.copy()
+        if cfg.recentre:
+            for r in np.flatnonzero(ok):
+                seg[r] = centre_on(seg[r], pts.xy[r])
+        iou = np.zeros(len(pts), np.float32)
+        both = ok & has_prior
+        if both.any():
+            iou[both] = iou_pairs(seg[both], priors[both])
+        if fuse == "prior" and cfg.prior:
+            out = np.where(has_prior[:, None], priors, seg)
+        elif fuse == "mean" and cfg.prior:
+            out = np.where(both[:, None], (seg + priors) / 2, np.where(ok[:, None], seg, priors))
+        else:
+            out = np.where(ok[:, None], seg, priors)
+        score = joint_score(s_seg, iou, cfg.alpha, cfg.beta, has_prior, cfg.no_prior_iou)
+        s_out = np.where(ok, s_seg, 0.0)
+        iou_out = np.where(has_prior, iou, np.where(ok, cfg.no_prior_iou, 0.0))
+        fell_back = ~ok & has_prior
+        score[fell_back] = cfg.fail_score
+        failed = ~ok & ~has_prior
+        out[failed] = np.concatenate([pts.xy[failed], pts.xy[failed]], axis=1)
+        score[failed] = 0.0
+        return PseudoTable.make(pts.frame, pts.id, xyxy_to_xywh(out), score, s_out, iou_out)
+
+    # -- offline: segment, smooth each track both ways, segment again ---------------------
+    def _offline(self, frame, pts, progress) -> PseudoTable:
+        groups = _frame_groups(pts)
+        boxes, s_seg = self._segment_all(frame, pts, groups, None, progress)
+        if not self.cfg.prior:
+            return self._finish(pts, boxes, s_seg, np.full_like(boxes, np.nan), "segment")
+        priors = self.track_priors(pts, boxes)
+        boxes2, s_seg2 = self._segment_all(frame, pts, groups, priors, progress)
+        return self._finish(pts, boxes2, s_seg2, priors, self.cfg.fuse)
+
+    def track_priors(self, pts: PointTable, boxes: np.ndarray) -> np.ndarray:
+        """Per-row prior boxes (xyxy pixels; NaN rows where the track has no usable mask
+        at all) from per-row mask boxes (NaN: failed): running median of aspect and
+        height over ``+-size_window`` frames, placed at the points, then the Kalman
+        smoother over each track's span."""
+        cfg = self.cfg
+        priors = np.full((len(pts), 4), np.nan, np.float32)
+        ok = np.all(np.isfinite(boxes), axis=1)
+        for tid in np.unique(pts.id):
+            rows = np.flatnonzero(pts.id == tid)
+            rows = rows[np.argsort(pts.frame[rows], kind="stable")]
+            if not ok[rows].any():
+                continue
+            fr = pts.frame[rows]
+            wh = boxes[rows, 2:] - boxes[rows, :2]
+            good = ok[rows]
+            a_med = np.full(len(rows), np.nan)
+            h_med = np.full(len(rows), np.nan)
+            gf, gwh = fr[good], wh[good]
+            for n, f in enumerate(fr):
+                near = np.abs(gf - f) <= cfg.size_window
+                if near.any():
+                    w, h = np.median(gwh[near], axis=0)
+                    a_med[n], h_med[n] = w / max(h, 1e-6), h
+            have = np.isfinite(h_med)
+            if not have.any():
+                continue
+            first, last = fr[have][0], fr[have][-1]
+            span = np.arange(first, last + 1)
+            z = np.zeros((len(span), 4))
+            obs = np.zeros(len(span), bool)
+            idx = fr[have] - first
+            z[idx, 0:2] = pts.xy[rows[have]]
+            z[idx, 2] = a_med[have]
+            z[idx, 3] = h_med[have]
+            obs[idx] = True
+            sm, _ = self.kf.smooth(z, obs)
+            at = np.clip(fr - first, 0, len(span) - 1)
+            state = sm[at, :4].copy()
+            box = xyah_to_xyxy(state).astype(np.float32)
+            if cfg.recentre:
+                box = np.stack([centre_on(b, p) for b, p in zip(box, pts.xy[rows])])
+            priors[rows] = box
+        return priors
+
+    # -- causal: the paper's loop ---------------------------------------------------------
+    def _causal(self, frame, pts, progress) -> PseudoTable:
+        cfg = self.cfg
+        n = len(pts)
+        boxes = np.full((n, 4), np.nan, np.float32)
+        s_seg = np.zeros(n, np.float32)
+        priors = np.full((n, 4), np.nan, np.float32)
+        state: dict[int, tuple[np.ndarray, np.ndarray, int]] = {}
+        for k, rows in _frame_groups(pts):
+            for r in rows:
+                tid = int(pts.id[r])
+                if tid in state and k - state[tid][2] <= cfg.max_gap:
+                    mean, cov, last = state[tid]
+                    for _ in range(int(k - last)):
+                        mean, cov = self.kf.predict(mean, cov)
+                    state[tid] = (mean, cov, int(k))
+                    prior = xyah_to_xyxy(mean[0, :4]).astype(np.float32)
+                    priors[r] = centre_on(prior, pts.xy[r]) if cfg.recentre else prior
+                else:
+                    state.pop(tid, None)
+            results = self.segmenter.segment(frame(int(k)), self._prompts(pts, rows, priors))
+            for r, res in zip(rows, results):
+                tid = int(pts.id[r])
+                if not self._usable(res.box):
+                    continue
+                boxes[r], s_seg[r] = res.box, res.score
+                meas = centre_on(res.box, pts.xy[r]) if cfg.recentre else res.box
+                z = xyxy_to_xyah(meas[None])
+                if tid in state:
+                    mean, cov, _ = state[tid]
+                    mean, cov = self.kf.update(mean, cov, z)
+                else:
+                    mean, cov = self.kf.initiate(z)
+                state[tid] = (mean, cov, int(k))
+            if progress is not None:
+                progress(len(rows))
+        if not cfg.prior:
+            priors[:] = np.nan
+        return self._finish(pts, boxes, s_seg, priors, "segment")   # the paper's box: the mask's
+
+
+def _frame_groups(pts: PointTable) -> list[tuple[int, np.ndarray]]:
+    """``[(frame, row indices)]`` in frame order for a table sorted by frame."""
+    frames, starts = np.unique(pts.frame, return_index=True)
+    ends = list(starts[1:]) + [len(pts)]
+    return [(int(f), np.arange(s, e)) for f, s, e in zip(frames, starts, ends)]
