@@ -17,7 +17,7 @@ from pstrack.data.synthetic import SynthConfig, write_dataset
 _FLAGS = {"seqs": "num_seqs", "frames": "num_frames", "objects": "num_objects", "seed": "seed",
           "width": "width", "height": "height", "fps": "fps", "min_size": "min_size",
           "max_size": "max_size", "noise": "noise_sigma", "quality": "jpeg_quality",
-          "prefix": "prefix"}
+          "prefix": "prefix", "camera_pan": "camera_pan"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -39,6 +39,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"sensor noise std in grey levels (default {d.noise_sigma})")
     parser.add_argument("--quality", type=int, help=f"JPEG quality 1-100 (default {d.jpeg_quality})")
     parser.add_argument("--prefix", help=f"sequence name prefix (default {d.prefix!r})")
+    parser.add_argument("--camera-pan", dest="camera_pan", type=float,
+                        help="camera sway amplitude in pixels, 0-6 (default 0: still cameras)")
     parser.add_argument("--overwrite", action="store_true",
                         help="replace an earlier synthetic dataset in --out")
 

@@ -8,25 +8,12 @@ from __future__ import annotations
 import argparse
 
 
-def parse_frame_range(text: str | None) -> tuple[int, int] | None:
-    """``"398-795"`` -> ``(398, 795)`` (1-based, inclusive); ``None`` passes through."""
-    if text is None:
-        return None
-    try:
-        first, last = (int(x) for x in text.split("-"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"frame range must look like 398-795, got {text!r}") from None
-    if first < 1 or last < first:
-        raise argparse.ArgumentTypeError(f"bad frame range {text!r}")
-    return first, last
-
-
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", required=True, help="training run folder (holds model.pt, config.yaml)")
     p.add_argument("--data", required=True, help="dataset root, sequence folder, video file or image folder")
     p.add_argument("--out", required=True, help="folder for <sequence>.txt tracks (and .mp4 with --render)")
     p.add_argument("--render", action="store_true", help="also write an mp4 of boxes, ids and trails")
-    p.add_argument("--frames", type=parse_frame_range, default=None, help="only frames A-B (1-based)")
+    p.add_argument("--frames", default=None, help="only frames A-B (1-based, inclusive)")
     p.add_argument("--split", default=None, help="dataset split (e.g. val)")
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     p.add_argument("--embeddings", action="store_true",
@@ -34,9 +21,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from pstrack.data.clips import parse_frame_range
     from pstrack.track.tracker import track_dataset
 
-    results = track_dataset(args.model, args.data, args.out, args.device, args.split, args.frames,
+    frames = parse_frame_range(args.frames)
+    results = track_dataset(args.model, args.data, args.out, args.device, args.split, frames,
                             args.render, use_embeddings=args.embeddings)
     for name, r in results.items():
         print(f"{name}: {r.frames} frames, {len(set(r.ids.tolist()))} tracks -> {args.out}/{name}.txt | "

@@ -87,6 +87,8 @@ class SynthConfig:
         noise_sigma: std of the per-pixel Gaussian sensor noise, in 8-bit grey levels.
         jpeg_quality: OpenCV JPEG quality (1-100).
         prefix: sequence names are ``<prefix>-001``, ``<prefix>-002``, ...
+        camera_pan: amplitude in pixels (at most 6) of a slow camera sway given to about
+            60 % of the sequences; 0 (default) keeps every camera still, as in DanceTrack.
     """
 
     num_seqs: int = 4
@@ -101,6 +103,7 @@ class SynthConfig:
     noise_sigma: float = 3.0
     jpeg_quality: int = 90
     prefix: str = "synth"
+    camera_pan: float = 0.0
 
     def validate(self) -> "SynthConfig":
         """Raise :class:`PstrackError` on a value that cannot make a dataset; return self."""
@@ -113,6 +116,7 @@ class SynthConfig:
             (0 < self.min_size <= self.max_size <= 1, "need 0 < min_size <= max_size <= 1"),
             (self.noise_sigma >= 0, "noise_sigma must be >= 0"),
             (1 <= self.jpeg_quality <= 100, "jpeg_quality must be in 1..100"),
+            (0 <= self.camera_pan <= _PAN_MARGIN, f"camera_pan must be in [0, {_PAN_MARGIN}] pixels"),
             (bool(self.prefix) and all(c.isalnum() or c in "-_" for c in self.prefix),
              "prefix must be non-empty letters, digits, '-' or '_'"),
         ]
@@ -465,7 +469,8 @@ class SyntheticScene:
         self.figures = _sample_figures(rng, cfg)
         m = _PAN_MARGIN
         self.background = make_background(rng, cfg.width + 2 * m, cfg.height + 2 * m)
-        self._pan = rng.uniform(0, m, 2) * (rng.random() < 0.6)       # some cameras stay still
+        sway = rng.uniform(0, m, 2) * (rng.random() < 0.6)            # some cameras stay still
+        self._pan = sway * (cfg.camera_pan / m)
         self._pan_f = rng.uniform(0.05, 0.2, 2)
         self._pan_p = rng.uniform(0, 2 * math.pi, 2)
         self._flicker = (float(rng.uniform(0, 0.03)), float(rng.uniform(0.2, 1.0)))

@@ -1,0 +1,56 @@
+"""``pstrack demo``: the pipeline end to end, offline, in minutes on a CPU.
+
+On a freshly generated synthetic dataset (or ``--data ROOT``): points -> TFP pseudo
+boxes -> train (points mode) -> track -> eval, and the same with box supervision; prints
+the table (HOTA, DetA, AssA, MOTA, IDF1 of both and their ratio) and writes an HTML
+report. Python: :func:`demo_config` + :func:`pstrack.pipeline.run_pipeline`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+
+def demo_config(work: str = "pstrack-demo", data: str | None = None, epochs: int | None = None,
+                seed: int = 0, train_frames: str | None = None, eval_frames: str | None = None):
+    """The demo's :class:`~pstrack.pipeline.PipelineConfig`: 4 synthetic sequences, three
+    to train on and one held out to score; a ResNet-18 detector at 256x320 trained with
+    bf16 on the CPU. With ``data`` the same on a real dataset (all its sequences, split by
+    ``train_frames`` / ``eval_frames`` when given)."""
+    from pstrack.pipeline import PipelineConfig
+
+    train = {"epochs": epochs or 8, "input_size": [256, 320], "batch_size": 8}
+    if data is None:
+        return PipelineConfig(work=work, seed=seed,
+                              synth={"num_seqs": 4, "num_frames": 120, "num_objects": 6, "seed": seed},
+                              train_sequences=["synth-001", "synth-002", "synth-003"],
+                              eval_sequences=["synth-004"], train=train)
+    return PipelineConfig(work=work, data=data, seed=seed, train=train,
+                          train_frames=train_frames, eval_frames=eval_frames)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--work", default="pstrack-demo", help="output folder (default ./pstrack-demo)")
+    p.add_argument("--data", default=None, help="run on this dataset root instead of synthetic data")
+    p.add_argument("--train-frames", default=None, help="with --data: train on frames A-B")
+    p.add_argument("--eval-frames", default=None, help="with --data: score on frames A-B")
+    p.add_argument("--epochs", type=int, default=None, help="training epochs per label mode")
+    p.add_argument("--seed", type=int, default=0)
+
+
+def run(args: argparse.Namespace) -> int:
+    from pstrack.pipeline import results_table, run_pipeline
+
+    t0 = time.perf_counter()
+    cfg = demo_config(args.work, args.data, args.epochs, args.seed, args.train_frames, args.eval_frames)
+    print("pstrack demo: points -> TFP pseudo boxes -> train (points) -> track -> eval, "
+          "and the same trained on boxes, in", cfg.work)
+    results = run_pipeline(cfg)
+    print()
+    print(results_table(results))
+    print()
+    t = results["timings"]
+    print("time per step: " + ", ".join(f"{k} {v:.0f} s" for k, v in t.items()))
+    print(f"report: {results['report']}   (total {time.perf_counter() - t0:.0f} s)")
+    return 0

@@ -1,0 +1,27 @@
+"""``pstrack run --config YAML``: the whole pipeline from one config file, every step
+resumable (rerun the same command after an interruption).
+
+Python: :func:`pstrack.pipeline.run_pipeline`.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", required=True,
+                   help="YAML file with PipelineConfig keys (work, data, train_frames, eval_frames, "
+                        "pseudo, train, modes, ...; see pstrack.pipeline.PipelineConfig)")
+    p.add_argument("--work", default=None, help="output folder (overrides the config's 'work')")
+
+
+def run(args: argparse.Namespace) -> int:
+    from pstrack.config import resolve_config
+    from pstrack.pipeline import PipelineConfig, results_table, run_pipeline
+
+    cfg = resolve_config(PipelineConfig, args.config, {"work": args.work})
+    results = run_pipeline(cfg)
+    print(results_table(results))
+    print(f"report: {results['report']}")
+    return 0

@@ -1,0 +1,285 @@
+"""The whole PS-Track pipeline, step by step, each step resumable.
+
+points -> TFP pseudo boxes -> train (points mode) -> track -> eval, and the same with box
+supervision (train on gt boxes) for the reference row. ``pstrack demo`` runs it on a
+freshly generated synthetic dataset; ``pstrack run --config YAML`` on any data.
+
+Every step writes into ``work/<step>`` and a marker ``work/steps/<step>.json`` when it
+has finished; a rerun skips finished steps (the TFP and training steps also resume
+within themselves). Ground truth is read only to synthesise the points, to train the
+box-supervised reference and to score.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from pstrack.config import save_config
+from pstrack.errors import PstrackError
+from pstrack.fsutil import atomic_write_text
+
+METRIC_KEYS = ("HOTA", "DetA", "AssA", "MOTA", "IDF1")
+
+
+@dataclass
+class PipelineConfig:
+    """Settings of one pipeline run.
+
+    Data: ``data`` (dataset root; ``None`` = generate a synthetic one with ``synth``
+    settings), ``split``; ``train_sequences`` / ``eval_sequences`` (names; ``None`` = all
+    sequences for each), ``train_frames`` / ``eval_frames`` (``'FIRST-LAST'``, 1-based
+    inclusive, or ``None`` = all).
+    Labels: ``points_dir`` (your own clicks; ``None`` = synthesise from gt centres with
+    ``noise_sigma`` pixels of noise, ``seed``).
+    Steps: ``pseudo`` (TFP settings), ``train`` (:class:`~pstrack.train.trainer.TrainConfig`
+    fields shared by both label modes), ``modes`` (which label modes to train: ``points``,
+    ``box``), ``association`` (BYTE parameters), ``render`` (mp4 of the eval tracks).
+    """
+
+    work: str = "pstrack-demo"
+    data: str | None = None
+    split: str | None = None
+    synth: dict = field(default_factory=dict)
+    train_sequences: list[str] | None = None
+    eval_sequences: list[str] | None = None
+    train_frames: str | None = None
+    eval_frames: str | None = None
+    points_dir: str | None = None
+    noise_sigma: float = 0.0
+    seed: int = 0
+    pseudo: dict = field(default_factory=dict)
+    train: dict = field(default_factory=dict)
+    modes: list[str] = field(default_factory=lambda: ["points", "box"])
+    association: dict = field(default_factory=dict)
+    render: bool = True
+    device: str = "auto"
+    progress: bool = True
+
+    def __post_init__(self):
+        bad = [m for m in self.modes if m not in ("points", "box")]
+        if bad or not self.modes:
+            raise PstrackError(f"modes must be a non-empty list of 'points' and 'box', got {self.modes}")
+
+
+class Pipeline:
+    """Runs the steps of a :class:`PipelineConfig` in ``cfg.work`` (see module doc)."""
+
+    def __init__(self, cfg: PipelineConfig, log=print):
+        self.cfg = cfg
+        self.work = Path(cfg.work)
+        self.log = log
+        self.timings: dict[str, float] = {}
+
+    # -- step bookkeeping ---------------------------------------------------------------
+    def _marker(self, step: str) -> Path:
+        return self.work / "steps" / f"{step}.json"
+
+    def step(self, name: str, fn):
+        """Run ``fn()`` unless step ``name`` finished before; its JSON-able result is kept."""
+        marker = self._marker(name)
+        if marker.is_file():
+            info = json.loads(marker.read_text())
+            self.timings[name] = info.get("seconds", 0.0)
+            self.log(f"[{name}] done before, skipped ({marker})")
+            return info.get("result")
+        self.log(f"[{name}] ...")
+        t0 = time.perf_counter()
+        result = fn()
+        seconds = time.perf_counter() - t0
+        self.timings[name] = seconds
+        atomic_write_text(marker, json.dumps({"seconds": seconds, "result": result}, indent=1))
+        self.log(f"[{name}] finished in {seconds:.1f} s")
+        return result
+
+    # -- data ---------------------------------------------------------------------------
+    @property
+    def data_root(self) -> Path:
+        return Path(self.cfg.data) if self.cfg.data else self.work / "data"
+
+    def sequences(self, names: list[str] | None):
+        from pstrack.data.sequence import find_sequences
+
+        seqs = find_sequences(self.data_root, split=self.cfg.split)
+        if names is None:
+            return seqs
+        by = {s.name: s for s in seqs}
+        missing = [n for n in names if n not in by]
+        if missing:
+            raise PstrackError(f"sequences not found: {', '.join(missing)}", self.data_root)
+        return [by[n] for n in names]
+
+    def _seqmap(self, names: list[str] | None) -> str | None:
+        if names is None:
+            return None
+        path = self.work / "train_seqmap.txt"
+        atomic_write_text(path, "name\n" + "".join(f"{n}\n" for n in names))
+        return str(path)
+
+    # -- steps --------------------------------------------------------------------------
+    def make_data(self):
+        from pstrack.data.synthetic import generate_dataset
+
+        paths = generate_dataset(self.data_root, overwrite=True, **self.cfg.synth)
+        return [p.name for p in paths]
+
+    def make_points(self):
+        """Points of the training sequences and frames only (what a user would click):
+        gt box centres plus ``noise_sigma`` pixels of noise."""
+        from pstrack.data.clips import parse_frame_range
+        from pstrack.data.points import annotation_cost, points_path, synthesize_points, write_points
+
+        rng = np.random.default_rng(self.cfg.seed)
+        frames = parse_frame_range(self.cfg.train_frames)
+        n_points = 0
+        for seq in self.sequences(self.cfg.train_sequences):
+            pts = synthesize_points(seq.read_gt(), seq.width, seq.height, self.cfg.noise_sigma, rng)
+            if frames is not None:
+                pts = pts.select((pts.frame >= frames[0]) & (pts.frame <= frames[1]))
+            write_points(points_path(self.work / "points", seq.name), pts)
+            n_points += len(pts)
+        return annotation_cost(n_points, n_points)
+
+    def make_pseudo(self, points_dir: Path, out_name: str = "pseudo", **overrides):
+        """TFP over the training sequences (those with a points file); returns the
+        pseudo-box quality against gt (a diagnostic: gt is read only to score)."""
+        from pstrack.commands.pseudo import PseudoConfig, pseudo_label
+        from pstrack.commands.pseudo_eval import pseudo_eval
+        from pstrack.config import resolve_config
+
+        settings = {**self.cfg.pseudo, **overrides, "data": str(self.data_root), "points": str(points_dir),
+                    "out": str(self.work / out_name)}
+        cfg = resolve_config(PseudoConfig, None, settings)
+        pseudo_label(cfg, progress=self.cfg.progress)
+        quality = pseudo_eval(self.data_root, self.work / out_name, None)
+        return quality.get("overall", quality)
+
+    def make_pseudo_picture(self, points_dir: Path):
+        """Naive pseudo boxes (no negatives, no prior) for comparison, and a few frames with
+        points, naive boxes (red) and TFP boxes (green)."""
+        from pstrack.commands.show import show_pseudo
+
+        naive = self.make_pseudo(points_dir, "pseudo_naive", negatives=False, prior=False)
+        files = show_pseudo(self.data_root, self.work / "pseudo", self.work / "pseudo_picture",
+                            compare=self.work / "pseudo_naive", points=points_dir, step=10, max_frames=2)
+        return {"naive": naive, "pictures": [str(f) for f in files]}
+
+    def train_mode(self, mode: str, points_dir: Path):
+        from pstrack.train.trainer import load_train_config, train
+
+        overrides = {k: v for k, v in self.cfg.train.items() if k != "model"}
+        overrides.update(data=str(self.data_root), split=self.cfg.split, labels=mode,
+                         out=str(self.work / f"run_{mode}"), train_frames=self.cfg.train_frames,
+                         seqmap=self._seqmap(self.cfg.train_sequences), seed=self.cfg.seed,
+                         device=self.cfg.device, progress=self.cfg.progress)
+        if mode == "points":
+            overrides.update(points=str(points_dir), pseudo=str(self.work / "pseudo"))
+        cfg = load_train_config(None, overrides, self.cfg.train.get("model"))
+        run = Path(cfg.out)
+        train(cfg, resume=(run / "checkpoint.pt").is_file())
+        return str(run)
+
+    def track_and_score(self, mode: str):
+        from pstrack.data.clips import parse_frame_range
+        from pstrack.eval.metrics import combine_scores, score_sequence, summarise
+        from pstrack.track.tracker import make_association, resolve_device, track_sequence
+        from pstrack.train.trainer import load_model
+
+        device = resolve_device(self.cfg.device)
+        model, run_cfg = load_model(self.work / f"run_{mode}", device=device)
+        frames = parse_frame_range(self.cfg.eval_frames)
+        out = self.work / f"tracks_{mode}"
+        raws, per_seq, fps = [], {}, []
+        for seq in self.sequences(self.cfg.eval_sequences):
+            assoc = make_association("byte", seq.fps, **self.cfg.association)
+            res = track_sequence(model, seq, tuple(run_cfg["input_size"]), assoc, frames, device)
+            res.write(out / f"{seq.name}.txt")
+            if self.cfg.render:
+                from pstrack.viz.tracks import render_tracks
+
+                render_tracks(seq, res, out / f"{seq.name}.mp4", frames=frames)
+            from pstrack.data.motio import read_mot
+
+            raw = score_sequence(seq.read_gt(), read_mot(out / f"{seq.name}.txt"), frames=frames)
+            raws.append(raw)
+            per_seq[seq.name] = summarise(raw)
+            fps.append((res.frames, res.detector_seconds, res.association_seconds))
+        combined = summarise(combine_scores(raws))
+        n = sum(f for f, _, _ in fps)
+        timing = {"frames": n, "detector_fps": n / max(sum(d for _, d, _ in fps), 1e-9),
+                  "association_fps": n / max(sum(a for _, _, a in fps), 1e-9),
+                  "fps": n / max(sum(d + a for _, d, a in fps), 1e-9)}
+        return {"combined": combined, "sequences": per_seq, "timing": timing}
+
+    # -- the whole run ------------------------------------------------------------------
+    def run(self) -> dict:
+        """Run every step (skipping finished ones); return the results dict (also written
+        to ``work/results.json``)."""
+        self.work.mkdir(parents=True, exist_ok=True)
+        save_config(self.cfg, self.work / "config.yaml")
+        if self.cfg.data is None:
+            self.step("synth", self.make_data)
+        if self.cfg.points_dir:
+            points_dir = Path(self.cfg.points_dir)
+        else:
+            points_dir = self.work / "points"
+            self.step("points", self.make_points)
+        if "points" in self.cfg.modes:
+            self.step("pseudo", lambda: self.make_pseudo(points_dir))
+            self.step("pseudo_picture", lambda: self.make_pseudo_picture(points_dir))
+        scores = {}
+        for mode in self.cfg.modes:
+            self.step(f"train_{mode}", lambda m=mode: self.train_mode(m, points_dir))
+            scores[mode] = self.step(f"track_{mode}", lambda m=mode: self.track_and_score(m))
+        results = {"scores": scores, "timings": dict(self.timings)}
+        if len(scores) == 2:
+            results["ratio"] = {k: scores["points"]["combined"][k] / max(scores["box"]["combined"][k], 1e-9)
+                                for k in METRIC_KEYS}
+        atomic_write_text(self.work / "results.json", json.dumps(results, indent=1))
+        return results
+
+
+def results_table(results: dict) -> str:
+    """Markdown table of the pipeline's results (metrics as percentages, ratio as is)."""
+    lines = ["| supervision | " + " | ".join(METRIC_KEYS) + " |", "|---|" + "---|" * len(METRIC_KEYS)]
+    for mode, s in results["scores"].items():
+        c = s["combined"]
+        lines.append(f"| {mode} | " + " | ".join(f"{100 * c[k]:.1f}" for k in METRIC_KEYS) + " |")
+    if "ratio" in results:
+        lines.append("| ratio point/box | " + " | ".join(f"{results['ratio'][k]:.2f}" for k in METRIC_KEYS) + " |")
+    return "\n".join(lines)
+
+
+def write_pipeline_report(pipe: Pipeline, results: dict) -> Path:
+    """``work/report.html``: the table, loss curves, a pseudo-label picture, a tracked clip."""
+    from pstrack.viz.report import write_report
+
+    work = pipe.work
+    rows = {f"{m}-supervised": s["combined"] for m, s in results["scores"].items()}
+    notes = [f"Scored on {', '.join(next(iter(results['scores'].values()))['sequences'])}"
+             + (f", frames {pipe.cfg.eval_frames}" if pipe.cfg.eval_frames else "") + "."]
+    for mode, s in results["scores"].items():
+        t = s["timing"]
+        notes.append(f"{mode}: detector {t['detector_fps']:.1f} fps, association {t['association_fps']:.0f} fps, "
+                     f"end to end {t['fps']:.1f} fps on {t['frames']} frames.")
+    notes.append("Time per step (s): " + ", ".join(f"{k} {v:.0f}" for k, v in results["timings"].items()))
+    images = [(f"loss curves, {m}-supervised", work / f"run_{m}" / "losses.png") for m in results["scores"]]
+    images += [("pseudo boxes: naive (red) and TFP (green), points in yellow", p)
+               for p in sorted((work / "pseudo_picture").rglob("*.png"))[:2]]
+    videos = [(f"{m}-supervised tracks on {p.stem}", p)
+              for m in results["scores"] for p in sorted((work / f"tracks_{m}").glob("*.mp4"))[:1]]
+    return write_report(work / "report.html", "pstrack: point- vs box-supervised tracking", rows,
+                        results.get("ratio"), notes, images, videos)
+
+
+def run_pipeline(cfg: PipelineConfig, log=print) -> dict:
+    """Run (or resume) the pipeline of ``cfg``; write ``results.json`` and ``report.html``
+    into ``cfg.work`` and return the results (with the report's path under ``report``)."""
+    pipe = Pipeline(cfg, log)
+    results = pipe.run()
+    results["report"] = str(write_pipeline_report(pipe, results))
+    return results
