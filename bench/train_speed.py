@@ -39,7 +39,7 @@ def main(argv=None) -> int:
     from pstrack.data.sequence import find_sequences
     from pstrack.data.synthetic import generate_dataset
     from pstrack.model.detector import DetectorConfig, PointDetector
-    from pstrack.track.tracker import resolve_device
+    from pstrack.devices import resolve_device
     from pstrack.train.trainer import amp_dtype, param_groups, train_step
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])

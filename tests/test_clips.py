@@ -11,7 +11,8 @@ import torch
 from helpers import SHARED_DATA, write_seqinfo
 from pstrack.data.clips import (Augment, FrameLabels, augment_sample, boxes_to_frame, boxes_to_input,
                                 build_frame_dataset, collate_frames, parse_frame_range, point_labels,
-                                points_to_input, prepare_image, read_pseudo_boxes)
+                                points_to_input, prepare_image)
+from pstrack.pseudo.io import read_pseudo
 from pstrack.data.sequence import Sequence, find_sequences, open_sequence
 from pstrack.errors import PstrackError
 
@@ -113,7 +114,7 @@ def test_points_mode_errors_name_the_file(marker_seq, tmp_path):
     assert err.value.path == pse / "seq01.txt"
     (pse / "seq01.txt").write_text("1,1,10,20,24,40,0.8,0.9,0.7\n1,2,10,20,24,40,0.8,0.9\n")
     with pytest.raises(PstrackError, match="at least 9") as err:
-        read_pseudo_boxes(pse / "seq01.txt")
+        read_pseudo(pse / "seq01.txt")
     assert err.value.line == 2
     (pse / "seq01.txt").write_text("1,1,10,20,24,40,0.8,0.9,0.7\n9,2,10,20,24,40,0.8,0.9,0.7\n")
     with pytest.raises(PstrackError, match="frame 9, which has no image") as err:
@@ -121,7 +122,7 @@ def test_points_mode_errors_name_the_file(marker_seq, tmp_path):
     assert err.value.line == 2
     (pse / "seq01.txt").write_text("1,1,10,20,24,40,0.8,0.9,0.7\n1,1,10,20,24,40,0.8,0.9,0.7\n")
     with pytest.raises(PstrackError, match="duplicate") as err:
-        read_pseudo_boxes(pse / "seq01.txt")
+        read_pseudo(pse / "seq01.txt")
     assert err.value.line == 2
 
 

@@ -186,7 +186,8 @@ class Pipeline:
     def track_and_score(self, mode: str):
         from pstrack.data.clips import parse_frame_range
         from pstrack.eval.metrics import combine_scores, score_sequence, summarise
-        from pstrack.track.tracker import make_association, resolve_device, track_sequence
+        from pstrack.devices import resolve_device
+        from pstrack.track.tracker import make_association, track_sequence
         from pstrack.train.trainer import load_model
 
         device = resolve_device(self.cfg.device)

@@ -43,10 +43,9 @@ import cv2
 import numpy as np
 import torch
 
-from pstrack.boxes import xywh_to_xyxy
-from pstrack.data.motio import read_rows
 from pstrack.data.points import load_sequence_points
 from pstrack.errors import PstrackError
+from pstrack.pseudo.io import read_pseudo
 
 DEFAULT_INPUT_SIZE = (288, 384)   # H x W: 4:3, multiples of 32, cheap enough for CPU training
 PAD_VALUE = 114                   # grey of the letterbox padding (uint8)
@@ -201,52 +200,6 @@ def _group(frames: np.ndarray, labels: FrameLabels) -> dict[int, FrameLabels]:
     return out
 
 
-@dataclass
-class PseudoBoxes:
-    """Rows of a pseudo-box file: ``frame,id,x,y,w,h,score,s_seg,iou_prior``.
-
-    Attributes: ``frame`` ``(N,)`` int, ``id`` ``(N,)`` int, ``xyxy`` ``(N, 4)`` float32
-    pixels, ``score`` ``(N,)`` float32 (S_joint; <= 0 is a failed pseudo box), ``line``
-    ``(N,)`` 1-based line numbers.
-    """
-
-    frame: np.ndarray
-    id: np.ndarray
-    xyxy: np.ndarray
-    score: np.ndarray
-    line: np.ndarray
-
-
-def read_pseudo_boxes(path: str | Path, seq=None) -> PseudoBoxes:
-    """Read a pseudo-box file (top-left xywh pixels in the file, returned as xyxy).
-
-    Frames must be integers >= 1 (and have an image in ``seq`` when given), widths and
-    heights >= 0, scores <= 1, one row per (frame, id); a bad line raises
-    :class:`PstrackError` naming file and line. A missing file is an error.
-    """
-    path = Path(path)
-    rows, lines = read_rows(path, 9, "pseudo-box")
-    frame = rows[:, 0]
-    bad = np.flatnonzero((frame < 1) | (frame != np.round(frame)))
-    if len(bad):
-        raise PstrackError("malformed pseudo-box line: frame must be an integer >= 1", path, int(lines[bad[0]]))
-    bad = np.flatnonzero((rows[:, 4] < 0) | (rows[:, 5] < 0))
-    if len(bad):
-        raise PstrackError("malformed pseudo-box line: negative box width or height", path, int(lines[bad[0]]))
-    bad = np.flatnonzero(rows[:, 6] > 1)
-    if len(bad):
-        raise PstrackError("malformed pseudo-box line: score (column 7) must be <= 1", path, int(lines[bad[0]]))
-    key = rows[:, 0] * 1e9 + rows[:, 1]
-    uniq, counts = np.unique(key, return_counts=True)
-    if np.any(counts > 1):
-        dup = np.flatnonzero(key == uniq[counts > 1][0])[1]
-        raise PstrackError("duplicate pseudo box: this frame and id already have one", path, int(lines[dup]))
-    if seq is not None:
-        seq.check_labelled_frames(frame.astype(np.int64), lines, path, "pseudo-box")
-    return PseudoBoxes(frame.astype(np.int64), rows[:, 1].astype(np.int64),
-                       xywh_to_xyxy(rows[:, 2:6]), rows[:, 6].astype(np.float32), lines)
-
-
 def point_labels(seq, points_dir: str | Path, pseudo_dir: str | Path,
                  frame_range: tuple[int, int] | None = None) -> dict[int, FrameLabels]:
     """Labels of the ``points`` mode: frame -> :class:`FrameLabels` (frame pixels).
@@ -260,7 +213,9 @@ def point_labels(seq, points_dir: str | Path, pseudo_dir: str | Path,
     if not pseudo_path.is_file():
         raise PstrackError(f"no pseudo-box file for sequence '{seq.name}' "
                            "(make one with the pseudo-labelling step)", pseudo_path)
-    pb = read_pseudo_boxes(pseudo_path, seq)
+    pb = read_pseudo(pseudo_path)
+    seq.check_labelled_frames(pb.frame, pb.line, pseudo_path, "pseudo-box")
+    pb_xyxy = pb.xyxy
     keep = _in_range(pts.frame, frame_range)
     pts = pts.select(keep)
     n = len(pts)
@@ -272,7 +227,7 @@ def point_labels(seq, points_dir: str | Path, pseudo_dir: str | Path,
     for j, (f, i) in enumerate(zip(pts.frame, pts.id)):
         r = lookup.get((int(f), int(i)))
         if r is not None and pb.score[r] > 0:
-            boxes[j] = pb.xyxy[r]
+            boxes[j] = pb_xyxy[r]
             scores[j] = pb.score[r]
     return _group(pts.frame, FrameLabels(pts.xy.astype(np.float32), pts.id.astype(np.int64), boxes, scores))
 

@@ -17,6 +17,7 @@ import torch
 
 from pstrack.boxes import xyxy_to_xywh
 from pstrack.data.motio import write_mot
+from pstrack.devices import resolve_device
 
 
 @dataclass
@@ -172,14 +173,3 @@ def track_dataset(run_dir: str | Path, data: str | Path, out: str | Path, device
             render_tracks(seq, res, out / f"{seq.name}.mp4", frames=frames)
         results[seq.name] = res
     return results
-
-
-def resolve_device(device: str) -> str:
-    """``auto`` -> ``cuda`` when available, else ``cpu``; other values pass through."""
-    if device == "auto":
-        return "cuda" if torch.cuda.is_available() else "cpu"
-    if device == "cuda" and not torch.cuda.is_available():
-        from pstrack.errors import PstrackError
-
-        raise PstrackError("--device cuda asked for, but no CUDA device is available")
-    return device

@@ -55,7 +55,7 @@ import yaml
 from pstrack.config import config_to_dict, resolve_config, save_config
 from pstrack.errors import PstrackError, warn
 from pstrack.fsutil import atomic_save, atomic_write_text
-from pstrack.track.tracker import resolve_device
+from pstrack.devices import resolve_device
 from pstrack.train import ddp
 
 LOSS_KEYS = ("loss", "loss_cls", "loss_reg", "loss_id")

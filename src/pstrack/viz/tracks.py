@@ -7,28 +7,17 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-
-def id_color(track_id: int) -> tuple[int, int, int]:
-    """A stable, well-spread RGB colour for a track id (golden-ratio hue steps)."""
-    hue = int((track_id * 0.618033988749895 % 1.0) * 179)
-    hsv = np.uint8([[[hue, 220, 255]]])
-    r, g, b = cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)[0, 0]
-    return int(r), int(g), int(b)
+from pstrack.viz.draw import draw_boxes, id_color
 
 
 def draw_tracks(rgb: np.ndarray, xyxy: np.ndarray, ids: np.ndarray,
                 trails: dict[int, list[tuple[int, int]]] | None = None) -> np.ndarray:
     """Draw xyxy boxes (pixels) with their ids, and trails of past box bottoms, on a copy."""
-    img = np.ascontiguousarray(rgb.copy())
-    for box, tid in zip(np.asarray(xyxy), np.asarray(ids)):
-        color = id_color(int(tid))
-        x1, y1, x2, y2 = (int(round(v)) for v in box)
-        cv2.rectangle(img, (x1, y1), (x2, y2), color, 2)
-        cv2.putText(img, str(int(tid)), (x1, max(y1 - 3, 10)), cv2.FONT_HERSHEY_SIMPLEX, 0.45, color, 1,
-                    cv2.LINE_AA)
+    img = draw_boxes(rgb, np.asarray(xyxy), ids=np.asarray(ids))
+    for tid in np.asarray(ids):
         if trails is not None and int(tid) in trails:
             pts = np.array(trails[int(tid)], np.int32).reshape(-1, 1, 2)
-            cv2.polylines(img, [pts], False, color, 1, cv2.LINE_AA)
+            cv2.polylines(img, [pts], False, id_color(int(tid)), 1, cv2.LINE_AA)
     return img
 
 

@@ -17,15 +17,6 @@ from pstrack.pseudo.segmenters.base import Prompt, SegResult, Segmenter  # noqa:
 SEGMENTERS = ("grabcut", "sam", "sam2")
 
 
-def resolve_device(device: str) -> str:
-    """``auto`` -> ``cuda`` when available, else ``cpu``; other names pass through."""
-    if device == "auto":
-        import torch
-
-        return "cuda" if torch.cuda.is_available() else "cpu"
-    return device
-
-
 def build_segmenter(name: str, checkpoint: str | Path | None = None, device: str = "auto",
                     **options) -> Segmenter:
     """The segmenter called ``name`` (one of :data:`SEGMENTERS`).
@@ -54,5 +45,7 @@ def build_segmenter(name: str, checkpoint: str | Path | None = None, device: str
         except ImportError as exc:
             raise PstrackError(f"segmenter '{name}' needs the optional packages: "
                                f"pip install 'pstrack[sam]' ({exc})") from None
+        from pstrack.devices import resolve_device
+
         return cls.from_checkpoint(checkpoint, device=resolve_device(device), **options)
     raise PstrackError(f"unknown segmenter '{name}' (known: {', '.join(SEGMENTERS)})")
