@@ -127,6 +127,17 @@ def test_written_score_is_s_joint_of_s_seg_and_iou_with_prior():
     np.testing.assert_allclose(table.s_seg, 0.6, atol=1e-4)
 
 
+def test_a_propagated_points_confidence_scales_its_score():
+    seg = ScriptedSegmenter(lambda k, p: ([90, 100 + k, 110, 200 + k], 0.6))
+    xy = [[100, 151], [100, 152], [100, 153], [100, 154]]
+    cfg = TFPConfig(recentre=False, negatives=False)
+    clicked = TFP(seg, cfg).run(frames_by_number, PointTable.make([1, 2, 3, 4], [1] * 4, xy), 300, 300)
+    conf = np.array([1.0, 0.9, 0.8, 1.0], np.float32)
+    mixed = TFP(seg, cfg).run(frames_by_number, PointTable.make([1, 2, 3, 4], [1] * 4, xy, conf), 300, 300)
+    np.testing.assert_allclose(mixed.score, clicked.score * conf, rtol=1e-6)
+    np.testing.assert_array_equal(mixed.xywh, clicked.xywh)
+
+
 # -- failures ---------------------------------------------------------------------------
 def test_failed_masks_fall_back_to_the_prior_or_score_zero():
     def answer(k, p):

@@ -239,6 +239,8 @@ class TFP:
         failed = ~ok & ~has_prior
         out[failed] = np.concatenate([pts.xy[failed], pts.xy[failed]], axis=1)
         score[failed] = 0.0
+        # A point propagated between keyframes (conf < 1) gives a less certain box.
+        score = score * pts.conf
         return PseudoTable.make(pts.frame, pts.id, xyxy_to_xywh(out), score, s_out, iou_out)
 
     # -- offline: segment, smooth each track both ways, segment again ---------------------
