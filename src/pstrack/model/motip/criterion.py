@@ -166,13 +166,18 @@ def switch_permutation(t: int, n: int, p: float) -> torch.Tensor:
     return perm
 
 
-def build_id_tokens(embeddings: torch.Tensor, index: torch.Tensor, cfg: MotipConfig
+def build_id_tokens(embeddings: torch.Tensor, index: torch.Tensor, num_words: int,
+                    groups: int = 1, occlusion_p: float = 0.0, switch_p: float = 0.0
                     ) -> list[dict[str, torch.Tensor]]:
-    """The ``id_groups`` ID problems of one clip (module doc), unpadded.
+    """The ``groups`` ID problems of one clip (module doc), unpadded.
 
     Args:
         embeddings: ``(T, Q, d)`` decoder output embeddings of the clip's frames.
-        index: ``(T, N)`` query index of each object in each frame (-1: absent).
+        index: ``(T, N)`` query index of each object in each frame (-1: absent),
+            ``N <= num_words``.
+        num_words: K, the ID vocabulary.
+        groups: independent random labellings (each with its own augmentation draw).
+        occlusion_p, switch_p: trajectory augmentation probabilities (module doc).
 
     Returns:
         per group a dict with ``traj_*`` / ``cur_*`` / ``targets`` tensors of length ``T*N``
@@ -180,7 +185,9 @@ def build_id_tokens(embeddings: torch.Tensor, index: torch.Tensor, cfg: MotipCon
     """
     t_len, n = index.shape
     dev = embeddings.device
-    k = cfg.num_id_vocabulary
+    k = num_words
+    if n > k:
+        raise PstrackError(f"{n} objects in a clip but only {k} ID words")
     present = index >= 0
     feat = embeddings.new_zeros(t_len, n, embeddings.shape[-1])
     if bool(present.any()):
@@ -188,10 +195,10 @@ def build_id_tokens(embeddings: torch.Tensor, index: torch.Tensor, cfg: MotipCon
         feat[tt, nn_] = embeddings[tt, index.to(dev)[tt, nn_]]
     times = torch.arange(t_len).repeat_interleave(n)
     problems = []
-    for _ in range(cfg.id_groups):
+    for _ in range(groups):
         labels = torch.randperm(k)[:n]
-        seen = present & ~occlusion_mask(t_len, n, cfg.traj_occlusion_p)
-        perm = switch_permutation(t_len, n, cfg.traj_switch_p)
+        seen = present & ~occlusion_mask(t_len, n, occlusion_p)
+        perm = switch_permutation(t_len, n, switch_p)
         traj_seen = torch.gather(seen, 1, perm)
         rows = torch.arange(t_len)[:, None].expand(-1, n)
         traj_feat = feat[rows.to(dev), perm.to(dev)]

@@ -137,7 +137,7 @@ class DeformableDETR(nn.Module):
         if cfg.use_pewa and cfg.pewa_levels:
             self.pewa = nn.ModuleDict({lv: PEWA(chans[lv], cfg.pewa_sigma, cfg.pewa_mask,
                                                 cfg.pewa_hidden) for lv in cfg.pewa_levels})
-        groups = math.gcd(32, d)
+        groups = max(1, math.gcd(32, d // 8))         # 32 groups at d = 256, 8+ channels each
         proj = [nn.Sequential(nn.Conv2d(chans[lv], d, 1), nn.GroupNorm(groups, d))
                 for lv in BACKBONE_LEVELS]
         in_ch = chans[BACKBONE_LEVELS[-1]]

@@ -84,6 +84,30 @@ class MOTIP(DeformableDETR):
             result.append({"boxes": xyxy, "scores": score[keep], "embeddings": emb[keep]})
         return result
 
+    @torch.no_grad()
+    def matched_embeddings(self, images: torch.Tensor, targets: list[dict]
+                           ) -> tuple[torch.Tensor, torch.Tensor, list[int]]:
+        """Decoder embeddings of the queries matched to a clip's labelled objects (no PEWA,
+        no gradients; for diagnostics and teacher-forced identity checks).
+
+        Args:
+            images: ``(T, 3, H, W)`` frames in [0, 1]; ``targets``: their ``T`` frame dicts.
+
+        Returns:
+            ``(embeddings (T, N, d), present (T, N) bool, ids)``: object ``n`` (id
+            ``ids[n]``) in frame ``t``; zeros where absent.
+        """
+        _check_images(images, 4)
+        out = self.raw_outputs(images)
+        norm = frame_targets(targets, (int(images.shape[-2]), int(images.shape[-1])), images.device)
+        matches = match_layer(out["pred_logits"], out["pred_boxes"], norm, self.costs)
+        index, ids = clip_objects(targets, matches, max_objects=10 ** 9)
+        present = index >= 0
+        emb = out["embeddings"].new_zeros(*index.shape, out["embeddings"].shape[-1])
+        tt, nn_ = (x.to(images.device) for x in torch.nonzero(present, as_tuple=True))
+        emb[tt, nn_] = out["embeddings"][tt, index.to(images.device)[tt, nn_]]
+        return emb, present.to(images.device), ids
+
     # ------------------------------------------------------------------ training
     def clip_losses(self, clip_images: torch.Tensor, clip_targets: list[list[dict]]
                     ) -> dict[str, torch.Tensor]:
@@ -152,7 +176,9 @@ class MOTIP(DeformableDETR):
             index, _ids = clip_objects(clip_targets[c], matches[c * t:(c + 1) * t],
                                        cfg.num_id_vocabulary)
             if index.shape[1]:
-                problems.extend(build_id_tokens(emb[c], index, cfg))
+                problems.extend(build_id_tokens(emb[c], index, cfg.num_id_vocabulary,
+                                                cfg.id_groups, cfg.traj_occlusion_p,
+                                                cfg.traj_switch_p))
         if problems:
             tok = pad_problems(problems, cfg.d_model, dev, embeddings.dtype)
             logits = self.id_decoder(tok.traj_feat, tok.traj_labels, tok.traj_times, tok.traj_valid,

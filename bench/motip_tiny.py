@@ -1,0 +1,240 @@
+"""The MOTIP arm at its tiny size: point- vs box-supervised HOTA on synthetic data with the
+same training budget, and training images/s; or (``--gpu-check``) one training step and an
+inference pass at the paper's size.
+
+Usage::
+
+    .venv/bin/python bench/motip_tiny.py [--steps 300] [--frames 60] [--seed 0] [--work DIR]
+        [--threads 0]
+    .venv/bin/python bench/motip_tiny.py --gpu-check [--clip 30] [--infer-frames 50]
+
+Default mode: writes a synthetic dataset (3 sequences to train on, 1 held out), points from
+the gt box centres, TFP pseudo boxes (GrabCut segmenter), then trains the tiny config
+(``configs/motip_tiny.yaml``: model, input size, lr, clipping, clips per step) from the same
+initial weights twice, once on points +
+pseudo boxes (UGL, PEWA) and once on gt boxes, for ``--steps`` steps of the same clips
+(fixed seed; clips of consecutive frames sampled without augmentation, since the trainer's
+clip dataset is still to come; the box baseline uses MOTIP's L1 + GIoU, no PEWA), tracks the held-out sequence with
+:class:`~pstrack.track.motip_tracker.MotipTracker` and scores it (HOTA, DetA, AssA, MOTA,
+IDF1). Prints the table, the point / box HOTA ratio and the training images/s.
+
+``--gpu-check``: the paper's config (ResNet-50 without ImageNet weights, 300 queries,
+6 + 6 layers, 30-frame clips with 4 frames under gradients) at 800 x 1440 with AMP on a
+random clip: one warm-up and three timed training steps (s/step, peak memory), then the
+tracker over ``--infer-frames`` frames (frames/s, peak memory).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def clip_sampler(dataset, clip_length: int, max_interval: int, batch: int, seed: int):
+    """Endless batches of clips from a :class:`~pstrack.data.clips.FrameDataset` (no
+    augmentation): ``(images float (B, T, 3, H, W) in [0, 1], targets [B][T])``."""
+    by_seq: dict[str, list[tuple[int, int]]] = {}
+    for i, (name, k) in enumerate(dataset.items):
+        by_seq.setdefault(name, []).append((k, i))
+    names = sorted(by_seq)
+    for name in names:
+        by_seq[name].sort()
+    rng = np.random.default_rng(seed)
+    while True:
+        images, targets = [], []
+        for _ in range(batch):
+            frames = by_seq[names[int(rng.integers(len(names)))]]
+            interval = int(rng.integers(1, max_interval + 1))
+            while (clip_length - 1) * interval >= len(frames) and interval > 1:
+                interval -= 1
+            start = int(rng.integers(0, max(1, len(frames) - (clip_length - 1) * interval)))
+            picks = [frames[min(start + j * interval, len(frames) - 1)][1] for j in range(clip_length)]
+            samples = [dataset[i] for i in picks]
+            images.append(torch.stack([s["image"] for s in samples]).float() / 255.0)
+            targets.append([{k: s[k] for k in ("points", "ids", "boxes", "box_scores")} for s in samples])
+        yield torch.stack(images), targets
+
+
+def train_tiny(cfg, dataset, steps: int, seed: int, init_state: dict, lr: float, grad_clip: float,
+               batch: int) -> tuple[torch.nn.Module, float]:
+    """Train a tiny MOTIP for ``steps`` steps (AdamW, Deformable DETR's parameter groups);
+    returns the model and training images/s."""
+    from pstrack.model.motip import build_motip, motip_param_groups
+
+    model = build_motip(cfg)
+    model.load_state_dict(init_state, strict=False)
+    model.train()
+    opt = torch.optim.AdamW(motip_param_groups(model, lr, 0.1, 5e-4), lr=lr)
+    torch.manual_seed(seed)
+    batches = clip_sampler(dataset, cfg.clip_length, cfg.clip_max_interval, batch, seed)
+    n_images, seconds = 0, 0.0
+    for step in range(steps):
+        images, targets = next(batches)
+        t0 = time.perf_counter()
+        losses = model(images, targets)
+        opt.zero_grad(set_to_none=True)
+        losses["loss"].backward()
+        if grad_clip > 0:
+            torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)
+        opt.step()
+        seconds += time.perf_counter() - t0
+        n_images += images.shape[0] * images.shape[1]
+        if step % 50 == 0 or step == steps - 1:
+            print(f"  step {step + 1}/{steps}: " + ", ".join(
+                f"{k} {float(v.detach()):.3f}" for k, v in losses.items()), flush=True)
+    return model.eval(), n_images / max(seconds, 1e-9)
+
+
+def run_tiny(args) -> int:
+    from pstrack.commands.points import make_points
+    from pstrack.commands.pseudo import PseudoConfig, pseudo_label
+    from pstrack.data.clips import build_frame_dataset
+    from pstrack.data.sequence import open_sequence
+    from pstrack.data.synthetic import generate_dataset
+    from pstrack.eval.metrics import evaluate
+    from pstrack.model.motip import build_motip, load_motip_config
+    from pstrack.track.motip_tracker import track_sequence_motip
+
+    work = Path(args.work or tempfile.mkdtemp(prefix="motip_tiny_"))
+    data, points, pseudo = work / "data", work / "points", work / "pseudo"
+    print(f"work folder: {work}")
+    dirs = generate_dataset(data, overwrite=True, num_seqs=4, num_frames=args.frames,
+                            num_objects=4, seed=args.seed)
+    make_points(data, points, seed=args.seed)
+    t0 = time.perf_counter()
+    pseudo_label(PseudoConfig(data=str(data), points=str(points), out=str(pseudo)), progress=False)
+    print(f"TFP pseudo boxes (GrabCut): {time.perf_counter() - t0:.0f} s")
+    seqs = [open_sequence(d) for d in dirs]
+    train_seqs, eval_seq = seqs[:3], seqs[3]
+    import yaml
+
+    tiny = ROOT / "configs" / "motip_tiny.yaml"
+    cfg = load_motip_config(tiny)
+    schedule = yaml.safe_load(tiny.read_text())
+    input_size = tuple(schedule["input_size"])
+    lr = args.lr if args.lr is not None else float(schedule["lr"])
+    torch.manual_seed(args.seed)
+    init = build_motip(cfg).state_dict()
+    rows = {}
+    for mode in ("points", "box"):
+        # PS-Track: UGL + PEWA on pseudo boxes; baseline: MOTIP's L1 (5) + GIoU (2) on gt boxes
+        mode_cfg = dataclasses.replace(cfg, box_loss="ugl" if mode == "points" else "l1",
+                                       lambda_giou=0.0 if mode == "points" else 0.4,
+                                       use_pewa=mode == "points")
+        ds = build_frame_dataset(train_seqs, mode, input_size, points, pseudo, augment=None,
+                                 include_empty=True, progress=False)
+        print(f"{mode}: training {args.steps} steps ...", flush=True)
+        model, ips = train_tiny(mode_cfg, ds, args.steps, args.seed, init, lr,
+                                float(schedule["grad_clip"]), int(schedule["batch_size"]))
+        res = track_sequence_motip(model, eval_seq, input_size)
+        pred = work / f"tracks_{mode}"
+        res.write(pred / f"{eval_seq.name}.txt")
+        figures = evaluate(eval_seq.path, pred)["combined"]
+        rows[mode] = {**{k: figures[k] for k in ("HOTA", "DetA", "AssA", "MOTA", "IDF1")},
+                      "train img/s": ips, "track fps": res.fps}
+    print()
+    print(f"{'labels':8s}" + "".join(f"{k:>13s}" for k in rows["box"]))
+    for mode, r in rows.items():
+        print(f"{mode:8s}" + "".join(f"{v:13.3f}" for v in r.values()))
+    if rows["box"]["HOTA"] > 0:
+        print(f"point / box HOTA: {rows['points']['HOTA'] / rows['box']['HOTA']:.3f}")
+    return 0
+
+
+def run_gpu_check(args) -> int:
+    from pstrack.model.motip import build_motip, load_motip_config
+    from pstrack.track.motip_tracker import MotipTracker
+
+    if not torch.cuda.is_available():
+        print("--gpu-check needs a CUDA device")
+        return 1
+    dev = "cuda"
+    cfg = dataclasses.replace(load_motip_config(ROOT / "configs" / "motip_dancetrack.yaml"),
+                              pretrained=None, clip_length=args.clip)
+    dtype = torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
+    model = build_motip(cfg).to(dev).train()
+    print(f"device {torch.cuda.get_device_name()}, AMP {dtype}, params "
+          f"{sum(p.numel() for p in model.parameters()) / 1e6:.2f} M, deformable attention: "
+          f"{'compiled kernel' if __import__('pstrack.model.motip', fromlist=['x']).compiled_kernel() else 'pure PyTorch'}")
+    h, w = 800, 1440
+    g = torch.Generator().manual_seed(0)
+    images = torch.rand(1, args.clip, 3, h, w, generator=g).to(dev)
+    n = 20
+    centres = torch.rand(n, 2, generator=g) * torch.tensor([w - 200, h - 300]) + torch.tensor([100, 150])
+    targets = [[{"points": (centres + t * 2).to(dev), "ids": torch.arange(n, device=dev),
+                 "boxes": torch.cat([centres + t * 2 - torch.tensor([40, 100]),
+                                     centres + t * 2 + torch.tensor([40, 100])], 1).to(dev),
+                 "box_scores": torch.full((n,), 0.8, device=dev)} for t in range(args.clip)]]
+    opt = torch.optim.AdamW(model.parameters(), lr=1e-4)
+    scaler = torch.amp.GradScaler("cuda", enabled=dtype == torch.float16)
+    times = []
+    torch.cuda.reset_peak_memory_stats()
+    for i in range(4):
+        torch.cuda.synchronize()
+        t0 = time.perf_counter()
+        with torch.autocast("cuda", dtype=dtype):
+            losses = model(images, targets)
+        opt.zero_grad(set_to_none=True)
+        scaler.scale(losses["loss"]).backward()
+        scaler.unscale_(opt)
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 0.1)
+        scaler.step(opt)
+        scaler.update()
+        torch.cuda.synchronize()
+        if i:
+            times.append(time.perf_counter() - t0)
+        print(f"  step {i}: " + ", ".join(f"{k} {float(v.detach()):.3f}" for k, v in losses.items()))
+    print(f"training: {np.mean(times):.2f} s/step ({1 / np.mean(times):.3f} it/s, "
+          f"{args.clip / np.mean(times):.1f} clip frames/s), peak memory "
+          f"{torch.cuda.max_memory_allocated() / 2 ** 30:.1f} GiB")
+    del opt, losses
+    torch.cuda.empty_cache()
+    torch.cuda.reset_peak_memory_stats()
+    with torch.no_grad():
+        model.class_embed[-1].bias.fill_(0.0)        # untrained: make some queries confident
+    tracker = MotipTracker(model, autocast=dtype)
+    frames = images[0, :min(args.clip, args.infer_frames)]
+    tracker.update(frames[0])
+    torch.cuda.synchronize()
+    t0 = time.perf_counter()
+    count = 0
+    while count < args.infer_frames:
+        tracker.update(frames[count % len(frames)])
+        count += 1
+    torch.cuda.synchronize()
+    sec = time.perf_counter() - t0
+    print(f"inference (detector + ID decoder + assignment): {count / sec:.2f} frames/s, peak memory "
+          f"{torch.cuda.max_memory_allocated() / 2 ** 30:.1f} GiB")
+    return 0
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--gpu-check", action="store_true", help="paper-size step + inference on CUDA")
+    p.add_argument("--steps", type=int, default=300, help="training steps per label mode")
+    p.add_argument("--frames", type=int, default=60, help="frames per synthetic sequence")
+    p.add_argument("--lr", type=float, default=None, help="default: configs/motip_tiny.yaml's")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--work", default=None, help="output folder (default: a new temporary one)")
+    p.add_argument("--threads", type=int, default=0,
+                   help="torch CPU threads (0: torch's default; 1 is faster on a busy machine)")
+    p.add_argument("--clip", type=int, default=30, help="--gpu-check: clip length")
+    p.add_argument("--infer-frames", type=int, default=50, help="--gpu-check: frames to track")
+    args = p.parse_args(argv)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    print(f"torch threads: {torch.get_num_threads()}")
+    return run_gpu_check(args) if args.gpu_check else run_tiny(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
