@@ -112,3 +112,21 @@ def test_track_rejects_a_folder_that_is_no_run(tmp_path, capsys):
     data = make_sequence(tmp_path / "data", frames=2)
     assert main(["track", "--model", str(tmp_path), "--data", str(data), "--out", str(tmp_path / "o")]) == 2
     assert "not a training run" in capsys.readouterr().err
+
+
+def test_optimized_detector_gives_the_models_detections():
+    from pstrack.model.detector import DetectorConfig, PointDetector
+    from pstrack.track.tracker import OptimizedDetector, inference_detector
+
+    torch.manual_seed(0)
+    model = PointDetector(DetectorConfig(head_channels=16, embed_dim=8, score_threshold=0.0,
+                                         max_detections=20)).eval()
+    fast = inference_detector(model, INPUT, "cpu", batch_size=2)
+    assert isinstance(fast, OptimizedDetector)
+    images = torch.rand(3, 3, *INPUT)              # another batch size than traced with
+    with torch.no_grad():
+        want, got = model(images), fast(images)
+    for w, g in zip(want, got):
+        assert torch.allclose(w["scores"], g["scores"], atol=1e-4)
+        assert torch.allclose(w["boxes"], g["boxes"], atol=1e-2)
+    assert inference_detector(model, INPUT, "cpu", optimize=False) is model

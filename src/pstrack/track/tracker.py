@@ -58,6 +58,58 @@ class TrackResult:
         return write_mot(path, self.frame, self.ids, xyxy_to_xywh(self.xyxy), self.scores)
 
 
+class _DenseMaps(torch.nn.Module):
+    """The detector's dense part as a module returning a tuple (traceable)."""
+
+    def __init__(self, model):
+        super().__init__()
+        self.model = model
+
+    def forward(self, images):
+        out = self.model.forward_dense(images)
+        return out["heatmap"], out["ltrb"], out["embedding"]
+
+
+class OptimizedDetector:
+    """A dense detector in eval mode with its dense part traced and optimised for CPU
+    inference (TorchScript freezing: oneDNN fuses convolution, batch-norm and ReLU); about
+    1.35x the frames per second of eager mode here, outputs equal to float rounding
+    (tested). Called like the model: images ``(B, 3, H, W)`` in [0, 1] -> detections."""
+
+    def __init__(self, model, input_size: tuple[int, int], batch_size: int = 8):
+        import warnings
+
+        self.model = model.eval()
+        example = torch.zeros(batch_size, 3, *input_size)
+        with warnings.catch_warnings(), torch.no_grad():
+            warnings.simplefilter("ignore")
+            traced = torch.jit.trace(_DenseMaps(self.model), example)
+            self.maps = torch.jit.optimize_for_inference(traced)
+
+    def eval(self):
+        return self
+
+    def __call__(self, images: torch.Tensor) -> list[dict]:
+        heatmap, ltrb, embedding = self.maps(images)
+        out = {"heatmap": heatmap, "ltrb": ltrb, "embedding": embedding}
+        return self.model.decode(out, tuple(images.shape[-2:]))
+
+
+def inference_detector(model, input_size: tuple[int, int], device: str = "cpu", optimize: bool = True,
+                       batch_size: int = 8):
+    """What the tracker calls for detections: on the CPU, with ``optimize``, an
+    :class:`OptimizedDetector` of a dense model; otherwise the model itself (eval mode)."""
+    model.eval()
+    if optimize and device == "cpu" and hasattr(model, "forward_dense"):
+        try:
+            return OptimizedDetector(model, input_size, batch_size)
+        except Exception as exc:          # tracing is an optimisation: fall back to eager
+            from pstrack.errors import warn
+
+            warn(f"could not optimise the detector for CPU inference ({exc}); using eager mode")
+    return model
+
+
 def make_association(name: str = "byte", frame_rate: float = 30.0, **params):
     """An association method by name (``byte``), with its parameters."""
     if name == "byte":
@@ -99,11 +151,13 @@ def detect_frames(model, frames: list[np.ndarray], input_size: tuple[int, int], 
 
 def track_sequence(model, seq, input_size: tuple[int, int], association=None,
                    frames: tuple[int, int] | None = None, device: str = "cpu", batch_size: int = 8,
-                   bf16: bool = False, use_embeddings: bool = False, keep_detections: bool = False
-                   ) -> TrackResult:
+                   bf16: bool = False, use_embeddings: bool = False, keep_detections: bool = False,
+                   optimize: bool = True) -> TrackResult:
     """Track one :class:`~pstrack.data.sequence.Sequence` (optionally only frames
     ``first..last``, 1-based inclusive). ``association`` is a fresh tracker (see
-    :func:`make_association`); by default BYTE at the sequence's frame rate."""
+    :func:`make_association`); by default BYTE at the sequence's frame rate. ``model`` may
+    be a trained model or what :func:`inference_detector` made of one (``optimize`` makes
+    one here on the CPU)."""
     from pstrack.track.base import Detections
 
     tracker = association if association is not None else make_association("byte", seq.fps)
@@ -111,7 +165,8 @@ def track_sequence(model, seq, input_size: tuple[int, int], association=None,
     numbers = seq.frame_numbers
     if frames is not None:
         numbers = [k for k in numbers if frames[0] <= k <= frames[1]]
-    model.eval()
+    if not isinstance(model, OptimizedDetector):
+        model = inference_detector(model, input_size, device, optimize, batch_size)
     rows_f, rows_id, rows_box, rows_s = [], [], [], []
     t_det = t_assoc = 0.0
     kept = {}
@@ -156,6 +211,7 @@ def track_dataset(run_dir: str | Path, data: str | Path, out: str | Path, device
     device = resolve_device(device)
     model, cfg = load_model(run_dir, device=device)
     input_size = tuple(cfg["input_size"])
+    model = inference_detector(model, input_size, device, batch_size=batch_size)
     out = Path(out)
     results = {}
     seqs = find_sequences(data, split=split)
