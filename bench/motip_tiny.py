@@ -13,8 +13,9 @@ the gt box centres, TFP pseudo boxes (GrabCut segmenter), then trains the tiny c
 (``configs/motip_tiny.yaml``: model, input size, lr, clipping, clips per step) from the same
 initial weights twice, once on points +
 pseudo boxes (UGL, PEWA) and once on gt boxes, for ``--steps`` steps of the same clips
-(fixed seed; clips of consecutive frames sampled without augmentation, since the trainer's
-clip dataset is still to come; the box baseline uses MOTIP's L1 + GIoU, no PEWA), tracks the held-out sequence with
+(fixed seed; the trainer's clips, :func:`pstrack.data.clips.build_clip_dataset`: a random
+interval and one augmentation draw per clip, as the tiny config says; the box baseline uses
+MOTIP's L1 + GIoU, no PEWA), tracks the held-out sequence with
 :class:`~pstrack.track.motip_tracker.MotipTracker` and scores it (HOTA, DetA, AssA, MOTA,
 IDF1). Prints the table, the point / box HOTA ratio and the training images/s.
 
@@ -39,29 +40,19 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def clip_sampler(dataset, clip_length: int, max_interval: int, batch: int, seed: int):
-    """Endless batches of clips from a :class:`~pstrack.data.clips.FrameDataset` (no
-    augmentation): ``(images float (B, T, 3, H, W) in [0, 1], targets [B][T])``."""
-    by_seq: dict[str, list[tuple[int, int]]] = {}
-    for i, (name, k) in enumerate(dataset.items):
-        by_seq.setdefault(name, []).append((k, i))
-    names = sorted(by_seq)
-    for name in names:
-        by_seq[name].sort()
-    rng = np.random.default_rng(seed)
+def clip_batches(dataset, batch: int, seed: int):
+    """Endless batches from a :class:`~pstrack.data.clips.ClipDataset`, reshuffled (and
+    re-augmented) each epoch: ``(images float (B, T, 3, H, W) in [0, 1], targets [B][T])``."""
+    from pstrack.data.clips import collate_clips
+
+    epoch = 0
     while True:
-        images, targets = [], []
-        for _ in range(batch):
-            frames = by_seq[names[int(rng.integers(len(names)))]]
-            interval = int(rng.integers(1, max_interval + 1))
-            while (clip_length - 1) * interval >= len(frames) and interval > 1:
-                interval -= 1
-            start = int(rng.integers(0, max(1, len(frames) - (clip_length - 1) * interval)))
-            picks = [frames[min(start + j * interval, len(frames) - 1)][1] for j in range(clip_length)]
-            samples = [dataset[i] for i in picks]
-            images.append(torch.stack([s["image"] for s in samples]).float() / 255.0)
-            targets.append([{k: s[k] for k in ("points", "ids", "boxes", "box_scores")} for s in samples])
-        yield torch.stack(images), targets
+        dataset.set_epoch(epoch)
+        order = np.random.default_rng([seed, epoch]).permutation(len(dataset))
+        for s in range(0, len(order) - batch + 1, batch):
+            images, targets, _ = collate_clips([dataset[int(i)] for i in order[s:s + batch]])
+            yield images.float().div_(255.0), targets
+        epoch += 1
 
 
 def train_tiny(cfg, dataset, steps: int, seed: int, init_state: dict, lr: float, grad_clip: float,
@@ -75,7 +66,7 @@ def train_tiny(cfg, dataset, steps: int, seed: int, init_state: dict, lr: float,
     model.train()
     opt = torch.optim.AdamW(motip_param_groups(model, lr, 0.1, 5e-4), lr=lr)
     torch.manual_seed(seed)
-    batches = clip_sampler(dataset, cfg.clip_length, cfg.clip_max_interval, batch, seed)
+    batches = clip_batches(dataset, batch, seed)
     n_images, seconds = 0, 0.0
     for step in range(steps):
         images, targets = next(batches)
@@ -97,12 +88,13 @@ def train_tiny(cfg, dataset, steps: int, seed: int, init_state: dict, lr: float,
 def run_tiny(args) -> int:
     from pstrack.commands.points import make_points
     from pstrack.commands.pseudo import PseudoConfig, pseudo_label
-    from pstrack.data.clips import build_frame_dataset
+    from pstrack.data.clips import build_clip_dataset
     from pstrack.data.sequence import open_sequence
     from pstrack.data.synthetic import generate_dataset
     from pstrack.eval.metrics import evaluate
     from pstrack.model.motip import build_motip, load_motip_config
     from pstrack.track.motip_tracker import track_sequence_motip
+    from pstrack.train.trainer import load_train_config
 
     work = Path(args.work or tempfile.mkdtemp(prefix="motip_tiny_"))
     data, points, pseudo = work / "data", work / "points", work / "pseudo"
@@ -119,6 +111,7 @@ def run_tiny(args) -> int:
 
     tiny = ROOT / "configs" / "motip_tiny.yaml"
     cfg = load_motip_config(tiny)
+    augment = load_train_config(tiny).augmentation()
     schedule = yaml.safe_load(tiny.read_text())
     input_size = tuple(schedule["input_size"])
     lr = args.lr if args.lr is not None else float(schedule["lr"])
@@ -130,8 +123,9 @@ def run_tiny(args) -> int:
         mode_cfg = dataclasses.replace(cfg, box_loss="ugl" if mode == "points" else "l1",
                                        lambda_giou=0.0 if mode == "points" else 0.4,
                                        use_pewa=mode == "points")
-        ds = build_frame_dataset(train_seqs, mode, input_size, points, pseudo, augment=None,
-                                 include_empty=True, progress=False)
+        ds = build_clip_dataset(train_seqs, mode, input_size, points, pseudo, augment=augment,
+                                seed=args.seed, clip_length=cfg.clip_length,
+                                max_interval=cfg.clip_max_interval, include_empty=True, progress=False)
         print(f"{mode}: training {args.steps} steps ...", flush=True)
         model, ips = train_tiny(mode_cfg, ds, args.steps, args.seed, init, lr,
                                 float(schedule["grad_clip"]), int(schedule["batch_size"]))

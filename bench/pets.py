@@ -38,12 +38,16 @@ def main(argv=None) -> int:
     ap.add_argument("--noise-sigma", type=float, default=0.0, help="px of noise on the training points")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--render", action="store_true", help="also write mp4s of the tracks")
+    ap.add_argument("--threads", type=int, default=1,
+                    help="torch CPU threads (default 1: on a shared 2-core machine two threads "
+                         "stall badly whenever another process runs; 0 = torch's default)")
     args = ap.parse_args(argv)
     if not Path(args.data).is_dir():
         print(f"no PETS09-S2L1 at {args.data}", file=sys.stderr)
         return 2
     h, w = (int(v) for v in args.input_size.lower().split("x"))
-    train = {"epochs": args.epochs, "input_size": [h, w], "batch_size": args.batch_size}
+    train = {"epochs": args.epochs, "input_size": [h, w], "batch_size": args.batch_size,
+             "threads": args.threads}
     if args.lr is not None:
         train["lr"] = args.lr
     cfg = PipelineConfig(work=args.work, data=args.data, train_frames="1-397", eval_frames="398-795",
@@ -56,7 +60,9 @@ def main(argv=None) -> int:
           f"{h}x{w}, batch {args.batch_size}, seed {args.seed}")
     print(results_table(results))
     s = results["scores"]
-    print(f"pseudo boxes (TFP) vs gt: {json.dumps(results.get('pseudo_quality', {}))}")
+    for name, q in results.get("pseudo_quality", {}).items():
+        print(f"pseudo boxes ({name}) vs gt on frames 1-397: mean IoU {q['mean_iou']:.3f}, "
+              f">=0.5 {q['frac_iou50']:.3f}, >=0.7 {q['frac_iou70']:.3f}, Spearman(score, IoU) {q['spearman']:.3f}")
     for mode in s:
         t = s[mode]["timing"]
         print(f"{mode}: tracking {t['fps']:.1f} fps end to end (detector {t['detector_fps']:.1f} fps, "

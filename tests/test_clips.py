@@ -10,8 +10,8 @@ import torch
 
 from helpers import SHARED_DATA, write_seqinfo
 from pstrack.data.clips import (Augment, FrameLabels, augment_sample, boxes_to_frame, boxes_to_input,
-                                build_frame_dataset, collate_frames, parse_frame_range, point_labels,
-                                points_to_input, prepare_image)
+                                build_clip_dataset, build_frame_dataset, collate_clips, collate_frames,
+                                parse_frame_range, point_labels, points_to_input, prepare_image)
 from pstrack.pseudo.io import read_pseudo
 from pstrack.data.sequence import Sequence, find_sequences, open_sequence
 from pstrack.errors import PstrackError
@@ -253,6 +253,89 @@ def test_crop_clips_box_and_zeroes_score_of_vanished_box():
     lab.boxes[1] = [63.5, 20, 80, 40]                  # only half a pixel visible
     _, out = augment_sample(img, lab, (64, 64), (0, 0), None, np.random.default_rng(0))
     assert out.box_scores.tolist() == [1, 0] and len(out) == 2
+
+
+# -- clips (the query-based arm) --------------------------------------------------------------
+def _frame_affine(q: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """``(a, bx, d, by)`` of ``p = (a x + bx, d y + by)`` from two or more point pairs."""
+    a = (p[1, 0] - p[0, 0]) / (q[1, 0] - q[0, 0])
+    d = (p[-1, 1] - p[0, 1]) / (q[-1, 1] - q[0, 1])
+    return np.array([a, p[0, 0] - a * q[0, 0], d, p[0, 1] - d * q[0, 1]])
+
+
+def test_clip_frames_share_one_augmentation_and_keep_ids(tmp_path, monkeypatch):
+    data = tmp_path / "data"
+    seqs = [open_sequence(write_marker_sequence(data, n, frames=7)) for n in ("a", "b")]
+    pts, pse = tmp_path / "points", tmp_path / "pseudo"
+    for s in seqs:
+        write_points_and_pseudo(s, pts, pse)
+        s.gt_path.unlink()
+    monkeypatch.setattr(Sequence, "read_gt", lambda *a, **k: pytest.fail("gt read in points mode"))
+    aug = Augment(hflip_p=0.5, scale_range=(0.7, 1.3), brightness=0, contrast=0, saturation=0, hue=0)
+    ds = build_clip_dataset(find_sequences(data), "points", (128, 160), pts, pse, augment=aug, seed=2,
+                            clip_length=4, max_interval=2, progress=False)
+    assert len(ds) == 2 * (7 - 4 + 1) and ds.num_ids == 8
+    colour_of = {ds.frames.id_classes[(n, i + 1)]: np.array(c) for n in ("a", "b") for i, c in enumerate(COLOURS)}
+    own = {n: {c for (m, _), c in ds.frames.id_classes.items() if m == n} for n in ("a", "b")}
+    maps, intervals = [], set()
+    for epoch in range(3):
+        ds.set_epoch(epoch)
+        for i in range(len(ds)):
+            s = ds[i]
+            frames = s["frames"]
+            assert s["images"].shape == (4, 3, 128, 160) and s["images"].dtype == torch.uint8
+            assert len(s["targets"]) == 4 and all(b > a for a, b in zip(frames, frames[1:]))
+            gaps = {b - a for a, b in zip(frames, frames[1:])}
+            assert len(gaps) == 1 and gaps <= {1, 2}
+            intervals |= gaps
+            clip_maps = []
+            for t, (img, tgt, k) in enumerate(zip(s["images"].numpy(), s["targets"], frames)):
+                img = img.transpose(1, 2, 0).astype(int)
+                for cls, (x, y) in zip(tgt["ids"].tolist(), tgt["points"].numpy()):
+                    assert np.abs(img[int(y), int(x)] - colour_of[cls]).max() <= 2, "point off its marker"
+                # each class sits on its own marker colour (above), so an object keeps its identity
+                # in every frame; and the classes are those of the clip's sequence
+                assert set(tgt["ids"].tolist()) <= own[s["seq"]]
+                fd = ds.frames
+                j = fd.items.index((s["seq"], k))
+                src = fd.labels[j]
+                keep = np.isin(src.ids, tgt["ids"].numpy())
+                if keep.sum() >= 2:
+                    clip_maps.append(_frame_affine(src.points[keep], tgt["points"].numpy()))
+            assert len(clip_maps) >= 2
+            np.testing.assert_allclose(clip_maps, np.repeat(clip_maps[:1], len(clip_maps), 0), atol=1e-3)
+            maps.append(clip_maps[0])
+    maps = np.array(maps)
+    assert (maps[:, 0] < 0).any() and (maps[:, 0] > 0).any()          # flipped and unflipped clips
+    assert len(np.unique(np.round(np.abs(maps[:, 0]), 3))) > 3        # zoom differs between clips
+    assert intervals == {1, 2}
+    images, targets, meta = collate_clips([ds[0], ds[5]])
+    assert images.shape == (2, 4, 3, 128, 160) and len(targets) == 2 and len(targets[1]) == 4
+    assert meta[0][0] == "a" and meta[1][0] == "b"
+
+
+def test_clip_colour_jitter_is_shared_and_short_sequences_warn(marker_seq):
+    from pstrack.errors import PstrackWarning
+
+    jitter = Augment(hflip_p=0.0, scale_range=(1, 1), brightness=0.4, contrast=0, saturation=0.4, hue=0.05)
+    ds = build_clip_dataset([marker_seq], "box", (128, 160), augment=jitter, seed=1, clip_length=3,
+                            max_interval=1, progress=False)
+    assert len(ds) == 1
+    pixels = []
+    for epoch in range(3):
+        ds.set_epoch(epoch)
+        images = ds[0]["images"].numpy()
+        # a background pixel (no marker in any frame) is jittered alike in all frames
+        corner = images[:, :, 120, 150]
+        assert (corner == corner[0]).all()
+        # and so is each marker's colour, under its point in each frame
+        under = [{c: tuple(img[:, int(y), int(x)]) for c, (x, y) in zip(t["ids"].tolist(), t["points"].numpy())}
+                 for img, t in zip(images, ds[0]["targets"])]
+        assert under[1] == under[0] == under[2] and len(set(under[0].values())) == 4
+        pixels.append((tuple(corner[0]),) + tuple(under[0].values()))
+    assert len(set(pixels)) == 3                                     # a new draw each epoch
+    with pytest.warns(PstrackWarning, match="fewer than clip_length=4"), pytest.raises(PstrackError, match="no sequence"):
+        build_clip_dataset([marker_seq], "box", (128, 160), clip_length=4, progress=False)
 
 
 @pytest.mark.skipif(not (SHARED_DATA / "TUD-Campus").is_dir(), reason="../shared/data is absent")

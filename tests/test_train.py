@@ -235,3 +235,142 @@ def test_ddp_two_processes_on_cpu(dataset, tmp_path):
     assert all(np.isfinite(float(v)) for r in steps[1:] for v in r[3:])
     model, cfg = load_model(out)
     assert cfg["model"]["num_ids"] == 6 and not any(k.startswith("module.") for k in model.state_dict())
+
+
+# -- the query-based arm (arch: motip) -------------------------------------------------------
+MOTIP_TINY = Path(__file__).resolve().parents[1] / "configs" / "motip_tiny.yaml"
+
+
+@pytest.fixture(scope="module")
+def motip_data(tmp_path_factory):
+    """Two synthetic sequences of 8 frames (128x96, 3 figures), points + pseudo boxes, and
+    ``nogt``: the same sequences without gt files."""
+    from pstrack.data.synthetic import generate_dataset
+
+    root = tmp_path_factory.mktemp("motip")
+    generate_dataset(root / "data", num_seqs=2, num_frames=8, num_objects=3, width=128, height=96, seed=7)
+    rng = np.random.default_rng(1)
+    for seq in find_sequences(root / "data"):
+        write_points(points_path(root / "points", seq.name), synthesize_points(seq.read_gt(), seq.width, seq.height))
+        _pseudo_from_gt(seq, root / "pseudo", rng)
+    shutil.copytree(root / "data", root / "nogt")
+    for gt in (root / "nogt").glob("*/gt"):
+        shutil.rmtree(gt)
+    return root
+
+
+@pytest.fixture(scope="module")
+def motip_run(motip_data, tmp_path_factory):
+    """``pstrack train --arch motip --config configs/motip_tiny.yaml``, 1 epoch, points mode on
+    the copy without gt, gt reads refused."""
+    run = tmp_path_factory.mktemp("motip_runs") / "run"
+    mp = pytest.MonkeyPatch()
+    _no_gt(mp)
+    try:
+        assert main(["train", "--arch", "motip", "--config", str(MOTIP_TINY), "--data", str(motip_data / "nogt"),
+                     "--points", str(motip_data / "points"), "--pseudo", str(motip_data / "pseudo"),
+                     "--out", str(run), "--epochs", "1", "--threads", "1", "--quiet"]) == 0
+    finally:
+        mp.undo()
+    return run
+
+
+def test_motip_cli_train_then_track(motip_run, motip_data, tmp_path, capsys):
+    from pstrack.data.motio import read_mot
+    from pstrack.model.motip import MOTIP, MotipConfig
+
+    cfg = yaml.safe_load((motip_run / "config.yaml").read_text())
+    assert cfg["arch"] == "motip" and cfg["labels"] == "points" and cfg["input_size"] == [128, 160]
+    assert set(cfg["model"]) == {f.name for f in __import__("dataclasses").fields(MotipConfig)}
+    assert cfg["model"]["clip_length"] == 4 and cfg["model"]["frozen_bn"] is False
+    steps = _rows(motip_run / "losses.csv")
+    assert steps[0][3:] == ["loss", "loss_cls", "loss_reg", "loss_id"]
+    assert len(steps) == 1 + 5                      # 2 x (8 - 4 + 1) clips / 2 clips per step
+    assert all(np.isfinite(float(v)) and float(v) > 0 for r in steps[1:] for v in r[3:])
+    epochs = _rows(motip_run / "epochs.csv")
+    assert epochs[1][epochs[0].index("images")] == "40"   # frames: 10 clips x 4
+    model, loaded = load_model(motip_run)
+    assert isinstance(model, MOTIP) and not model.training and loaded["arch"] == "motip"
+    saved = torch.load(motip_run / "model.pt", weights_only=True)
+    assert all(torch.equal(v, saved[k]) for k, v in model.state_dict().items())
+
+    capsys.readouterr()
+    out = tmp_path / "tracks"
+    args = ["track", "--model", str(motip_run), "--data", str(motip_data / "nogt"), "--device", "cpu"]
+    assert main(args + ["--out", str(out)]) == 0
+    assert "ID decoder" in capsys.readouterr().out
+    seqs = find_sequences(motip_data / "nogt")
+    assert all((out / f"{s.name}.txt").is_file() for s in seqs)
+    # the thresholds flags reach the tracker: with 0 every query is kept and born
+    loose = tmp_path / "loose"
+    assert main(args + ["--out", str(loose), "--det-thresh", "0", "--newborn-thresh", "0", "--id-thresh", "0.2",
+                        "--miss-tolerance", "3"]) == 0
+    k = cfg["model"]["num_id_vocabulary"]
+    for s in seqs:
+        table = read_mot(loose / f"{s.name}.txt")
+        counts = np.bincount(table.frame)
+        assert counts[1] == k and counts.max() <= k and set(table.frame.tolist()) == set(s.frame_numbers)
+        assert len(table.frame) > len(read_mot(out / f"{s.name}.txt").frame)
+    capsys.readouterr()
+    assert main(args + ["--out", str(tmp_path / "e"), "--embeddings"]) == 2
+    assert "ID decoder" in capsys.readouterr().err
+
+
+def test_motip_thresholds_refused_for_dense_runs():
+    from pstrack.track.tracker import track_run_sequence
+
+    with pytest.raises(PstrackError, match="dense-detector run"):
+        track_run_sequence(None, {"input_size": [96, 128]}, None, motip_thresholds={"det_thresh": 0.5})
+    with pytest.raises(PstrackError, match="unknown MOTIP thresholds: det"):
+        track_run_sequence(None, {"input_size": [96, 128], "arch": "motip"}, None, motip_thresholds={"det": 0.5})
+    with pytest.raises(PstrackError, match="arch must be one of"):
+        TrainConfig(arch="detr")
+
+
+def test_motip_interrupted_run_resumes_exactly(motip_data, tmp_path, monkeypatch):
+    from pstrack.data.clips import ClipDataset
+
+    _no_gt(monkeypatch)
+    over = dict(data=str(motip_data / "nogt"), points=str(motip_data / "points"),
+                pseudo=str(motip_data / "pseudo"), epochs=2, threads=1, progress=False, train_frames="1-6")
+    straight = train(load_train_config(MOTIP_TINY, {**over, "out": str(tmp_path / "a")}))
+    cfg = load_train_config(MOTIP_TINY, {**over, "out": str(tmp_path / "b")})
+    original = ClipDataset.__getitem__
+
+    def crash_in_second_epoch(self, i):
+        if self.epoch == 1:
+            raise KeyboardInterrupt
+        return original(self, i)
+
+    monkeypatch.setattr(ClipDataset, "__getitem__", crash_in_second_epoch)
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg)
+    assert (tmp_path / "b" / "checkpoint.pt").is_file() and not (tmp_path / "b" / "model.pt").exists()
+    monkeypatch.setattr(ClipDataset, "__getitem__", original)
+    train(cfg, resume=True)
+    a, b = ((r / "losses.csv").read_text() for r in (straight, tmp_path / "b"))
+    assert a == b and len(a.splitlines()) == 1 + 2 * 3          # 2 x 3 clips / 2 per step, 2 epochs
+    wa = torch.load(straight / "model.pt", weights_only=True)
+    wb = torch.load(tmp_path / "b" / "model.pt", weights_only=True)
+    assert wa.keys() == wb.keys() and all(torch.equal(wa[k], wb[k]) for k in wa)
+    changed = load_train_config(MOTIP_TINY, {**over, "out": str(tmp_path / "b"), "epochs": 3})
+    changed.model["clip_length"] = 3
+    with pytest.raises(PstrackError, match="other settings for model"):
+        train(changed, resume=True)
+
+
+def test_pipeline_trains_and_tracks_a_motip_run(tmp_path):
+    from pstrack.pipeline import PipelineConfig, run_pipeline
+
+    tiny = yaml.safe_load(MOTIP_TINY.read_text())
+    cfg = PipelineConfig(work=str(tmp_path / "w"), synth={"num_seqs": 2, "num_frames": 8, "num_objects": 3,
+                                                          "width": 128, "height": 96, "seed": 1},
+                         train_sequences=["synth-001"], eval_sequences=["synth-002"], modes=["box"],
+                         render=False, progress=False,
+                         train={"arch": "motip", "epochs": 1, "threads": 1, "input_size": tiny["input_size"],
+                                "batch_size": 2, "model": tiny["model"]})
+    results = run_pipeline(cfg, log=lambda *a: None)
+    run_cfg = yaml.safe_load((tmp_path / "w" / "run_box" / "config.yaml").read_text())
+    assert run_cfg["arch"] == "motip" and run_cfg["labels"] == "box"
+    assert (tmp_path / "w" / "tracks_box" / "synth-002.txt").is_file()
+    assert 0 <= results["scores"]["box"]["combined"]["HOTA"] <= 1

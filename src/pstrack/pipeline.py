@@ -146,17 +146,26 @@ class Pipeline:
 
     def make_pseudo(self, points_dir: Path, out_name: str = "pseudo", **overrides):
         """TFP over the training sequences (those with a points file); returns the
-        pseudo-box quality against gt (a diagnostic: gt is read only to score)."""
+        pseudo-box quality against gt on the training frames (a diagnostic: gt is read
+        only to score, after the pseudo boxes are written)."""
         from pstrack.commands.pseudo import PseudoConfig, pseudo_label
-        from pstrack.commands.pseudo_eval import pseudo_eval
         from pstrack.config import resolve_config
+        from pstrack.data.clips import parse_frame_range
+        from pstrack.pseudo.io import read_pseudo
+        from pstrack.pseudo.quality import pseudo_quality, summarise
 
         settings = {**self.cfg.pseudo, **overrides, "data": str(self.data_root), "points": str(points_dir),
                     "out": str(self.work / out_name)}
         cfg = resolve_config(PseudoConfig, None, settings)
-        pseudo_label(cfg, progress=self.cfg.progress)
-        quality = pseudo_eval(self.data_root, self.work / out_name, None)
-        return quality.get("overall", quality)
+        files = pseudo_label(cfg, progress=self.cfg.progress)
+        frames = parse_frame_range(self.cfg.train_frames)
+        per_seq = {}
+        for seq in self.sequences(self.cfg.train_sequences):
+            gt = seq.read_gt()
+            if frames is not None:
+                gt = gt.select((gt.frame >= frames[0]) & (gt.frame <= frames[1]))
+            per_seq[seq.name] = pseudo_quality(read_pseudo(files[seq.name]), gt)
+        return summarise(per_seq)
 
     def make_pseudo_picture(self, points_dir: Path):
         """Naive pseudo boxes (no negatives, no prior) for comparison, and a few frames with
@@ -187,8 +196,8 @@ class Pipeline:
         from pstrack.data.clips import parse_frame_range
         from pstrack.eval.metrics import combine_scores, score_sequence, summarise
         from pstrack.devices import resolve_device
-        from pstrack.track.tracker import make_association, track_sequence
-        from pstrack.train.trainer import load_model
+        from pstrack.track.tracker import make_association, track_run_sequence
+        from pstrack.train.trainer import load_model, run_arch
 
         device = resolve_device(self.cfg.device)
         model, run_cfg = load_model(self.work / f"run_{mode}", device=device)
@@ -196,8 +205,9 @@ class Pipeline:
         out = self.work / f"tracks_{mode}"
         raws, per_seq, fps = [], {}, []
         for seq in self.sequences(self.cfg.eval_sequences):
-            assoc = make_association("byte", seq.fps, **self.cfg.association)
-            res = track_sequence(model, seq, tuple(run_cfg["input_size"]), assoc, frames, device)
+            # a MOTIP run (train: {arch: motip}) links with its ID decoder, not BYTE
+            assoc = None if run_arch(run_cfg) == "motip" else make_association("byte", seq.fps, **self.cfg.association)
+            res = track_run_sequence(model, run_cfg, seq, assoc, frames, device)
             res.write(out / f"{seq.name}.txt")
             if self.cfg.render:
                 from pstrack.viz.tracks import render_tracks
@@ -229,14 +239,15 @@ class Pipeline:
         else:
             points_dir = self.work / "points"
             self.step("points", self.make_points)
+        pseudo = {}
         if "points" in self.cfg.modes:
-            self.step("pseudo", lambda: self.make_pseudo(points_dir))
-            self.step("pseudo_picture", lambda: self.make_pseudo_picture(points_dir))
+            pseudo["tfp"] = self.step("pseudo", lambda: self.make_pseudo(points_dir))
+            pseudo["naive"] = self.step("pseudo_picture", lambda: self.make_pseudo_picture(points_dir))["naive"]
         scores = {}
         for mode in self.cfg.modes:
             self.step(f"train_{mode}", lambda m=mode: self.train_mode(m, points_dir))
             scores[mode] = self.step(f"track_{mode}", lambda m=mode: self.track_and_score(m))
-        results = {"scores": scores, "timings": dict(self.timings)}
+        results = {"scores": scores, "pseudo_quality": pseudo, "timings": dict(self.timings)}
         if len(scores) == 2:
             results["ratio"] = {k: scores["points"]["combined"][k] / max(scores["box"]["combined"][k], 1e-9)
                                 for k in METRIC_KEYS}

@@ -1,4 +1,9 @@
-"""``pstrack track``: run a trained model plus BYTE association over sequences.
+"""``pstrack track``: run a trained model over sequences and write MOT tracks.
+
+A dense-detector run links its detections with BYTE; a MOTIP run (``pstrack train --arch
+motip``) identifies them with its ID decoder, under the thresholds ``--det-thresh``,
+``--newborn-thresh``, ``--id-thresh`` and ``--miss-tolerance`` (defaults: the run's config,
+the paper's 0.3 / 0.6 / 0.2 / 30 frames).
 
 Python: :func:`pstrack.track.tracker.track_dataset`.
 """
@@ -17,18 +22,32 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--split", default=None, help="dataset split (e.g. val)")
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     p.add_argument("--embeddings", action="store_true",
-                   help="fuse the detector's identity embeddings into association (re-find lost tracks)")
+                   help="dense runs: fuse the detector's identity embeddings into association "
+                        "(re-find lost tracks)")
+    g = p.add_argument_group("MOTIP runs (defaults: the run's config; the paper's 0.3 / 0.6 / 0.2 / 30)")
+    g.add_argument("--det-thresh", dest="det_thresh", type=float,
+                   help="keep detections scoring above this")
+    g.add_argument("--newborn-thresh", dest="newborn_thresh", type=float,
+                   help="a new track needs a detection scoring above this")
+    g.add_argument("--id-thresh", dest="id_thresh", type=float,
+                   help="least ID-decoder probability to continue a track")
+    g.add_argument("--miss-tolerance", dest="miss_tolerance", type=int,
+                   help="frames a track may go unseen before it ends")
 
 
 def run(args: argparse.Namespace) -> int:
     from pstrack.data.clips import parse_frame_range
-    from pstrack.track.tracker import track_dataset
+    from pstrack.track.tracker import MOTIP_THRESHOLDS, track_dataset
 
     frames = parse_frame_range(args.frames)
+    thresholds = {k: getattr(args, k) for k in MOTIP_THRESHOLDS}
     results = track_dataset(args.model, args.data, args.out, args.device, args.split, frames,
-                            args.render, use_embeddings=args.embeddings)
+                            args.render, use_embeddings=args.embeddings, motip_thresholds=thresholds)
     for name, r in results.items():
-        print(f"{name}: {r.frames} frames, {len(set(r.ids.tolist()))} tracks -> {args.out}/{name}.txt | "
-              f"detector {r.detector_fps:.1f} fps, association {r.association_fps:.0f} fps, "
-              f"end-to-end {r.fps:.1f} fps")
+        if r.association_seconds > 0:
+            speed = (f"detector {r.detector_fps:.1f} fps, association {r.association_fps:.0f} fps, "
+                     f"end-to-end {r.fps:.1f} fps")
+        else:                          # MOTIP: the ID decoder runs inside the model's step
+            speed = f"detector + ID decoder {r.fps:.1f} fps"
+        print(f"{name}: {r.frames} frames, {len(set(r.ids.tolist()))} tracks -> {args.out}/{name}.txt | {speed}")
     return 0

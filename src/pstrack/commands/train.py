@@ -1,4 +1,6 @@
-"""``pstrack train``: train the point-supervised detector into a run folder.
+"""``pstrack train``: train the point-supervised detector (``--arch dense``, default) or the
+query-based MOTIP arm (``--arch motip``, e.g. with ``--config configs/motip_tiny.yaml``)
+into a run folder.
 
 The work is done by :func:`pstrack.train.train` with a :class:`pstrack.train.TrainConfig`
 (defaults, then ``--config`` YAML, then flags); see :mod:`pstrack.train.trainer` for the run
@@ -15,7 +17,7 @@ from pathlib import Path
 from pstrack.errors import PstrackError
 
 # flag destination -> TrainConfig field
-_FLAGS = {"data": "data", "split": "split", "seqmap": "seqmap", "labels": "labels",
+_FLAGS = {"arch": "arch", "data": "data", "split": "split", "seqmap": "seqmap", "labels": "labels",
           "points": "points", "pseudo": "pseudo", "out": "out", "train_frames": "train_frames",
           "epochs": "epochs", "batch_size": "batch_size", "lr": "lr", "device": "device",
           "amp": "amp", "workers": "num_workers", "threads": "threads", "seed": "seed",
@@ -33,7 +35,12 @@ def _input_size(text: str) -> tuple[int, int]:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from pstrack.train import TrainConfig
 
+    from pstrack.train.trainer import ARCHS
+
     d = TrainConfig()
+    parser.add_argument("--arch", choices=ARCHS,
+                        help="'dense': the point detector + BYTE (default); 'motip': Deformable DETR + "
+                             "ID decoder trained on clips (model settings: MotipConfig)")
     parser.add_argument("--data", help="dataset root, sequence folder or video (see find_sequences)")
     parser.add_argument("--split", help="split folder under the dataset root (e.g. train)")
     parser.add_argument("--seqmap", help="seqmap file (or name under ROOT/seqmaps/) of the sequences to use")
@@ -46,7 +53,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     parser.add_argument("--epochs", type=int, help=f"epochs (default {d.epochs})")
     parser.add_argument("--batch-size", dest="batch_size", type=int,
-                        help=f"images per step and process (default {d.batch_size})")
+                        help=f"images (clips for --arch motip) per step and process (default {d.batch_size})")
     parser.add_argument("--lr", type=float, help=f"base learning rate (default {d.lr:g}; backbone x {d.backbone_lr_mult:g})")
     parser.add_argument("--train-frames", dest="train_frames",
                         help="train on frames FIRST-LAST only (1-based, inclusive), e.g. 1-397")
@@ -61,8 +68,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-augment", dest="augment", action="store_false", default=None,
                         help="train without augmentation")
     parser.add_argument("--quiet", action="store_true", help="no progress bars or epoch lines")
-    g = parser.add_argument_group("model (DetectorConfig)")
-    g.add_argument("--backbone", help="resnet18 (default), resnet34 or resnet50")
+    g = parser.add_argument_group("model (DetectorConfig, or MotipConfig for --arch motip)")
+    g.add_argument("--backbone", help="resnet18, resnet34 or resnet50 (default: resnet18 dense, resnet50 motip)")
     g.add_argument("--pretrained", help="'torchvision' or a state-dict file for the backbone")
     g.add_argument("--box-loss", dest="box_loss", choices=("ugl", "l1", "giou"), help="default ugl")
     g.add_argument("--no-pewa", dest="use_pewa", action="store_false", default=None,

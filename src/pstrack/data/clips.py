@@ -1,6 +1,9 @@
 """Training samples: labelled frames, the image transform shared with the tracker, and augmentation.
 
-The detector is dense and per-frame, so a sample is one frame with its labels.
+The dense detector is per-frame, so its sample is one frame with its labels
+(:class:`FrameDataset`); the query-based arm (MOTIP) trains on clips of frames of one
+sequence (:class:`ClipDataset`), built from the same cached frames and labels, with one
+augmentation draw for the whole clip.
 
 **Image transform (letterbox).** A frame of ``w x h`` pixels becomes a network input of
 ``input_size = (H, W)`` pixels (multiples of 32) by one uniform scale
@@ -364,6 +367,11 @@ def augment_sample(img: np.ndarray, labels: FrameLabels, input_size, pad: tuple[
     are in its pixels; returns the uint8 ``(H, W, 3)`` canvas and the labels in canvas pixels
     (objects whose point left the canvas dropped, boxes clipped to the visible frame,
     boxes clipped below one pixel of extent get box score 0).
+
+    The random draws (zoom, placement, flip, colour factors) depend only on ``rng``,
+    ``aug``, the frame size and ``pad``, never on the pixels or labels: two frames of a
+    sequence given generators in the same state get the same augmentation
+    (:class:`ClipDataset` relies on this).
     """
     H, W = input_size
     h0, w0 = img.shape[:2]
@@ -513,3 +521,120 @@ def collate_frames(samples: list[dict]) -> tuple[torch.Tensor, list[dict], list[
     images = torch.stack([s["image"] for s in samples])
     targets = [{k: s[k] for k in ("points", "ids", "boxes", "box_scores")} for s in samples]
     return images, targets, [(s["seq"], s["frame"]) for s in samples]
+
+
+# -- clips (the query-based arm) -----------------------------------------------------------
+@dataclass
+class ClipDataset(torch.utils.data.Dataset):
+    """Training clips: ``clip_length`` frames of one sequence at a random interval.
+
+    Build it with :func:`build_clip_dataset`. The frames, labels and identity classes are
+    those of a :class:`FrameDataset` (``frames``), whose samples of each sequence, in
+    frame order, are the clip's candidates (the labelled frames, or all frames of the range
+    with ``include_empty``). Clip ``i`` starts at candidate ``starts[i] = (sequence,
+    position)``; its interval is drawn from ``1..max_interval`` (lowered where the sequence
+    is too short) and the start moved back when the clip would run past the last frame.
+
+    ``dataset[i]`` is a dict: ``images`` uint8 ``(T, 3, H, W)`` RGB, ``targets`` a list of
+    ``T`` dicts as :class:`FrameDataset` gives them (``points``, ``ids`` = identity classes,
+    the same for the same object in every frame, ``boxes`` xyxy, ``box_scores``; pixels of
+    the input canvas), ``seq`` and ``frames`` (the frame numbers). One augmentation draw
+    (zoom, crop, flip, colour) is applied to every frame of a clip, from ``(seed, epoch,
+    i)`` (call :meth:`set_epoch` each epoch).
+    """
+
+    frames: FrameDataset = field(repr=False)
+    clip_length: int
+    max_interval: int
+    sequences: list[list[int]] = field(repr=False)   # per sequence: sample indices of frames
+    starts: list[tuple[int, int]] = field(repr=False)  # (sequence index, position) per clip
+
+    def __len__(self) -> int:
+        return len(self.starts)
+
+    @property
+    def num_ids(self) -> int:
+        """Number of identity classes."""
+        return self.frames.num_ids
+
+    @property
+    def epoch(self) -> int:
+        return self.frames.epoch
+
+    def set_epoch(self, epoch: int) -> None:
+        self.frames.set_epoch(epoch)
+
+    def clip_indices(self, i: int, rng: np.random.Generator) -> list[int]:
+        """The :class:`FrameDataset` sample indices of clip ``i`` (draws its interval from ``rng``)."""
+        s, pos = self.starts[i]
+        idx = self.sequences[s]
+        n, t = len(idx), self.clip_length
+        if t == 1:
+            return [idx[pos]]
+        top = max(1, min(self.max_interval, (n - 1) // (t - 1)))
+        interval = int(rng.integers(1, top + 1))
+        start = min(pos, n - 1 - (t - 1) * interval)
+        return [idx[start + j * interval] for j in range(t)]
+
+    def __getitem__(self, i: int) -> dict:
+        fd = self.frames
+        key = [fd.seed, fd.epoch, int(i)]
+        picks = self.clip_indices(i, np.random.default_rng(key + [0]))
+        canvases, targets = [], []
+        for p in picks:
+            # a fresh generator in the same state per frame: the same augmentation draw
+            canvas, lab = augment_sample(fd.images[p], fd.labels[p], fd.input_size, fd.pads[p],
+                                         fd.augment, np.random.default_rng(key + [1]))
+            canvases.append(canvas.transpose(2, 0, 1))
+            targets.append({
+                "points": torch.from_numpy(lab.points.astype(np.float32)).reshape(-1, 2),
+                "ids": torch.from_numpy(lab.ids.astype(np.int64)),
+                "boxes": torch.from_numpy(lab.boxes.astype(np.float32)).reshape(-1, 4),
+                "box_scores": torch.from_numpy(lab.box_scores.astype(np.float32)),
+            })
+        return {"images": torch.from_numpy(np.ascontiguousarray(np.stack(canvases))),
+                "targets": targets, "seq": fd.items[picks[0]][0],
+                "frames": [fd.items[p][1] for p in picks]}
+
+
+def build_clip_dataset(sequences, mode: str, input_size=DEFAULT_INPUT_SIZE, points_dir=None,
+                       pseudo_dir=None, frame_range=None, augment: Augment | None = None,
+                       seed: int = 0, clip_length: int = 30, max_interval: int = 4,
+                       include_empty: bool = False, progress: bool = True) -> ClipDataset:
+    """Training clips of ``sequences`` in label ``mode`` (``points`` or ``box``): the frames of
+    :func:`build_frame_dataset` (same arguments; ``points`` mode reads only the points and
+    pseudo-box files) grouped by sequence, one clip starting at each candidate frame from
+    which ``clip_length`` consecutive candidates remain. ``max_interval`` (>= 1): clip frames
+    are ``1..max_interval`` candidates apart. A sequence with fewer than ``clip_length``
+    candidates gives no clip (a warning); none at all is an error."""
+    from pstrack.errors import warn
+
+    clip_length, max_interval = int(clip_length), int(max_interval)
+    if clip_length < 1 or max_interval < 1:
+        raise PstrackError(f"clip_length and max_interval must be >= 1, got {clip_length}, {max_interval}")
+    frames = build_frame_dataset(sequences, mode, input_size, points_dir, pseudo_dir, frame_range,
+                                 augment, seed, include_empty, progress)
+    by_seq: dict[str, list[tuple[int, int]]] = {}
+    for i, (name, k) in enumerate(frames.items):
+        by_seq.setdefault(name, []).append((k, i))
+    groups, starts, short = [], [], []
+    for name in sorted(by_seq):
+        idx = [i for _, i in sorted(by_seq[name])]
+        if len(idx) < clip_length:
+            short.append(f"{name} ({len(idx)})")
+            continue
+        starts += [(len(groups), p) for p in range(len(idx) - clip_length + 1)]
+        groups.append(idx)
+    if short:
+        warn(f"sequences with fewer than clip_length={clip_length} training frames give no clips: "
+             + ", ".join(short))
+    if not starts:
+        raise PstrackError(f"no sequence has clip_length={clip_length} training frames")
+    return ClipDataset(frames, clip_length, max_interval, groups, starts)
+
+
+def collate_clips(samples: list[dict]) -> tuple[torch.Tensor, list[list[dict]], list[tuple[str, list[int]]]]:
+    """Batch clips: ``(images uint8 (B, T, 3, H, W), targets [B][T], [(seq, frames), ...])``;
+    targets as in :func:`collate_frames` (input pixels)."""
+    images = torch.stack([s["images"] for s in samples])
+    return images, [s["targets"] for s in samples], [(s["seq"], s["frames"]) for s in samples]

@@ -4,6 +4,11 @@ detections with an association method (BYTE by default).
 Python: :func:`track_sequence` (one sequence) and :func:`track_dataset` (a root, a video,
 or an image folder). Output boxes are top-left xywh pixels of the original frames, in the
 MOT tracker format ``frame,id,x,y,w,h,score,-1,-1,-1``.
+
+A run of the query-based arm (``arch: motip``) identifies objects with its own ID decoder
+instead of BYTE: :func:`track_run_sequence` picks the way a run's config says
+(:func:`pstrack.track.motip_tracker.track_sequence_motip` for MOTIP, with the inference
+thresholds of :data:`MOTIP_THRESHOLDS`, defaulting to the run's config).
 """
 
 from __future__ import annotations
@@ -18,6 +23,11 @@ import torch
 from pstrack.boxes import xyxy_to_xywh
 from pstrack.data.motio import write_mot
 from pstrack.devices import resolve_device
+from pstrack.errors import PstrackError
+
+# MOTIP inference settings a caller may override (MotipTracker arguments; paper appendix A:
+# 0.3 / 0.6 / 0.2 / 30 frames)
+MOTIP_THRESHOLDS = ("det_thresh", "newborn_thresh", "id_thresh", "miss_tolerance")
 
 
 @dataclass
@@ -195,33 +205,79 @@ def track_sequence(model, seq, input_size: tuple[int, int], association=None,
                        t_det, t_assoc, len(numbers), kept)
 
 
+def track_run_sequence(model, run_cfg: dict, seq, association=None,
+                       frames: tuple[int, int] | None = None, device: str = "cpu", batch_size: int = 8,
+                       use_embeddings: bool = False, motip_thresholds: dict | None = None) -> TrackResult:
+    """Track one sequence with a model from :func:`pstrack.train.load_model` the way its run
+    config ``run_cfg`` says: a dense run through :func:`track_sequence` with ``association``
+    (default BYTE), ``batch_size`` and ``use_embeddings``; a MOTIP run (``arch: motip``)
+    through :func:`~pstrack.track.motip_tracker.track_sequence_motip` (one frame at a time,
+    AMP on CUDA) with the ``motip_thresholds`` given (keys :data:`MOTIP_THRESHOLDS`;
+    ``None`` values and missing keys take the run's config). Boxes of the result: xyxy
+    pixels of the original frames. Options that do not apply to the run's arch raise
+    :class:`PstrackError`."""
+    from pstrack.train.trainer import amp_dtype, run_arch
+
+    input_size = tuple(run_cfg["input_size"])
+    thresholds = {k: v for k, v in (motip_thresholds or {}).items() if v is not None}
+    unknown = sorted(set(thresholds) - set(MOTIP_THRESHOLDS))
+    if unknown:
+        raise PstrackError(f"unknown MOTIP thresholds: {', '.join(unknown)} "
+                           f"(known: {', '.join(MOTIP_THRESHOLDS)})")
+    if run_arch(run_cfg) == "motip":
+        from pstrack.track.motip_tracker import track_sequence_motip
+
+        if use_embeddings or association is not None:
+            raise PstrackError("a MOTIP run identifies objects with its ID decoder: BYTE association "
+                               "options (embeddings, association parameters) do not apply")
+        autocast = amp_dtype("auto", device) if str(device).startswith("cuda") else None
+        return track_sequence_motip(model, seq, input_size, frames, device, autocast, **thresholds)
+    if thresholds:
+        raise PstrackError(f"{', '.join(sorted(thresholds))}: MOTIP settings, but the run is a "
+                           "dense-detector run (its association is BYTE)")
+    return track_sequence(model, seq, input_size, association, frames, device, batch_size,
+                          bf16=False, use_embeddings=use_embeddings)
+
+
 def track_dataset(run_dir: str | Path, data: str | Path, out: str | Path, device: str = "auto",
                   split: str | None = None, frames: tuple[int, int] | None = None,
                   render: bool = False, association_params: dict | None = None,
-                  use_embeddings: bool = False, batch_size: int = 8, progress: bool = True
-                  ) -> dict[str, TrackResult]:
+                  use_embeddings: bool = False, batch_size: int = 8, progress: bool = True,
+                  motip_thresholds: dict | None = None) -> dict[str, TrackResult]:
     """Track every sequence of ``data`` (a dataset root, a video file or an image folder)
     with the model in ``run_dir``; write ``<out>/<seq>.txt`` (MOT tracker format) and,
-    with ``render``, ``<out>/<seq>.mp4``. Returns the results by sequence name."""
+    with ``render``, ``<out>/<seq>.mp4``. Returns the results by sequence name.
+
+    Dense runs link detections with BYTE (``association_params``, ``use_embeddings``);
+    MOTIP runs (``arch: motip``) with their ID decoder, ``motip_thresholds`` as in
+    :func:`track_run_sequence`."""
     from tqdm import tqdm
 
     from pstrack.data.sequence import find_sequences
     from pstrack.train import load_model
+    from pstrack.train.trainer import run_arch
 
     device = resolve_device(device)
     model, cfg = load_model(run_dir, device=device)
     input_size = tuple(cfg["input_size"])
-    model = inference_detector(model, input_size, device, batch_size=batch_size)
+    motip = run_arch(cfg) == "motip"
+    if motip and (association_params or use_embeddings):
+        raise PstrackError("a MOTIP run identifies objects with its ID decoder: BYTE association "
+                           "options (--embeddings, association parameters) do not apply", run_dir)
+    if not motip:
+        model = inference_detector(model, input_size, device, batch_size=batch_size)
     out = Path(out)
     results = {}
     seqs = find_sequences(data, split=split)
     for seq in tqdm(seqs, desc="track", unit="seq", disable=not progress or len(seqs) < 2):
-        params = dict(association_params or {})
-        if use_embeddings:
-            params.setdefault("embedding_weight", 0.5)
-        assoc = make_association("byte", seq.fps, **params)
-        res = track_sequence(model, seq, input_size, assoc, frames, device, batch_size,
-                             bf16=False, use_embeddings=use_embeddings)
+        assoc = None
+        if not motip:
+            params = dict(association_params or {})
+            if use_embeddings:
+                params.setdefault("embedding_weight", 0.5)
+            assoc = make_association("byte", seq.fps, **params)
+        res = track_run_sequence(model, cfg, seq, assoc, frames, device, batch_size,
+                                 use_embeddings=use_embeddings, motip_thresholds=motip_thresholds)
         res.write(out / f"{seq.name}.txt")
         if render:
             from pstrack.viz.tracks import render_tracks

@@ -1,11 +1,24 @@
 """Training the point-supervised detector: ``pstrack train`` and :func:`train`.
 
+Two architectures (``arch``) share this one training loop, checkpointing, resume, precision
+and DDP code and differ only in the model and the samples:
+
+- ``'dense'`` (default): :class:`~pstrack.model.detector.PointDetector`, trained on single
+  frames (:func:`~pstrack.data.clips.build_frame_dataset`), batches ``(B, 3, H, W)``;
+- ``'motip'``: the query-based arm, :class:`~pstrack.model.motip.MOTIP` (Deformable DETR +
+  ID decoder), trained on clips of ``model.clip_length`` frames
+  (:func:`~pstrack.data.clips.build_clip_dataset`; one augmentation draw per clip),
+  batches ``(B, T, 3, H, W)`` and targets ``[B][T]``; ``batch_size`` counts clips and
+  ``images_per_s`` frames. Optimiser groups in Deformable DETR's way
+  (:func:`~pstrack.model.motip.motip_param_groups`).
+
 A run folder ``RUN`` (``--out``) holds:
 
 - ``config.yaml``: the resolved :class:`TrainConfig`; its ``model`` entry is the full
-  :class:`~pstrack.model.detector.DetectorConfig` (``num_ids`` filled from the data), and
-  ``input_size`` / ``labels`` say how frames were prepared — everything
-  :func:`load_model` needs to rebuild the detector for tracking.
+  :class:`~pstrack.model.detector.DetectorConfig` (``num_ids`` filled from the data) or
+  :class:`~pstrack.model.motip.MotipConfig` (``arch: motip``), and ``input_size`` /
+  ``labels`` say how frames were prepared — everything :func:`load_model` needs to rebuild
+  the model for tracking.
 - ``checkpoint.pt``: written atomically after every epoch: model, optimizer, scheduler,
   grad-scaler and RNG states (per process), epoch and the loss history; ``resume``
   continues from it exactly.
@@ -61,12 +74,15 @@ from pstrack.train import ddp
 LOSS_KEYS = ("loss", "loss_cls", "loss_reg", "loss_id")
 STEP_COLUMNS = ("epoch", "step", "lr") + LOSS_KEYS
 AMP_MODES = ("auto", "bf16", "fp16", "off")
+ARCHS = ("dense", "motip")
 
 
 @dataclass
 class TrainConfig:
     """Everything ``pstrack train`` does (defaults, then ``--config`` YAML, then flags).
 
+    Architecture: ``arch`` (``'dense'``: the point detector; ``'motip'``: the query-based
+    arm, trained on clips; module doc).
     Data: ``data`` (dataset root, a sequence folder, ...; see
     :func:`~pstrack.data.sequence.find_sequences`), ``split``, ``seqmap``; ``labels``
     (``'points'``: ``points`` and ``pseudo`` folders; ``'box'``: gt boxes, the
@@ -82,9 +98,11 @@ class TrainConfig:
     ``num_workers`` (data-loader processes), ``threads`` (torch CPU threads; 0 = torch's
     default), ``seed``, ``progress``.
     Model: ``model``, :class:`~pstrack.model.detector.DetectorConfig` fields (``num_ids`` is
-    set from the data).
+    set from the data), or :class:`~pstrack.model.motip.MotipConfig` fields for
+    ``arch: motip`` (clip length and interval, inference thresholds included).
     """
 
+    arch: str = "dense"
     data: str | None = None
     split: str | None = None
     seqmap: str | None = None
@@ -131,6 +149,8 @@ class TrainConfig:
         parse_frame_range(self.train_frames)
         self.model = dict(self.model or {})
         problems = []
+        if self.arch not in ARCHS:
+            problems.append(f"arch must be one of {ARCHS}, got {self.arch!r}")
         if self.labels not in LABEL_MODES:
             problems.append(f"labels must be one of {LABEL_MODES}, got {self.labels!r}")
         if self.amp not in AMP_MODES:
@@ -171,6 +191,22 @@ class TrainConfig:
         if num_ids is not None:
             values["num_ids"] = int(num_ids)
         return DetectorConfig(**values)
+
+    def motip_config(self):
+        """The :class:`~pstrack.model.motip.MotipConfig` of ``model`` (``arch: motip``;
+        unknown keys are an error)."""
+        from pstrack.model.motip import motip_config_from_dict
+
+        return motip_config_from_dict(dict(self.model))
+
+    def model_config(self, num_ids: int | None = None):
+        """The model config of ``arch`` with what the model resolves written down
+        (``frozen_bn``: frozen exactly when pretrained, unless set); ``num_ids`` (dense only)
+        as in :meth:`detector_config`."""
+        mcfg = self.motip_config() if self.arch == "motip" else self.detector_config(num_ids)
+        if mcfg.frozen_bn is None:
+            mcfg = dataclasses.replace(mcfg, frozen_bn=mcfg.pretrained is not None)
+        return mcfg
 
 
 # -- devices, precision, optimiser ---------------------------------------------------------
@@ -215,16 +251,24 @@ def lr_factor(step: int, total: int, warmup: float, drops: tuple[float, ...], ga
     return factor
 
 
-def train_step(model, optimizer, scaler, images: torch.Tensor, targets: list[dict], device: str,
+def targets_to(targets, device: str):
+    """Target dicts of tensors (a list, or a list of lists for clips) moved to ``device``."""
+    if isinstance(targets, dict):
+        return {k: v.to(device, non_blocking=True) for k, v in targets.items()}
+    return [targets_to(t, device) for t in targets]
+
+
+def train_step(model, optimizer, scaler, images: torch.Tensor, targets: list, device: str,
                dtype: torch.dtype | None, grad_clip: float, where: str = "") -> torch.Tensor:
     """One optimizer step on a batch: ``images`` uint8 ``(B, 3, H, W)`` RGB and per-image
-    targets (input pixels, :func:`pstrack.data.clips.collate_frames`). Runs the forward pass
+    targets (input pixels, :func:`pstrack.data.clips.collate_frames`), or clips: ``(B, T, 3,
+    H, W)`` and targets ``[B][T]`` (:func:`pstrack.data.clips.collate_clips`). Runs the forward pass
     under autocast ``dtype`` (``None``: fp32), backward through ``scaler``, clips the gradient
     norm at ``grad_clip`` (0: no clipping) and steps ``optimizer``. Returns the detached
     float32 losses ``(loss, loss_cls, loss_reg, loss_id)``; a non-finite loss raises
     :class:`PstrackError` before any update (``where`` names the step)."""
     images = images.to(device, non_blocking=True).float().div_(255.0)
-    targets = [{k: v.to(device, non_blocking=True) for k, v in t.items()} for t in targets]
+    targets = targets_to(targets, device)
     dev_type = "cuda" if str(device).startswith("cuda") else "cpu"
     with torch.autocast(dev_type, dtype=dtype or torch.float32, enabled=dtype is not None):
         out = model(images, targets)
@@ -315,7 +359,8 @@ def plot_losses(run: Path, history: list[list], steps_per_epoch: int) -> None:
 
 # -- the run folder ------------------------------------------------------------------------
 def _compatible(saved: dict, now: dict) -> None:
-    keys = ("labels", "input_size", "model", "train_frames", "batch_size")
+    keys = ("arch", "labels", "input_size", "model", "train_frames", "batch_size")
+    saved = {"arch": "dense", **saved}               # runs from before the arch setting
     diff = [k for k in keys if saved.get(k) != now.get(k)]
     if diff:
         raise PstrackError(f"cannot resume: the run was made with other settings for "
@@ -326,9 +371,41 @@ def _save_checkpoint(path: Path, state: dict) -> None:
     atomic_save(path, lambda tmp: torch.save(state, tmp))
 
 
+def build_samples(cfg: TrainConfig, seqs, model_cfg, progress: bool):
+    """The training samples of ``cfg`` and their collate function: frames for the dense
+    arch, clips of ``model_cfg.clip_length`` frames for ``motip``."""
+    from pstrack.data.clips import build_clip_dataset, build_frame_dataset, collate_clips, collate_frames
+
+    common = (seqs, cfg.labels, cfg.input_size, cfg.points, cfg.pseudo, cfg.train_frames,
+              cfg.augmentation(), cfg.seed)
+    if cfg.arch == "motip":
+        dataset = build_clip_dataset(*common, clip_length=model_cfg.clip_length,
+                                     max_interval=model_cfg.clip_max_interval,
+                                     include_empty=cfg.include_empty, progress=progress)
+        most = max((len(lab) for lab in dataset.frames.labels), default=0)
+        if most > model_cfg.num_id_vocabulary:
+            warn(f"up to {most} objects in a frame but num_id_vocabulary is "
+                 f"{model_cfg.num_id_vocabulary}: each clip trains identities on a random subset")
+        return dataset, collate_clips
+    return build_frame_dataset(*common, cfg.include_empty, progress=progress), collate_frames
+
+
+def build_model(cfg: TrainConfig, model_cfg) -> tuple[torch.nn.Module, list[dict]]:
+    """A fresh model of ``cfg.arch`` from its resolved ``model_cfg`` and its AdamW groups."""
+    if cfg.arch == "motip":
+        from pstrack.model.motip import build_motip, motip_param_groups
+
+        model = build_motip(model_cfg)
+        return model, motip_param_groups(model, cfg.lr, cfg.backbone_lr_mult, cfg.weight_decay)
+    from pstrack.model.detector import PointDetector
+
+    model = PointDetector(model_cfg)
+    return model, param_groups(model, cfg.lr, cfg.backbone_lr_mult, cfg.weight_decay)
+
+
 def train(cfg: TrainConfig, resume: bool = False,
           on_epoch_end: Callable[[torch.nn.Module, int], dict | None] | None = None) -> Path:
-    """Train the detector as ``cfg`` says; return the run folder (``cfg.out``).
+    """Train the model of ``cfg.arch`` as ``cfg`` says; return the run folder (``cfg.out``).
 
     ``resume``: continue the run in ``cfg.out`` from its ``checkpoint.pt`` (an error when the
     run was made with other data, labels, input size, batch size or model; more ``epochs``
@@ -340,9 +417,7 @@ def train(cfg: TrainConfig, resume: bool = False,
     """
     from tqdm import tqdm
 
-    from pstrack.data.clips import build_frame_dataset, collate_frames
     from pstrack.data.sequence import find_sequences
-    from pstrack.model.detector import PointDetector
 
     if cfg.out is None:
         raise PstrackError("no run folder: set out (--out RUN)")
@@ -367,27 +442,26 @@ def train(cfg: TrainConfig, resume: bool = False,
         ddp.barrier()
 
         seqs = find_sequences(cfg.data, split=cfg.split, seqmap=cfg.seqmap)
-        dataset = build_frame_dataset(seqs, cfg.labels, cfg.input_size, cfg.points, cfg.pseudo,
-                                      cfg.train_frames, cfg.augmentation(), cfg.seed,
-                                      cfg.include_empty, progress=cfg.progress and info.is_main)
-        det_cfg = cfg.detector_config(num_ids=dataset.num_ids)
-        if det_cfg.frozen_bn is None:                  # write down what the detector resolves
-            det_cfg = dataclasses.replace(det_cfg, frozen_bn=det_cfg.pretrained is not None)
-        cfg = dataclasses.replace(cfg, model=config_to_dict(det_cfg))
+        model_cfg = cfg.model_config()                 # checks the model keys before any work
+        dataset, collate = build_samples(cfg, seqs, model_cfg, progress=cfg.progress and info.is_main)
+        if cfg.arch == "dense":                        # the identity classes come from the data
+            model_cfg = cfg.model_config(num_ids=dataset.num_ids)
+        cfg = dataclasses.replace(cfg, model=config_to_dict(model_cfg))
         cfg_dict = config_to_dict(cfg)
+        frames_per_sample = model_cfg.clip_length if cfg.arch == "motip" else 1
 
         torch.manual_seed(cfg.seed)
         np.random.seed(cfg.seed % 2 ** 32)
         random.seed(cfg.seed)
-        model = PointDetector(det_cfg).to(device)
-        groups = param_groups(model, cfg.lr, cfg.backbone_lr_mult, cfg.weight_decay)
+        model, groups = build_model(cfg, model_cfg)
+        model = model.to(device)
         optimizer = torch.optim.AdamW(groups, lr=cfg.lr)
         sampler = torch.utils.data.DistributedSampler(dataset, num_replicas=info.world, rank=info.rank,
                                                       shuffle=True, seed=cfg.seed, drop_last=False)
         loader_gen = torch.Generator()
         loader = torch.utils.data.DataLoader(
             dataset, batch_size=cfg.batch_size, sampler=sampler, num_workers=cfg.num_workers,
-            collate_fn=collate_frames, pin_memory=device.startswith("cuda"), drop_last=False,
+            collate_fn=collate, pin_memory=device.startswith("cuda"), drop_last=False,
             generator=loader_gen, persistent_workers=False)
         steps_per_epoch = len(loader)
         total_steps = steps_per_epoch * cfg.epochs
@@ -428,8 +502,10 @@ def train(cfg: TrainConfig, resume: bool = False,
         if info.distributed:
             train_model = torch.nn.parallel.DistributedDataParallel(
                 model, device_ids=[info.local_rank] if dev_type == "cuda" else None,
-                # PEWA skipped in some steps (pewa_p < 1) leaves its parameters without gradient
-                find_unused_parameters=bool(det_cfg.use_pewa and det_cfg.pewa_p < 1) or cfg.include_empty)
+                # PEWA skipped in some steps (pewa_p < 1) leaves its parameters without gradient;
+                # so do empty frames, and MOTIP's earlier decoder-layer heads without aux_loss
+                find_unused_parameters=bool(model_cfg.use_pewa and model_cfg.pewa_p < 1)
+                or cfg.include_empty or (cfg.arch == "motip" and not model_cfg.aux_loss))
 
         for epoch in range(start_epoch, cfg.epochs):
             sampler.set_epoch(epoch)
@@ -451,7 +527,7 @@ def train(cfg: TrainConfig, resume: bool = False,
                 bar.set_postfix(loss=f"{float(values[0]):.3f}")
             bar.close()
             seconds = time.perf_counter() - t0
-            n_images = len(sampler) * info.world
+            n_images = len(sampler) * info.world * frames_per_sample
             means = (sums / max(1, steps_per_epoch)).tolist()
             record = {"epoch": epoch + 1, **dict(zip(LOSS_KEYS, means)), "images": n_images,
                       "seconds": round(seconds, 3), "images_per_s": round(n_images / max(seconds, 1e-9), 3)}
@@ -488,11 +564,16 @@ def train(cfg: TrainConfig, resume: bool = False,
             ddp.shutdown()
 
 
+def run_arch(cfg: dict) -> str:
+    """The ``arch`` of a run's config dict (``'dense'`` for runs made before the setting)."""
+    return str(cfg.get("arch") or "dense")
+
+
 def load_model(run_dir: str | Path, device: str = "cpu") -> tuple[torch.nn.Module, dict]:
-    """The trained detector of a run folder, in eval mode on ``device``, and the run's
-    config as a plain dict (``input_size`` ``[H, W]``, ``labels``, ``model`` = the
-    DetectorConfig fields, ...). Uses ``model.pt``, or the last ``checkpoint.pt`` of a run that
-    has not finished (with a warning)."""
+    """The trained model of a run folder, in eval mode on ``device``, and the run's
+    config as a plain dict (``arch``, ``input_size`` ``[H, W]``, ``labels``, ``model`` = the
+    DetectorConfig or, for ``arch: motip``, the MotipConfig fields, ...). Uses ``model.pt``,
+    or the last ``checkpoint.pt`` of a run that has not finished (with a warning)."""
     from pstrack.model.detector import load_detector
 
     run = Path(run_dir)
@@ -513,9 +594,17 @@ def load_model(run_dir: str | Path, device: str = "cpu") -> tuple[torch.nn.Modul
     if model_cfg.get("frozen_bn") is None:
         model_cfg["frozen_bn"] = model_cfg.get("pretrained") is not None
     model_cfg["pretrained"] = None                   # the weights come from the run
-    det_cfg = TrainConfig(model=model_cfg, input_size=cfg.get("input_size", (288, 384))).detector_config()
-    model = load_detector(det_cfg, weights).to(resolve_device(device)).eval()
-    return model, cfg
+    arch = run_arch(cfg)
+    if arch not in ARCHS:
+        raise PstrackError(f"unknown arch {arch!r} (known: {', '.join(ARCHS)})", cfg_path)
+    if arch == "motip":
+        from pstrack.model.motip import load_motip, motip_config_from_dict
+
+        model = load_motip(motip_config_from_dict(model_cfg, cfg_path), weights)
+    else:
+        det_cfg = TrainConfig(model=model_cfg, input_size=cfg.get("input_size", (288, 384))).detector_config()
+        model = load_detector(det_cfg, weights)
+    return model.to(resolve_device(device)).eval(), cfg
 
 
 def load_train_config(yaml_path=None, overrides: dict[str, Any] | None = None,

@@ -1,0 +1,82 @@
+"""The whole pipeline on a tiny synthetic dataset: every step runs, results and the report
+are written, a rerun skips finished steps, and the points run never reads gt to train."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+from pstrack.cli import main
+from pstrack.config import save_config
+from pstrack.pipeline import PipelineConfig, results_table, run_pipeline
+
+TINY = {"epochs": 1, "input_size": [96, 128], "batch_size": 4, "threads": 1,
+        "model": {"head_channels": 16, "embed_dim": 8}}
+
+
+def _cfg(work) -> PipelineConfig:
+    return PipelineConfig(work=str(work), synth={"num_seqs": 2, "num_frames": 10, "num_objects": 3,
+                                                 "width": 128, "height": 96, "seed": 1},
+                          train_sequences=["synth-001"], eval_sequences=["synth-002"], train=dict(TINY),
+                          render=True, progress=False)
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    n = torch.get_num_threads()
+    work = tmp_path_factory.mktemp("pipe") / "work"
+    results = run_pipeline(_cfg(work), log=lambda *a: None)
+    torch.set_num_threads(n)
+    return work, results
+
+
+def test_every_step_leaves_its_output(finished):
+    work, results = finished
+    for step in ("synth", "points", "pseudo", "pseudo_picture", "train_points", "track_points",
+                 "train_box", "track_box"):
+        assert (work / "steps" / f"{step}.json").is_file(), step
+    assert (work / "pseudo" / "synth-001.txt").is_file() and not (work / "pseudo" / "synth-002.txt").exists()
+    assert not (work / "points" / "synth-002.txt").exists()      # no labels of the held-out sequence
+    for mode in ("points", "box"):
+        assert (work / f"run_{mode}" / "model.pt").is_file()
+        assert (work / f"tracks_{mode}" / "synth-002.txt").is_file()
+        assert (work / f"tracks_{mode}" / "synth-002.mp4").is_file()
+        combined = results["scores"][mode]["combined"]
+        assert 0 <= combined["HOTA"] <= 1 and "IDF1" in combined
+    assert set(results["ratio"]) == {"HOTA", "DetA", "AssA", "MOTA", "IDF1"}
+    assert 0 < results["pseudo_quality"]["tfp"]["n_gt"] == results["pseudo_quality"]["naive"]["n_gt"]
+    on_disk = json.loads((work / "results.json").read_text())
+    assert on_disk["scores"]["box"]["combined"]["HOTA"] == results["scores"]["box"]["combined"]["HOTA"]
+    page = (work / "report.html").read_text()
+    assert "HOTA" in page and "losses.png" in page and ".mp4" in page and "pseudo_picture" in page
+    assert "| points |" in results_table(results)
+
+
+def test_rerun_skips_finished_steps(finished):
+    work, results = finished
+    said = []
+    again = run_pipeline(_cfg(work), log=said.append)
+    assert sum("skipped" in s for s in said) == 8
+    assert again["scores"] == json.loads(json.dumps(results["scores"]))
+
+
+def test_run_command_reads_a_config_file(tmp_path, capsys):
+    cfg = _cfg(tmp_path / "w")
+    cfg.modes = ["box"]
+    cfg.render = False
+    save_config(cfg, tmp_path / "pipe.yaml")
+    n = torch.get_num_threads()
+    assert main(["run", "--config", str(tmp_path / "pipe.yaml")]) == 0
+    torch.set_num_threads(n)
+    out = capsys.readouterr().out
+    assert "| box |" in out and "report:" in out
+    assert not (tmp_path / "w" / "pseudo").exists()
+
+
+def test_bad_mode_is_refused():
+    from pstrack.errors import PstrackError
+
+    with pytest.raises(PstrackError, match="modes"):
+        PipelineConfig(modes=["boxes"])
