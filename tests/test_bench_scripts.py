@@ -1,0 +1,175 @@
+"""bench/ablations.py and bench/sparse.py end to end in their --smoke mode (a tiny synthetic
+dataset, a tiny model, 1 epoch): every table row is produced by a run, the JSON and the
+markdown hold every row, a rerun resumes instead of retraining, and a folder made with other
+settings is refused."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+BENCH = Path(__file__).resolve().parents[1] / "bench"
+
+
+def _load(name: str):
+    spec = importlib.util.spec_from_file_location(f"bench_{name}", BENCH / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module                 # dataclasses look their module up there
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def ablations():
+    return _load("ablations")
+
+
+@pytest.fixture(scope="module")
+def sparse():
+    return _load("sparse")
+
+
+def _main(module, argv):
+    n = torch.get_num_threads()
+    try:
+        return module.main(argv)
+    finally:
+        torch.set_num_threads(n)
+
+
+@pytest.fixture(scope="module")
+def ablation_run(ablations, tmp_path_factory):
+    work = tmp_path_factory.mktemp("abl") / "work"
+    assert _main(ablations, ["--smoke", "--work", str(work)]) == 0
+    return work, json.loads((work / "ablations.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def sparse_run(sparse, tmp_path_factory):
+    work = tmp_path_factory.mktemp("sparse") / "work"
+    assert _main(sparse, ["--smoke", "--work", str(work)]) == 0
+    return work, json.loads((work / "sparse.json").read_text())
+
+
+# ----------------------------------------------------------------------------------------
+# ablations
+# ----------------------------------------------------------------------------------------
+@pytest.mark.slow
+def test_ablations_every_table_has_every_row(ablations, ablation_run):
+    work, payload = ablation_run
+    tables = payload["tables"]
+    expected = {name: rows for name, rows in ablations.table_rows(
+        ablations.build_parser().parse_args(["--smoke"])).items() if rows}
+    assert set(tables) == set(expected) == {"components", "noise", "lambda_reg", "pewa_p", "pseudo"}
+    assert [len(tables[t]) for t in ("components", "noise", "lambda_reg", "pewa_p", "pseudo")] == [4, 5, 4, 3, 9]
+    text = (work / "ablations.md").read_text()
+    for name, rows in tables.items():
+        assert ablations.TITLES[name] in text
+        assert [r["label"] for r in rows] == [lab for lab, _ in expected[name]]
+        for r in rows:
+            assert "error" not in r, r
+            assert set(ablations.METRICS) <= set(r["metrics"])
+            assert all(-1.0 <= r["metrics"][k] <= 1.0 for k in ablations.METRICS)
+            assert 0.0 <= r["pseudo_quality"]["mean_iou"] <= 1.0
+            assert f"| {r['label']} |" in text
+    assert "Table S3 (segmenters) skipped" in text
+
+
+@pytest.mark.slow
+def test_ablation_rows_run_what_they_say(ablation_run):
+    work, payload = ablation_run
+    t = payload["tables"]
+    runs = sorted(p.name for p in (work / "runs").iterdir())
+    assert len(runs) == len({r["run"] for rows in t.values() for r in rows}) == 12
+    # rows of one setting share a run: full PS-Track = noise 0 = p 1 = default lambda_reg
+    full = [t["components"][3], t["noise"][0], t["pewa_p"][2], t["lambda_reg"][3]]
+    assert len({r["run"] for r in full}) == 1 and len({json.dumps(r["metrics"]) for r in full}) == 1
+    assert t["components"][2]["run"] == t["pewa_p"][0]["run"]          # p = 0 is "no PEWA"
+
+    def cfg(run):
+        return json.loads((work / "runs" / run / "row.json").read_text())
+
+    naive, tfp_l1, tfp_ugl = (cfg(t["components"][i]["run"]) for i in range(3))
+    assert naive["pseudo"] == {"negatives": False, "prior": False} and tfp_l1["pseudo"] == {}
+    assert naive["train"]["model"]["box_loss"] == tfp_l1["train"]["model"]["box_loss"] == "l1"
+    assert tfp_ugl["train"]["model"]["box_loss"] == "ugl" and not tfp_ugl["train"]["model"]["use_pewa"]
+    assert cfg(t["pewa_p"][1]["run"])["train"]["model"]["pewa_p"] == 0.5
+    assert [cfg(r["run"])["noise_sigma"] for r in t["noise"]] == [0, 8, 16, 32, 48]
+    assert [cfg(r["run"])["train"]["model"]["lambda_reg"] for r in t["lambda_reg"][:3]] == [1, 2, 3]
+    assert len({json.dumps(cfg(r)["train"]["epochs"]) + str(cfg(r)["seed"]) for r in runs}) == 1
+    # the naive row trained on naive pseudo boxes, and its quality is what table 5 shows
+    step = json.loads((work / "runs" / t["components"][0]["run"] / "steps" / "pseudo.json").read_text())
+    assert step["result"]["mean_iou"] == t["pseudo"][0]["pseudo_quality"]["mean_iou"]
+
+
+@pytest.mark.slow
+def test_ablations_resume_merge_and_refuse(ablations, ablation_run, capsys):
+    work, payload = ablation_run
+    model = work / "runs" / payload["tables"]["noise"][1]["run"] / "run_points" / "model.pt"
+    before = model.stat().st_mtime_ns
+    assert _main(ablations, ["--smoke", "--work", str(work), "--only", "noise"]) == 0
+    assert model.stat().st_mtime_ns == before                               # resumed, not retrained
+    again = json.loads((work / "ablations.json").read_text())
+    assert set(again["tables"]) == set(payload["tables"])                  # other tables kept
+    assert again["tables"]["noise"] == payload["tables"]["noise"]
+    capsys.readouterr()
+    assert _main(ablations, ["--smoke", "--work", str(work), "--only", "noise", "--seed", "3"]) == 2
+    assert "other settings" in capsys.readouterr().err
+    assert _main(ablations, ["--smoke", "--work", str(work), "--only", "segmenter"]) == 2
+
+
+# ----------------------------------------------------------------------------------------
+# sparse
+# ----------------------------------------------------------------------------------------
+@pytest.mark.slow
+def test_sparse_table_has_every_k(sparse, sparse_run):
+    work, payload = sparse_run
+    rows = payload["rows"]
+    assert [r["K"] for r in rows] == [1, 2, 5, 10]
+    text = (work / "sparse.md").read_text()
+    for r in rows:
+        assert "error" not in r, r
+        assert set(sparse.METRICS) <= set(r["metrics"])
+        assert 0.0 <= r["pseudo_quality"]["mean_iou"] <= 1.0
+        assert text.count(f"\n| {r['K']} | {r['keyframes']['clicks']} |") == 1
+    clicks = [r["keyframes"]["clicks"] for r in rows]
+    assert clicks == sorted(clicks, reverse=True) and clicks[0] > clicks[-1]
+    k1 = rows[0]["point_error"]
+    assert k1["mean"] == 0.0 and k1["n_propagated"] == 0 and k1["missing"] == 0
+    assert rows[1]["point_error"]["n_propagated"] > 0
+    assert rows[1]["point_error"]["propagated_mean"] >= 0.0
+    assert "K = 5 against K = 1" in text
+
+
+@pytest.mark.slow
+def test_sparse_clicks_are_the_keyframes_of_the_training_frames(sparse_run):
+    from pstrack.data.points import read_points
+    from pstrack.data.sequence import find_sequences
+
+    work, payload = sparse_run
+    first, last = (int(v) for v in payload["protocol"]["train_frames"].split("-"))
+    seqs = find_sequences(work / "data")
+    for r in payload["rows"]:
+        k, folder = r["K"], work / f"k{r['K']}-kalman-noise0"
+        n = 0
+        for seq in seqs:
+            gt = seq.read_gt()
+            f = gt.frame[(gt.frame >= first) & (gt.frame <= last)]
+            n += int(np.count_nonzero((f - 1) % k == 0))
+            keys = read_points(folder / "keyframes" / f"{seq.name}.txt")
+            assert set(np.unique(keys.frame)) <= set(range(first, last + 1, k))
+            filled = read_points(folder / "points" / f"{seq.name}.txt")
+            assert filled.frame.max() <= last                     # nothing invented past the training frames
+        assert r["keyframes"]["clicks"] == n
+
+
+def test_sparse_refuses_bad_ks(sparse, tmp_path, capsys):
+    assert _main(sparse, ["--smoke", "--work", str(tmp_path), "--ks", "1,x"]) == 2
+    assert _main(sparse, ["--smoke", "--work", str(tmp_path), "--ks", "0,2"]) == 2
+    assert "--ks" in capsys.readouterr().err
