@@ -14,13 +14,14 @@ from __future__ import annotations
 
 import json
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from pstrack.config import save_config
-from pstrack.errors import PstrackError
+from pstrack.errors import PstrackError, PstrackWarning
 from pstrack.fsutil import atomic_write_text
 
 METRIC_KEYS = ("HOTA", "DetA", "AssA", "MOTA", "IDF1")
@@ -157,7 +158,10 @@ class Pipeline:
         settings = {**self.cfg.pseudo, **overrides, "data": str(self.data_root), "points": str(points_dir),
                     "out": str(self.work / out_name)}
         cfg = resolve_config(PseudoConfig, None, settings)
-        files = pseudo_label(cfg, progress=self.cfg.progress)
+        with warnings.catch_warnings():
+            # held-out sequences have no points by design: no warning for them
+            warnings.filterwarnings("ignore", message=r".*no points file", category=PstrackWarning)
+            files = pseudo_label(cfg, progress=self.cfg.progress)
         frames = parse_frame_range(self.cfg.train_frames)
         per_seq = {}
         for seq in self.sequences(self.cfg.train_sequences):

@@ -13,14 +13,15 @@ import time
 
 
 def demo_config(work: str = "pstrack-demo", data: str | None = None, epochs: int | None = None,
-                seed: int = 0, train_frames: str | None = None, eval_frames: str | None = None):
+                seed: int = 0, train_frames: str | None = None, eval_frames: str | None = None,
+                threads: int = 0):
     """The demo's :class:`~pstrack.pipeline.PipelineConfig`: 4 synthetic sequences, three
     to train on and one held out to score; a ResNet-18 detector at 256x320 trained with
     bf16 on the CPU. With ``data`` the same on a real dataset (all its sequences, split by
     ``train_frames`` / ``eval_frames`` when given)."""
     from pstrack.pipeline import PipelineConfig
 
-    train = {"epochs": epochs or 8, "input_size": [256, 320], "batch_size": 8}
+    train = {"epochs": epochs or 8, "input_size": [256, 320], "batch_size": 8, "threads": threads}
     if data is None:
         return PipelineConfig(work=work, seed=seed,
                               synth={"num_seqs": 4, "num_frames": 120, "num_objects": 6, "seed": seed},
@@ -37,13 +38,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--eval-frames", default=None, help="with --data: score on frames A-B")
     p.add_argument("--epochs", type=int, default=None, help="training epochs per label mode")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (default: torch's choice)")
 
 
 def run(args: argparse.Namespace) -> int:
     from pstrack.pipeline import results_table, run_pipeline
 
     t0 = time.perf_counter()
-    cfg = demo_config(args.work, args.data, args.epochs, args.seed, args.train_frames, args.eval_frames)
+    cfg = demo_config(args.work, args.data, args.epochs, args.seed, args.train_frames, args.eval_frames,
+                      args.threads)
     print("pstrack demo: points -> TFP pseudo boxes -> train (points) -> track -> eval, "
           "and the same trained on boxes, in", cfg.work)
     results = run_pipeline(cfg)
