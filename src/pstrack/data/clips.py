@@ -49,6 +49,7 @@ import torch
 from pstrack.data.points import load_sequence_points
 from pstrack.errors import PstrackError
 from pstrack.pseudo.io import read_pseudo
+from pstrack.pseudo.quality import match_by_frame_id
 
 DEFAULT_INPUT_SIZE = (288, 384)   # H x W: 4:3, multiples of 32, cheap enough for CPU training
 PAD_VALUE = 114                   # grey of the letterbox padding (uint8)
@@ -226,12 +227,10 @@ def point_labels(seq, points_dir: str | Path, pseudo_dir: str | Path,
     boxes[:, :2] = pts.xy
     boxes[:, 2:] = pts.xy
     scores = np.zeros(n, np.float32)
-    lookup = {(int(f), int(i)): j for j, (f, i) in enumerate(zip(pb.frame, pb.id))}
-    for j, (f, i) in enumerate(zip(pts.frame, pts.id)):
-        r = lookup.get((int(f), int(i)))
-        if r is not None and pb.score[r] > 0:
-            boxes[j] = pb_xyxy[r]
-            scores[j] = pb.score[r]
+    jp, jb = match_by_frame_id(pts.frame, pts.id, pb.frame, pb.id)
+    good = pb.score[jb] > 0                      # failed pseudo boxes keep score 0
+    boxes[jp[good]] = pb_xyxy[jb[good]]
+    scores[jp[good]] = pb.score[jb[good]]
     return _group(pts.frame, FrameLabels(pts.xy.astype(np.float32), pts.id.astype(np.int64), boxes, scores))
 
 
