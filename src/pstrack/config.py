@@ -27,16 +27,7 @@ def resolve_config(cls: type[T], yaml_path: str | Path | None = None,
     names = {f.name for f in dataclasses.fields(cls)}
     if yaml_path is not None:
         path = Path(yaml_path)
-        try:
-            loaded = yaml.safe_load(path.read_text()) or {}
-        except FileNotFoundError:
-            raise PstrackError("config file not found", path) from None
-        except yaml.YAMLError as exc:
-            line = getattr(getattr(exc, "problem_mark", None), "line", None)
-            raise PstrackError(f"malformed YAML: {getattr(exc, 'problem', exc)}", path,
-                               None if line is None else line + 1) from None
-        if not isinstance(loaded, dict):
-            raise PstrackError("config file must hold a mapping of keys to values", path)
+        loaded = load_yaml_mapping(path)
         unknown = sorted(set(loaded) - names)
         if unknown:
             raise PstrackError(f"unknown config keys: {', '.join(unknown)} "
@@ -46,6 +37,23 @@ def resolve_config(cls: type[T], yaml_path: str | Path | None = None,
         if val is not None and key in names:
             values[key] = val
     return cls(**values)
+
+
+def load_yaml_mapping(path: str | Path) -> dict[str, Any]:
+    """The mapping a YAML config file holds; a missing file, bad YAML (with its line) or a
+    file that is not a mapping raise :class:`PstrackError`."""
+    path = Path(path)
+    try:
+        loaded = yaml.safe_load(path.read_text()) or {}
+    except FileNotFoundError:
+        raise PstrackError("config file not found", path) from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        raise PstrackError(f"malformed YAML: {getattr(exc, 'problem', exc)}", path,
+                           None if mark is None else mark.line + 1) from None
+    if not isinstance(loaded, dict):
+        raise PstrackError("config file must hold a mapping of keys to values", path)
+    return loaded
 
 
 def config_to_dict(cfg: Any) -> dict[str, Any]:

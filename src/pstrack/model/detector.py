@@ -49,13 +49,28 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from pstrack.errors import PstrackError
-from pstrack.model.backbone import (ARCHS, LEVELS, STRIDES, ResNetBackbone, load_pretrained,
+from pstrack.model.backbone import (ARCHS, LEVELS, ResNetBackbone, load_pretrained,
                                     read_state_dict)
 from pstrack.model.decode import cell_centres, decode_detections, gather_cells, ltrb_to_xyxy
 from pstrack.model.heads import DenseHeads, StrideFourNeck
 from pstrack.model.heatmap import gaussian_heatmap, pad_points, pad_rows, point_cells
 from pstrack.model.losses import BOX_LOSSES, box_loss, focal_heatmap_loss, id_loss
-from pstrack.model.pewa import PEWA, PEWA_MASKS
+from pstrack.model.pewa import PEWA, PEWA_MASKS, draw_pewa, modulate_levels
+
+
+def check_images(images: torch.Tensor, dims: int = 4) -> None:
+    """Raise :class:`PstrackError` unless ``images`` is a float RGB tensor in [0, 1] of
+    shape ``(B, 3, H, W)`` (``dims=4``) or ``(B, T, 3, H, W)`` (``dims=5``), with H and W
+    multiples of 32 (pixels)."""
+    what = "(B, 3, H, W)" if dims == 4 else "(B, T, 3, H, W)"
+    if not torch.is_tensor(images) or images.dim() != dims or images.shape[-3] != 3:
+        shape = tuple(images.shape) if torch.is_tensor(images) else type(images).__name__
+        raise PstrackError(f"images must be a {what} tensor, got {shape}")
+    if not images.is_floating_point():
+        raise PstrackError(f"images must be float RGB in [0, 1], got {images.dtype}")
+    hh, ww = images.shape[-2:]
+    if hh % 32 or ww % 32:
+        raise PstrackError(f"image height and width must be multiples of 32, got {hh}x{ww}")
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
@@ -162,7 +177,7 @@ class PointDetector(nn.Module):
     # ------------------------------------------------------------------ forward passes
     def forward(self, images: torch.Tensor, targets: list[dict] | None = None):
         """Train mode: losses dict (``targets`` required). Eval mode: detections list."""
-        self._check_images(images)
+        check_images(images)
         if self.training:
             if targets is None:
                 raise PstrackError("PointDetector in train mode needs targets "
@@ -181,21 +196,10 @@ class PointDetector(nn.Module):
         x = (images - self.mean) / self.std
         feats = self.backbone(x)
         self.pewa_applied = False
-        if self.training and points is not None and self.pewa is not None and self._draw_pewa():
-            pts, valid = pad_points(points, device=images.device)
-            feats = dict(feats)
-            for level, module in self.pewa.items():
-                feats[level] = module(feats[level], pts, valid, STRIDES[level])
+        if self.training and points is not None and self.pewa is not None and draw_pewa(self.cfg.pewa_p):
+            feats = modulate_levels(self.pewa, feats, points)
             self.pewa_applied = True
         return self.heads(self.neck(feats))
-
-    def _draw_pewa(self) -> bool:
-        p = self.cfg.pewa_p
-        if p >= 1.0:
-            return True
-        if p <= 0.0:
-            return False
-        return bool(torch.rand(()) < p)
 
     def decode(self, out: dict[str, torch.Tensor],
                image_size: tuple[int, int]) -> list[dict[str, torch.Tensor]]:
@@ -248,16 +252,6 @@ class PointDetector(nn.Module):
         return {"loss": loss, "loss_cls": loss_cls, "loss_reg": loss_reg, "loss_id": loss_id}
 
     # ------------------------------------------------------------------ checks
-    @staticmethod
-    def _check_images(images: torch.Tensor) -> None:
-        if not torch.is_tensor(images) or images.dim() != 4 or images.shape[1] != 3:
-            shape = tuple(images.shape) if torch.is_tensor(images) else type(images).__name__
-            raise PstrackError(f"images must be a (B, 3, H, W) tensor, got {shape}")
-        if not images.is_floating_point():
-            raise PstrackError(f"images must be float RGB in [0, 1], got {images.dtype}")
-        hh, ww = images.shape[-2:]
-        if hh % 32 or ww % 32:
-            raise PstrackError(f"image height and width must be multiples of 32, got {hh}x{ww}")
 
 
 def _pad_targets(targets: list[dict], device: torch.device) -> dict[str, torch.Tensor]:

@@ -91,3 +91,27 @@ class PEWA(nn.Module):
                 high = high * m.unsqueeze(1)        # one mask per band, all channels
             out = idwt2(ll, high, size) + xf
         return out.to(x.dtype)
+
+
+def draw_pewa(p: float) -> bool:
+    """Whether PEWA runs in this training step: always for ``p >= 1``, never for ``p <= 0``,
+    else with probability ``p`` (one draw of torch's RNG)."""
+    return p >= 1.0 or (p > 0.0 and bool(torch.rand(()) < p))
+
+
+def modulate_levels(pewa: nn.ModuleDict, feats: dict[str, torch.Tensor],
+                    points: list[torch.Tensor]) -> dict[str, torch.Tensor]:
+    """Backbone features with each level in ``pewa`` modulated by its :class:`PEWA`.
+
+    ``feats`` maps level names (``layer2`` ...) to ``(B, C, H, W)`` maps; ``points`` holds
+    per image an ``(N_i, 2)`` tensor of input pixels (frame i's points modulate frame i).
+    Levels without a PEWA module pass through unchanged."""
+    from pstrack.model.backbone import STRIDES
+    from pstrack.model.heatmap import pad_points
+
+    device = next(iter(feats.values())).device
+    pts, valid = pad_points(points, device=device)
+    out = dict(feats)
+    for level, module in pewa.items():
+        out[level] = module(out[level], pts, valid, STRIDES[level])
+    return out

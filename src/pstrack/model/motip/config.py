@@ -18,7 +18,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import yaml
 
 from pstrack.errors import PstrackError
 from pstrack.model.backbone import ARCHS
@@ -203,17 +202,10 @@ def load_motip_config(yaml_path: str | Path, overrides: dict[str, Any] | None = 
     """Read a MOTIP config YAML: fields at the top level, or under ``model:`` (a training
     config holding the schedule at the top level). ``overrides`` (``None`` values ignored)
     replace fields."""
+    from pstrack.config import load_yaml_mapping
+
     path = Path(yaml_path)
-    try:
-        loaded = yaml.safe_load(path.read_text()) or {}
-    except FileNotFoundError:
-        raise PstrackError("config file not found", path) from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        raise PstrackError(f"malformed YAML: {getattr(exc, 'problem', exc)}", path,
-                           None if mark is None else mark.line + 1) from None
-    if not isinstance(loaded, dict):
-        raise PstrackError("config file must hold a mapping of keys to values", path)
+    loaded = load_yaml_mapping(path)
     values = loaded.get("model") if isinstance(loaded.get("model"), dict) else loaded
     values = dict(values)
     values.update({k: v for k, v in (overrides or {}).items() if v is not None})

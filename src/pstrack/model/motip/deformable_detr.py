@@ -23,12 +23,12 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from pstrack.model.backbone import STRIDES, ResNetBackbone, load_pretrained
+from pstrack.model.backbone import ResNetBackbone, load_pretrained
 from pstrack.model.detector import IMAGENET_MEAN, IMAGENET_STD
-from pstrack.model.heatmap import pad_points
+
 from pstrack.model.motip.config import BACKBONE_LEVELS, MotipConfig
 from pstrack.model.motip.deformable_attention import MSDeformAttn
-from pstrack.model.pewa import PEWA
+from pstrack.model.pewa import PEWA, draw_pewa, modulate_levels
 
 
 def inverse_sigmoid(x: torch.Tensor, eps: float = 1e-5) -> torch.Tensor:
@@ -192,11 +192,8 @@ class DeformableDETR(nn.Module):
         x = (images - self.mean) / self.std
         feats = self.backbone(x)
         self.pewa_applied = False
-        if self.training and points is not None and self.pewa is not None and self._draw_pewa():
-            pts, valid = pad_points(points, device=images.device)
-            feats = dict(feats)
-            for level, module in self.pewa.items():
-                feats[level] = module(feats[level], pts, valid, STRIDES[level])
+        if self.training and points is not None and self.pewa is not None and draw_pewa(self.cfg.pewa_p):
+            feats = modulate_levels(self.pewa, feats, points)
             self.pewa_applied = True
         out = [proj(feats[lv]) for proj, lv in zip(self.input_proj, BACKBONE_LEVELS)]
         top = feats[BACKBONE_LEVELS[-1]]
@@ -204,10 +201,6 @@ class DeformableDETR(nn.Module):
             top = proj(top)
             out.append(top)
         return out
-
-    def _draw_pewa(self) -> bool:
-        p = self.cfg.pewa_p
-        return p >= 1.0 or (p > 0.0 and bool(torch.rand(()) < p))
 
     def encode(self, levels: list[torch.Tensor]) -> tuple[torch.Tensor, list[tuple[int, int]]]:
         """Encoder memory ``(B, S, d)`` of the levels (flattened level after level) and the

@@ -31,6 +31,7 @@ import torch
 
 from pstrack.errors import PstrackError
 from pstrack.model.backbone import read_state_dict
+from pstrack.model.detector import check_images
 from pstrack.model.motip.config import MotipConfig
 from pstrack.model.motip.criterion import (build_id_tokens, clip_objects, detection_losses,
                                            frame_targets, id_cross_entropy, match_costs,
@@ -70,7 +71,7 @@ class MOTIP(DeformableDETR):
         """Detections of ``(B, 3, H, W)`` images in [0, 1]: per image ``boxes`` ``(N, 4)``
         xyxy pixels of the input, ``scores`` ``(N,)`` (sigmoid of the class logit, >=
         ``score_threshold``, best first), ``embeddings`` ``(N, d_model)`` (decoder outputs)."""
-        _check_images(images, 4)
+        check_images(images, 4)
         out = self.raw_outputs(images)
         h, w = images.shape[-2:]
         scale = torch.tensor([w, h, w, h], dtype=torch.float32, device=images.device)
@@ -97,7 +98,7 @@ class MOTIP(DeformableDETR):
             ``(embeddings (T, N, d), present (T, N) bool, ids)``: object ``n`` (id
             ``ids[n]``) in frame ``t``; zeros where absent.
         """
-        _check_images(images, 4)
+        check_images(images, 4)
         out = self.raw_outputs(images)
         norm = frame_targets(targets, (int(images.shape[-2]), int(images.shape[-1])), images.device)
         matches = match_layer(out["pred_logits"], out["pred_boxes"], norm, self.costs)
@@ -113,7 +114,7 @@ class MOTIP(DeformableDETR):
                     ) -> dict[str, torch.Tensor]:
         """``{'loss', 'loss_cls', 'loss_reg', 'loss_id'}`` of a batch of clips (module doc)."""
         cfg = self.cfg
-        _check_images(clip_images, 5)
+        check_images(clip_images, 5)
         b, t = clip_images.shape[:2]
         if len(clip_targets) != b or any(len(c) != t for c in clip_targets):
             raise PstrackError(f"clip targets must be {b} lists of {t} frame dicts")
@@ -191,16 +192,6 @@ class MOTIP(DeformableDETR):
         return {"loss": loss, "loss_cls": loss_cls, "loss_reg": loss_reg, "loss_id": loss_id}
 
 
-def _check_images(images: torch.Tensor, dims: int) -> None:
-    what = "(B, 3, H, W)" if dims == 4 else "(B, T, 3, H, W)"
-    if not torch.is_tensor(images) or images.dim() != dims or images.shape[-3] != 3:
-        shape = tuple(images.shape) if torch.is_tensor(images) else type(images).__name__
-        raise PstrackError(f"images must be a {what} tensor, got {shape}")
-    if not images.is_floating_point():
-        raise PstrackError(f"images must be float RGB in [0, 1], got {images.dtype}")
-    hh, ww = images.shape[-2:]
-    if hh % 32 or ww % 32:
-        raise PstrackError(f"image height and width must be multiples of 32, got {hh}x{ww}")
 
 
 def build_motip(cfg: MotipConfig | dict | None = None) -> MOTIP:
