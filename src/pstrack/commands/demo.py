@@ -14,19 +14,21 @@ import time
 
 def demo_config(work: str = "pstrack-demo", data: str | None = None, epochs: int | None = None,
                 seed: int = 0, train_frames: str | None = None, eval_frames: str | None = None,
-                threads: int = 0):
-    """The demo's :class:`~pstrack.pipeline.PipelineConfig`: 4 synthetic sequences, three
-    to train on and one held out to score; a ResNet-18 detector at 256x320 trained with
-    bf16 on the CPU. With ``data`` the same on a real dataset (all its sequences, split by
-    ``train_frames`` / ``eval_frames`` when given)."""
+                threads: int = 1):
+    """The demo's :class:`~pstrack.pipeline.PipelineConfig`: 4 synthetic sequences of 120
+    frames; points of frames 1-80 of each to train on, frames 81-120 held out to score (each
+    synthetic sequence has its own outfit colours, so the split is in time, as MOT17's
+    "half" protocol); a ResNet-18 detector at 256x320 trained with bf16 on the CPU. With
+    ``data`` the same on a real dataset (all its sequences, split by ``train_frames`` /
+    ``eval_frames`` when given)."""
     from pstrack.pipeline import PipelineConfig
 
-    train = {"epochs": epochs or 8, "input_size": [256, 320], "batch_size": 8, "threads": threads}
+    train = {"epochs": epochs or 6, "input_size": [256, 320], "batch_size": 8, "threads": threads}
     if data is None:
         return PipelineConfig(work=work, seed=seed,
                               synth={"num_seqs": 4, "num_frames": 120, "num_objects": 6, "seed": seed},
-                              train_sequences=["synth-001", "synth-002", "synth-003"],
-                              eval_sequences=["synth-004"], train=train)
+                              train_frames=train_frames or "1-80", eval_frames=eval_frames or "81-120",
+                              train=train)
     return PipelineConfig(work=work, data=data, seed=seed, train=train,
                           train_frames=train_frames, eval_frames=eval_frames)
 
@@ -34,11 +36,12 @@ def demo_config(work: str = "pstrack-demo", data: str | None = None, epochs: int
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--work", default="pstrack-demo", help="output folder (default ./pstrack-demo)")
     p.add_argument("--data", default=None, help="run on this dataset root instead of synthetic data")
-    p.add_argument("--train-frames", default=None, help="with --data: train on frames A-B")
-    p.add_argument("--eval-frames", default=None, help="with --data: score on frames A-B")
+    p.add_argument("--train-frames", default=None, help="train on frames A-B (synthetic default 1-80)")
+    p.add_argument("--eval-frames", default=None, help="score on frames A-B (synthetic default 81-120)")
     p.add_argument("--epochs", type=int, default=None, help="training epochs per label mode")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--threads", type=int, default=0, help="torch CPU threads (default: torch's choice)")
+    p.add_argument("--threads", type=int, default=1,
+                   help="torch CPU threads (default 1: steady on a small shared machine; 0 = torch's choice)")
 
 
 def run(args: argparse.Namespace) -> int:
