@@ -120,12 +120,20 @@ def inference_detector(model, input_size: tuple[int, int], device: str = "cpu", 
     return model
 
 
+# BYTE's score thresholds for the dense detector. ByteTrack's own (0.5 high, 0.6 new track)
+# suit YOLOX scores; a CenterNet-style heat-map peaks lower on unseen frames (on PETS09-S2L1
+# frames 398-795 only 41 % of true boxes scored >= 0.5, 58 % >= 0.4), so, as FairMOT does,
+# detections >= 0.4 go to the first pass and >= 0.5 may start a track.
+DETECTOR_BYTE_DEFAULTS = {"high_score_threshold": 0.4, "new_track_threshold": 0.5}
+
+
 def make_association(name: str = "byte", frame_rate: float = 30.0, **params):
-    """An association method by name (``byte``), with its parameters."""
+    """An association method by name (``byte``), with its parameters; BYTE's score
+    thresholds default to :data:`DETECTOR_BYTE_DEFAULTS`."""
     if name == "byte":
         from pstrack.track.byte import ByteTracker
 
-        return ByteTracker(frame_rate=frame_rate, **params)
+        return ByteTracker(frame_rate=frame_rate, **{**DETECTOR_BYTE_DEFAULTS, **params})
     raise ValueError(f"unknown association method {name!r} (known: byte)")
 
 
