@@ -130,3 +130,32 @@ def load_pretrained(backbone: ResNetBackbone, pretrained: str | Path) -> None:
         raise PstrackError(f"tensor shapes do not fit a {backbone.name} backbone, e.g. {bad[0]}: "
                            f"{tuple(state[bad[0]].shape)} vs {tuple(own[bad[0]].shape)}", source)
     backbone.load_state_dict({k: v for k, v in state.items() if k in own}, strict=False)
+
+
+def load_model_weights(model: nn.Module, path: str | Path, what: str) -> nn.Module:
+    """Load a full-model state dict (plain, or a checkpoint with it under ``'model'``) into
+    ``model``; PEWA tensors (training-only) may be present or absent. Any other mismatch
+    raises :class:`PstrackError` naming the file and ``what`` the model is."""
+    path = Path(path)
+    state = read_state_dict(path)
+    try:
+        result = model.load_state_dict(state, strict=False)
+    except RuntimeError as exc:
+        raise PstrackError(f"state dict does not fit the {what} config: {exc}", path) from None
+    missing = [k for k in result.missing_keys if not k.startswith("pewa.")]
+    unexpected = [k for k in result.unexpected_keys if not k.startswith("pewa.")]
+    if missing or unexpected:
+        raise PstrackError(f"state dict does not fit the {what} config (missing "
+                           f"{missing[:3]}, unexpected {unexpected[:3]})", path)
+    return model
+
+
+def build_backbone(name: str, pretrained: str | Path | None, frozen_bn: bool | None) -> "ResNetBackbone":
+    """A :class:`ResNetBackbone`, its weights loaded from ``pretrained`` (``'torchvision'`` or
+    a file) when given; batch-norm frozen when ``frozen_bn`` says so (``None``: frozen
+    exactly when pretrained weights are loaded)."""
+    frozen = pretrained is not None if frozen_bn is None else frozen_bn
+    backbone = ResNetBackbone(name, frozen_bn=frozen)
+    if pretrained is not None:
+        load_pretrained(backbone, pretrained)
+    return backbone

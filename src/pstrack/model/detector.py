@@ -49,13 +49,12 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from pstrack.errors import PstrackError
-from pstrack.model.backbone import (ARCHS, LEVELS, ResNetBackbone, load_pretrained,
-                                    read_state_dict)
+from pstrack.model.backbone import ARCHS, LEVELS, build_backbone, load_model_weights
 from pstrack.model.decode import cell_centres, decode_detections, gather_cells, ltrb_to_xyxy
 from pstrack.model.heads import DenseHeads, StrideFourNeck
 from pstrack.model.heatmap import gaussian_heatmap, pad_points, pad_rows, point_cells
 from pstrack.model.losses import BOX_LOSSES, box_loss, focal_heatmap_loss, id_loss
-from pstrack.model.pewa import PEWA, PEWA_MASKS, draw_pewa, modulate_levels
+from pstrack.model.pewa import PEWA_MASKS, build_pewa, draw_pewa, modulate_levels
 
 
 def check_images(images: torch.Tensor, dims: int = 4) -> None:
@@ -153,16 +152,10 @@ class PointDetector(nn.Module):
         super().__init__()
         cfg = DetectorConfig() if cfg is None else cfg
         self.cfg = cfg
-        frozen = cfg.pretrained is not None if cfg.frozen_bn is None else cfg.frozen_bn
-        self.backbone = ResNetBackbone(cfg.backbone, frozen_bn=frozen)
-        if cfg.pretrained is not None:
-            load_pretrained(self.backbone, cfg.pretrained)
+        self.backbone = build_backbone(cfg.backbone, cfg.pretrained, cfg.frozen_bn)
         chans = self.backbone.channels
-        self.pewa = None
-        if cfg.use_pewa and cfg.pewa_levels:
-            self.pewa = nn.ModuleDict({
-                lv: PEWA(chans[lv], cfg.pewa_sigma, cfg.pewa_mask, cfg.pewa_hidden)
-                for lv in cfg.pewa_levels})
+        self.pewa = build_pewa(chans, cfg.pewa_levels if cfg.use_pewa else (), cfg.pewa_sigma,
+                               cfg.pewa_mask, cfg.pewa_hidden)
         self.neck = StrideFourNeck(chans, cfg.head_channels)
         self.heads = DenseHeads(cfg.head_channels, cfg.embed_dim, OUTPUT_STRIDE)
         self.id_classifier = nn.Linear(cfg.embed_dim, cfg.num_ids) if cfg.num_ids > 0 else None
@@ -287,16 +280,5 @@ def load_detector(cfg: DetectorConfig, state_dict_path: str | Path | None = None
     or a checkpoint with it under ``'model'``); PEWA tensors may be present or absent."""
     model = PointDetector(cfg)
     if state_dict_path is not None:
-        path = Path(state_dict_path)
-        state = read_state_dict(path)
-        try:
-            result = model.load_state_dict(state, strict=False)
-        except RuntimeError as exc:
-            raise PstrackError(f"state dict does not fit the detector config: {exc}",
-                               path) from None
-        missing = [k for k in result.missing_keys if not k.startswith("pewa.")]
-        unexpected = [k for k in result.unexpected_keys if not k.startswith("pewa.")]
-        if missing or unexpected:
-            raise PstrackError(f"state dict does not fit the detector config (missing "
-                               f"{missing[:3]}, unexpected {unexpected[:3]})", path)
+        load_model_weights(model, state_dict_path, "detector")
     return model

@@ -115,3 +115,11 @@ def modulate_levels(pewa: nn.ModuleDict, feats: dict[str, torch.Tensor],
     for level, module in pewa.items():
         out[level] = module(out[level], pts, valid, STRIDES[level])
     return out
+
+
+def build_pewa(channels: dict[str, int], levels, sigma: float, mask: str, hidden: int) -> nn.ModuleDict | None:
+    """One :class:`PEWA` per modulated backbone level (``channels``: level -> C), or
+    ``None`` when no level is modulated."""
+    if not levels:
+        return None
+    return nn.ModuleDict({lv: PEWA(channels[lv], sigma, mask, hidden) for lv in levels})

@@ -23,12 +23,12 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from pstrack.model.backbone import ResNetBackbone, load_pretrained
+from pstrack.model.backbone import build_backbone
 from pstrack.model.detector import IMAGENET_MEAN, IMAGENET_STD
 
 from pstrack.model.motip.config import BACKBONE_LEVELS, MotipConfig
 from pstrack.model.motip.deformable_attention import MSDeformAttn
-from pstrack.model.pewa import PEWA, draw_pewa, modulate_levels
+from pstrack.model.pewa import build_pewa, draw_pewa, modulate_levels
 
 
 def inverse_sigmoid(x: torch.Tensor, eps: float = 1e-5) -> torch.Tensor:
@@ -128,15 +128,10 @@ class DeformableDETR(nn.Module):
         super().__init__()
         self.cfg = cfg
         d = cfg.d_model
-        frozen = cfg.pretrained is not None if cfg.frozen_bn is None else cfg.frozen_bn
-        self.backbone = ResNetBackbone(cfg.backbone, frozen_bn=frozen)
-        if cfg.pretrained is not None:
-            load_pretrained(self.backbone, cfg.pretrained)
+        self.backbone = build_backbone(cfg.backbone, cfg.pretrained, cfg.frozen_bn)
         chans = self.backbone.channels
-        self.pewa = None
-        if cfg.use_pewa and cfg.pewa_levels:
-            self.pewa = nn.ModuleDict({lv: PEWA(chans[lv], cfg.pewa_sigma, cfg.pewa_mask,
-                                                cfg.pewa_hidden) for lv in cfg.pewa_levels})
+        self.pewa = build_pewa(chans, cfg.pewa_levels if cfg.use_pewa else (), cfg.pewa_sigma,
+                               cfg.pewa_mask, cfg.pewa_hidden)
         groups = max(1, math.gcd(32, d // 8))         # 32 groups at d = 256, 8+ channels each
         proj = [nn.Sequential(nn.Conv2d(chans[lv], d, 1), nn.GroupNorm(groups, d))
                 for lv in BACKBONE_LEVELS]

@@ -30,7 +30,7 @@ from pathlib import Path
 import torch
 
 from pstrack.errors import PstrackError
-from pstrack.model.backbone import read_state_dict
+from pstrack.model.backbone import load_model_weights
 from pstrack.model.detector import check_images
 from pstrack.model.motip.config import MotipConfig
 from pstrack.model.motip.criterion import (build_id_tokens, clip_objects, detection_losses,
@@ -208,17 +208,7 @@ def load_motip(cfg: MotipConfig, state_dict_path: str | Path | None = None) -> M
     checkpoint with it under ``'model'``); PEWA tensors may be present or absent."""
     model = MOTIP(cfg)
     if state_dict_path is not None:
-        path = Path(state_dict_path)
-        state = read_state_dict(path)
-        try:
-            result = model.load_state_dict(state, strict=False)
-        except RuntimeError as exc:
-            raise PstrackError(f"state dict does not fit the MOTIP config: {exc}", path) from None
-        missing = [k for k in result.missing_keys if not k.startswith("pewa.")]
-        unexpected = [k for k in result.unexpected_keys if not k.startswith("pewa.")]
-        if missing or unexpected:
-            raise PstrackError(f"state dict does not fit the MOTIP config (missing {missing[:3]}, "
-                               f"unexpected {unexpected[:3]})", path)
+        load_model_weights(model, state_dict_path, "MOTIP")
     return model
 
 
