@@ -8,6 +8,7 @@ arch: motip
 labels: points
 input_size: [800, 1440]
 augment: true
+cache_frames: false              # DanceTrack at 800 px would need ~140 GB of RAM cached
 scale_range: [0.6, 1.0]          # short side 480..800 px
 hflip_p: 0.5
 epochs: 10

@@ -346,3 +346,20 @@ def test_video_sequence_frames_cached_resized():
     tensor, scale, pad = prepare_image(seq.frame(3), (288, 384))
     assert np.array_equal(ds[2]["image"].numpy(), np.round(tensor.numpy() * 255).astype(np.uint8))
     assert ds.num_ids == len({int(i) for i in seq.read_gt().select(seq.read_gt().frame <= 6).id})
+
+
+def test_frames_read_on_demand_equal_the_cached_ones(tmp_path):
+    """``cache_frames=False`` (large datasets) gives the same samples as the in-memory cache."""
+    from helpers import make_sequence
+    from pstrack.data.clips import LazyFrames, build_frame_dataset
+    from pstrack.data.sequence import open_sequence
+
+    seq = open_sequence(make_sequence(tmp_path, frames=4, width=64, height=48))
+    cached = build_frame_dataset([seq], "box", (64, 96), augment=Augment(), seed=3, progress=False)
+    lazy = build_frame_dataset([seq], "box", (64, 96), augment=Augment(), seed=3, progress=False,
+                               cache_frames=False)
+    assert isinstance(lazy.images, LazyFrames) and not isinstance(cached.images, LazyFrames)
+    assert len(lazy) == len(cached) == 4
+    for i in range(4):
+        a, b = cached[i], lazy[i]
+        assert torch.equal(a["image"], b["image"]) and torch.equal(a["boxes"], b["boxes"])

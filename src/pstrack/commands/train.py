@@ -67,6 +67,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, help=f"random seed (default {d.seed})")
     parser.add_argument("--no-augment", dest="augment", action="store_false", default=None,
                         help="train without augmentation")
+    parser.add_argument("--no-cache-frames", dest="cache_frames", action="store_false", default=None,
+                        help="read each training frame from disk when drawn instead of keeping all "
+                             "resized frames in memory (large image-folder datasets)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars or epoch lines")
     g = parser.add_argument_group("model (DetectorConfig, or MotipConfig for --arch motip)")
     g.add_argument("--backbone", help="resnet18, resnet34 or resnet50 (default: resnet18 dense, resnet50 motip)")
@@ -81,6 +84,7 @@ def run(args: argparse.Namespace) -> int:
 
     overrides = {field: getattr(args, flag) for flag, field in _FLAGS.items()}
     overrides["augment"] = args.augment
+    overrides["cache_frames"] = args.cache_frames
     if args.quiet:
         overrides["progress"] = False
     yaml_path = args.config

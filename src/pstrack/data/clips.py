@@ -402,6 +402,26 @@ def augment_sample(img: np.ndarray, labels: FrameLabels, input_size, pad: tuple[
 
 
 # -- the dataset ---------------------------------------------------------------------------
+class LazyFrames:
+    """Resized training frames decoded on demand (for datasets too large to keep in memory,
+    e.g. DanceTrack at 800 px): ``frames[i]`` reads frame ``k`` of its sequence from disk and
+    resizes it. Meant for image-folder sequences; a video is decoded sequentially, so random
+    access to it is slow (cache such datasets instead)."""
+
+    def __init__(self):
+        self._where: list[tuple[object, int, tuple[int, int]]] = []
+
+    def append(self, seq, k: int, size: tuple[int, int]) -> None:
+        self._where.append((seq, k, size))
+
+    def __len__(self) -> int:
+        return len(self._where)
+
+    def __getitem__(self, i: int) -> np.ndarray:
+        seq, k, size = self._where[i]
+        return resize_frame(seq.frame(k), size)
+
+
 def _uncached(seq):
     """A view of ``seq`` that keeps no full-size decoded frames (they are cached resized here)."""
     from pstrack.data.sequence import FrameCache
@@ -425,7 +445,7 @@ class FrameDataset(torch.utils.data.Dataset):
 
     input_size: tuple[int, int]
     items: list[tuple[str, int]]                  # (sequence name, frame) per sample
-    images: list[np.ndarray] = field(repr=False)  # resized uint8 frames, one per sample
+    images: list[np.ndarray] | LazyFrames = field(repr=False)  # resized uint8 frames, one per sample
     labels: list[FrameLabels] = field(repr=False)  # in resized-frame pixels, ids = classes
     pads: list[tuple[int, int]] = field(repr=False)
     scales: list[float] = field(repr=False)
@@ -463,13 +483,15 @@ class FrameDataset(torch.utils.data.Dataset):
 
 def build_frame_dataset(sequences, mode: str, input_size=DEFAULT_INPUT_SIZE, points_dir=None,
                         pseudo_dir=None, frame_range=None, augment: Augment | None = None,
-                        seed: int = 0, include_empty: bool = False, progress: bool = True) -> FrameDataset:
+                        seed: int = 0, include_empty: bool = False, progress: bool = True,
+                        cache_frames: bool = True) -> FrameDataset:
     """Training frames of ``sequences`` in label ``mode`` (``points`` or ``box``).
 
     ``frame_range`` ``(first, last)`` keeps those frames (1-based, inclusive). A frame is a
     sample when it has at least one label (``include_empty`` also keeps the unlabelled frames
-    of the range: all background). Frames are decoded once, resized by the letterbox scale
-    and kept in memory. Identity classes are contiguous over (sequence, track id) pairs.
+    of the range: all background). With ``cache_frames`` frames are decoded once, resized by
+    the letterbox scale and kept in memory; without, each sample is read from disk when drawn
+    (:class:`LazyFrames`). Identity classes are contiguous over (sequence, track id) pairs.
     """
     from tqdm import tqdm
 
@@ -492,23 +514,29 @@ def build_frame_dataset(sequences, mode: str, input_size=DEFAULT_INPUT_SIZE, poi
     if total == 0:
         raise PstrackError(f"no labelled frames to train on ({mode} labels"
                            + (f", frames {frame_range[0]}-{frame_range[1]}" if frame_range else "") + ")")
-    bar = tqdm(total=total, desc="caching frames", unit="frame", disable=not progress, leave=False)
+    if not cache_frames:
+        images = LazyFrames()
+    bar = tqdm(total=total, desc="caching frames" if cache_frames else "indexing frames", unit="frame",
+               disable=not progress, leave=False)
     empty = FrameLabels(np.zeros((0, 2), np.float32), np.zeros(0, np.int64),
                         np.zeros((0, 4), np.float32), np.zeros(0, np.float32))
     for s, frames in plan:
-        view = _uncached(s)
+        view = _uncached(s) if cache_frames else s
         scale, pad, size = letterbox_params(s.width, s.height, input_size)
         for k in frames:
             lab = all_labels[s.name].get(k, empty)
             cls = np.array([classes.get((s.name, int(i)), -1) for i in lab.ids], np.int64)
             lab = FrameLabels(lab.points, cls, lab.boxes, lab.box_scores).scaled(scale)
             items.append((s.name, k))
-            images.append(resize_frame(view.frame(k), size))
+            if cache_frames:
+                images.append(resize_frame(view.frame(k), size))
+            else:
+                images.append(view, k, size)
             labels.append(lab)
             pads.append(pad)
             scales.append(scale)
             bar.update()
-        if hasattr(view.source, "close"):
+        if cache_frames and hasattr(view.source, "close"):
             view.source.close()
     bar.close()
     return FrameDataset(input_size, items, images, labels, pads, scales, classes, augment, seed)
@@ -599,7 +627,8 @@ class ClipDataset(torch.utils.data.Dataset):
 def build_clip_dataset(sequences, mode: str, input_size=DEFAULT_INPUT_SIZE, points_dir=None,
                        pseudo_dir=None, frame_range=None, augment: Augment | None = None,
                        seed: int = 0, clip_length: int = 30, max_interval: int = 4,
-                       include_empty: bool = False, progress: bool = True) -> ClipDataset:
+                       include_empty: bool = False, progress: bool = True,
+                       cache_frames: bool = True) -> ClipDataset:
     """Training clips of ``sequences`` in label ``mode`` (``points`` or ``box``): the frames of
     :func:`build_frame_dataset` (same arguments; ``points`` mode reads only the points and
     pseudo-box files) grouped by sequence, one clip starting at each candidate frame from
@@ -612,7 +641,7 @@ def build_clip_dataset(sequences, mode: str, input_size=DEFAULT_INPUT_SIZE, poin
     if clip_length < 1 or max_interval < 1:
         raise PstrackError(f"clip_length and max_interval must be >= 1, got {clip_length}, {max_interval}")
     frames = build_frame_dataset(sequences, mode, input_size, points_dir, pseudo_dir, frame_range,
-                                 augment, seed, include_empty, progress)
+                                 augment, seed, include_empty, progress, cache_frames)
     by_seq: dict[str, list[tuple[int, int]]] = {}
     for i, (name, k) in enumerate(frames.items):
         by_seq.setdefault(name, []).append((k, i))

@@ -87,7 +87,8 @@ class TrainConfig:
     :func:`~pstrack.data.sequence.find_sequences`), ``split``, ``seqmap``; ``labels``
     (``'points'``: ``points`` and ``pseudo`` folders; ``'box'``: gt boxes, the
     box-supervised baseline); ``train_frames`` (``'FIRST-LAST'``, 1-based inclusive, or
-    ``None`` for all); ``include_empty`` (also train on frames without any label).
+    ``None`` for all); ``include_empty`` (also train on frames without any label);
+    ``cache_frames`` (keep resized frames in memory, default; off: read each from disk when drawn).
     Input: ``input_size`` ``(H, W)`` pixels (letterbox; :mod:`pstrack.data.clips`).
     Augmentation: ``augment`` on/off, ``hflip_p``, ``scale_range``, ``brightness``,
     ``contrast``, ``saturation``, ``hue`` (:class:`~pstrack.data.clips.Augment`).
@@ -112,6 +113,7 @@ class TrainConfig:
     out: str | None = None
     train_frames: str | None = None
     include_empty: bool = False
+    cache_frames: bool = True
     input_size: tuple[int, int] = (288, 384)
     augment: bool = True
     hflip_p: float = 0.5
@@ -381,13 +383,15 @@ def build_samples(cfg: TrainConfig, seqs, model_cfg, progress: bool):
     if cfg.arch == "motip":
         dataset = build_clip_dataset(*common, clip_length=model_cfg.clip_length,
                                      max_interval=model_cfg.clip_max_interval,
-                                     include_empty=cfg.include_empty, progress=progress)
+                                     include_empty=cfg.include_empty, progress=progress,
+                                     cache_frames=cfg.cache_frames)
         most = max((len(lab) for lab in dataset.frames.labels), default=0)
         if most > model_cfg.num_id_vocabulary:
             warn(f"up to {most} objects in a frame but num_id_vocabulary is "
                  f"{model_cfg.num_id_vocabulary}: each clip trains identities on a random subset")
         return dataset, collate_clips
-    return build_frame_dataset(*common, cfg.include_empty, progress=progress), collate_frames
+    return (build_frame_dataset(*common, cfg.include_empty, progress=progress, cache_frames=cfg.cache_frames),
+            collate_frames)
 
 
 def build_model(cfg: TrainConfig, model_cfg) -> tuple[torch.nn.Module, list[dict]]:
