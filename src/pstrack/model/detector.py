@@ -71,6 +71,25 @@ def check_images(images: torch.Tensor, dims: int = 4) -> None:
     if hh % 32 or ww % 32:
         raise PstrackError(f"image height and width must be multiples of 32, got {hh}x{ww}")
 
+def normalise_shared_config(cfg, levels) -> list[str]:
+    """The settings the dense and the query-based detectors share (``backbone``,
+    ``pretrained``, ``pewa_levels`` among ``levels``, ``pewa_mask``, ``box_loss``): normalise
+    them on ``cfg`` in place and return what is wrong with them, in words."""
+    cfg.pewa_levels = tuple(cfg.pewa_levels)
+    if cfg.pretrained is not None:
+        cfg.pretrained = str(cfg.pretrained)
+    problems = []
+    if cfg.backbone not in ARCHS:
+        problems.append(f"backbone {cfg.backbone!r} not in {tuple(ARCHS)}")
+    bad = [lv for lv in cfg.pewa_levels if lv not in levels]
+    if bad:
+        problems.append(f"pewa_levels {bad} not in {tuple(levels)}")
+    if cfg.pewa_mask not in PEWA_MASKS:
+        problems.append(f"pewa_mask {cfg.pewa_mask!r} not in {PEWA_MASKS}")
+    if cfg.box_loss not in BOX_LOSSES:
+        problems.append(f"box_loss {cfg.box_loss!r} not in {BOX_LOSSES}")
+    return problems
+
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 OUTPUT_STRIDE = 4
@@ -111,21 +130,9 @@ class DetectorConfig:
     score_threshold: float = 0.05
 
     def __post_init__(self):
-        self.pewa_levels = tuple(self.pewa_levels)
-        if self.pretrained is not None:
-            self.pretrained = str(self.pretrained)
-        problems = []
-        if self.backbone not in ARCHS:
-            problems.append(f"backbone {self.backbone!r} not in {tuple(ARCHS)}")
-        bad = [lv for lv in self.pewa_levels if lv not in LEVELS]
-        if bad:
-            problems.append(f"pewa_levels {bad} not in {LEVELS}")
-        if self.pewa_mask not in PEWA_MASKS:
-            problems.append(f"pewa_mask {self.pewa_mask!r} not in {PEWA_MASKS}")
+        problems = normalise_shared_config(self, LEVELS)
         if not 0.0 <= self.pewa_p <= 1.0:
             problems.append(f"pewa_p {self.pewa_p} not in [0, 1]")
-        if self.box_loss not in BOX_LOSSES:
-            problems.append(f"box_loss {self.box_loss!r} not in {BOX_LOSSES}")
         for name in ("num_ids", "max_detections"):
             if getattr(self, name) < 0:
                 problems.append(f"{name} must be >= 0")

@@ -18,11 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-
 from pstrack.errors import PstrackError
-from pstrack.model.backbone import ARCHS
-from pstrack.model.losses import BOX_LOSSES
-from pstrack.model.pewa import PEWA_MASKS
 
 BACKBONE_LEVELS = ("layer2", "layer3", "layer4")   # C3, C4, C5: the last three stages
 MSDA_IMPLS = ("auto", "torch", "compiled")
@@ -129,19 +125,9 @@ class MotipConfig:
     assignment: str = "object-max"
 
     def __post_init__(self):
-        self.pewa_levels = tuple(self.pewa_levels)
-        if self.pretrained is not None:
-            self.pretrained = str(self.pretrained)
-        p = []
-        if self.backbone not in ARCHS:
-            p.append(f"backbone {self.backbone!r} not in {tuple(ARCHS)}")
-        bad = [lv for lv in self.pewa_levels if lv not in BACKBONE_LEVELS]
-        if bad:
-            p.append(f"pewa_levels {bad} not in {BACKBONE_LEVELS}")
-        if self.pewa_mask not in PEWA_MASKS:
-            p.append(f"pewa_mask {self.pewa_mask!r} not in {PEWA_MASKS}")
-        if self.box_loss not in BOX_LOSSES:
-            p.append(f"box_loss {self.box_loss!r} not in {BOX_LOSSES}")
+        from pstrack.model.detector import normalise_shared_config
+
+        p = normalise_shared_config(self, BACKBONE_LEVELS)
         if self.msda_impl not in MSDA_IMPLS:
             p.append(f"msda_impl {self.msda_impl!r} not in {MSDA_IMPLS}")
         if self.assignment not in ASSIGNMENTS:
