@@ -198,27 +198,20 @@ class Pipeline:
 
     def track_and_score(self, mode: str):
         from pstrack.data.clips import parse_frame_range
+        from pstrack.data.motio import read_mot
         from pstrack.eval.metrics import combine_scores, score_sequence, summarise
-        from pstrack.devices import resolve_device
-        from pstrack.track.tracker import make_association, track_run_sequence
-        from pstrack.train.trainer import load_model, run_arch
+        from pstrack.track.tracker import track_dataset
 
-        device = resolve_device(self.cfg.device)
-        model, run_cfg = load_model(self.work / f"run_{mode}", device=device)
         frames = parse_frame_range(self.cfg.eval_frames)
         out = self.work / f"tracks_{mode}"
+        seqs = self.sequences(self.cfg.eval_sequences)
+        results = track_dataset(self.work / f"run_{mode}", self.data_root, out, self.cfg.device,
+                                frames=frames, render=self.cfg.render,
+                                association_params=self.cfg.association or None,
+                                progress=False, sequences=seqs)
         raws, per_seq, fps = [], {}, []
-        for seq in self.sequences(self.cfg.eval_sequences):
-            # a MOTIP run (train: {arch: motip}) links with its ID decoder, not BYTE
-            assoc = None if run_arch(run_cfg) == "motip" else make_association("byte", seq.fps, **self.cfg.association)
-            res = track_run_sequence(model, run_cfg, seq, assoc, frames, device)
-            res.write(out / f"{seq.name}.txt")
-            if self.cfg.render:
-                from pstrack.viz.tracks import render_tracks
-
-                render_tracks(seq, res, out / f"{seq.name}.mp4", frames=frames)
-            from pstrack.data.motio import read_mot
-
+        for seq in seqs:
+            res = results[seq.name]
             raw = score_sequence(seq.read_gt(), read_mot(out / f"{seq.name}.txt"), frames=frames)
             raws.append(raw)
             per_seq[seq.name] = summarise(raw)

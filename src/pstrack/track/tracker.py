@@ -251,10 +251,11 @@ def track_dataset(run_dir: str | Path, data: str | Path, out: str | Path, device
                   split: str | None = None, frames: tuple[int, int] | None = None,
                   render: bool = False, association_params: dict | None = None,
                   use_embeddings: bool = False, batch_size: int = 8, progress: bool = True,
-                  motip_thresholds: dict | None = None) -> dict[str, TrackResult]:
-    """Track every sequence of ``data`` (a dataset root, a video file or an image folder)
-    with the model in ``run_dir``; write ``<out>/<seq>.txt`` (MOT tracker format) and,
-    with ``render``, ``<out>/<seq>.mp4``. Returns the results by sequence name.
+                  motip_thresholds: dict | None = None, sequences=None) -> dict[str, TrackResult]:
+    """Track every sequence of ``data`` (a dataset root, a video file or an image folder),
+    or the given ``sequences`` (:class:`~pstrack.data.sequence.Sequence` objects), with the
+    model in ``run_dir``; write ``<out>/<seq>.txt`` (MOT tracker format) and, with
+    ``render``, ``<out>/<seq>.mp4``. Returns the results by sequence name.
 
     Dense runs link detections with BYTE (``association_params``, ``use_embeddings``);
     MOTIP runs (``arch: motip``) with their ID decoder, ``motip_thresholds`` as in
@@ -276,7 +277,7 @@ def track_dataset(run_dir: str | Path, data: str | Path, out: str | Path, device
         model = inference_detector(model, input_size, device, batch_size=batch_size)
     out = Path(out)
     results = {}
-    seqs = find_sequences(data, split=split)
+    seqs = list(sequences) if sequences is not None else find_sequences(data, split=split)
     for seq in tqdm(seqs, desc="track", unit="seq", disable=not progress or len(seqs) < 2):
         assoc = None
         if not motip:
