@@ -373,21 +373,26 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", default=str(DATA), help="the PETS09-S2L1 sequence folder")
     ap.add_argument("--work", default="runs/ablations", help="output folder (resumable)")
-    ap.add_argument("--epochs", type=int, default=8, help="training epochs, the same for every row")
-    ap.add_argument("--input-size", default="288x384", help="H x W pixels")
-    ap.add_argument("--batch-size", type=int, default=8)
-    ap.add_argument("--seed", type=int, default=0, help="seed of the point noise and of training")
     ap.add_argument("--only", action="append", choices=TABLES,
                     help="run only this table (repeatable); 'pseudo' needs the runs of tables 1-2")
     ap.add_argument("--sam-checkpoint", help="SAM v1 weights: adds the segmenter table (Table S3)")
     ap.add_argument("--sam2-checkpoint", help="SAM2 weights: adds the segmenter table (Table S3)")
+    add_schedule_arguments(ap, "row")
+    return ap
+
+
+def add_schedule_arguments(ap: argparse.ArgumentParser, unit: str) -> None:
+    """The flags every benchmark run shares: schedule, seed, device, threads, --smoke."""
+    ap.add_argument("--epochs", type=int, default=8, help=f"training epochs, the same for every {unit}")
+    ap.add_argument("--input-size", default="288x384", help="H x W pixels")
+    ap.add_argument("--batch-size", type=int, default=8)
+    ap.add_argument("--seed", type=int, default=0, help="seed of the point noise and of training")
     ap.add_argument("--device", default="auto", help="auto | cpu | cuda")
     ap.add_argument("--threads", type=int, default=1,
                     help="torch CPU threads (default 1: on a shared 2-core machine two threads stall "
                          "badly whenever another process runs; 0 = torch's default)")
     ap.add_argument("--smoke", action="store_true",
-                    help="tiny synthetic dataset, tiny model, 1 epoch: tests the plumbing in about a minute")
-    return ap
+                    help="tiny synthetic dataset, tiny model, 1 epoch: tests the plumbing")
 
 
 def main(argv=None) -> int:

@@ -36,8 +36,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from ablations import (DATA, METRICS, SMOKE_SYNTH, check_row, machine_info, markdown, parse_size,  # noqa: E402
-                       pct, protocol, run_row)
+from ablations import (DATA, METRICS, SMOKE_SYNTH, add_schedule_arguments, check_row,  # noqa: E402
+                       machine_info, markdown, parse_size, pct, protocol, run_row)
 
 KS = (1, 2, 5, 10)
 TARGET_K, TARGET_LOSS = 5, 2.0        # issue 8: K = 5 loses < 2 HOTA against K = 1
@@ -197,16 +197,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--max-gap", type=int, default=None,
                     help="longest keyframe gap filled, frames (default 3 K)")
     ap.add_argument("--noise-sigma", type=float, default=0.0, help="px of noise on the clicks")
-    ap.add_argument("--epochs", type=int, default=8, help="training epochs, the same for every K")
-    ap.add_argument("--input-size", default="288x384", help="H x W pixels")
-    ap.add_argument("--batch-size", type=int, default=8)
-    ap.add_argument("--seed", type=int, default=0, help="seed of the point noise and of training")
-    ap.add_argument("--device", default="auto", help="auto | cpu | cuda")
-    ap.add_argument("--threads", type=int, default=1,
-                    help="torch CPU threads (default 1: on a shared 2-core machine two threads stall "
-                         "badly whenever another process runs; 0 = torch's default)")
-    ap.add_argument("--smoke", action="store_true",
-                    help="tiny synthetic dataset, tiny model, 1 epoch: tests the plumbing in seconds")
+    add_schedule_arguments(ap, "K")
     return ap
 
 

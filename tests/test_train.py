@@ -40,15 +40,14 @@ def _pseudo_from_gt(seq, out_dir: Path, rng) -> None:
     (out_dir / f"{seq.name}.txt").write_text("\n".join(rows) + "\n")
 
 
-@pytest.fixture(scope="module")
-def dataset(tmp_path_factory):
-    """Two synthetic sequences of 12 frames (128x96, 3 figures): ``data`` with gt, and
-    ``nogt``, a copy whose gt files are deleted, with ``points`` and ``pseudo`` folders."""
+def _labelled_dataset(root: Path, num_frames: int, seed: int, noise_seed: int) -> Path:
+    """Two synthetic sequences (128x96, 3 figures) in ``root/data`` with ``points`` and
+    ``pseudo`` folders, and ``root/nogt``: the same sequences without their gt files."""
     from pstrack.data.synthetic import generate_dataset
 
-    root = tmp_path_factory.mktemp("train")
-    generate_dataset(root / "data", num_seqs=2, num_frames=12, num_objects=3, width=128, height=96, seed=5)
-    rng = np.random.default_rng(0)
+    generate_dataset(root / "data", num_seqs=2, num_frames=num_frames, num_objects=3, width=128, height=96,
+                     seed=seed)
+    rng = np.random.default_rng(noise_seed)
     for seq in find_sequences(root / "data"):
         write_points(points_path(root / "points", seq.name), synthesize_points(seq.read_gt(), seq.width, seq.height))
         _pseudo_from_gt(seq, root / "pseudo", rng)
@@ -56,6 +55,13 @@ def dataset(tmp_path_factory):
     for gt in (root / "nogt").glob("*/gt"):
         shutil.rmtree(gt)
     return root
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    """Two synthetic sequences of 12 frames (128x96, 3 figures): ``data`` with gt, and
+    ``nogt``, a copy whose gt files are deleted, with ``points`` and ``pseudo`` folders."""
+    return _labelled_dataset(tmp_path_factory.mktemp("train"), num_frames=12, seed=5, noise_seed=0)
 
 
 def _cfg(root: Path, out: Path, **kw) -> TrainConfig:
@@ -245,18 +251,7 @@ MOTIP_TINY = Path(__file__).resolve().parents[1] / "configs" / "motip_tiny.yaml"
 def motip_data(tmp_path_factory):
     """Two synthetic sequences of 8 frames (128x96, 3 figures), points + pseudo boxes, and
     ``nogt``: the same sequences without gt files."""
-    from pstrack.data.synthetic import generate_dataset
-
-    root = tmp_path_factory.mktemp("motip")
-    generate_dataset(root / "data", num_seqs=2, num_frames=8, num_objects=3, width=128, height=96, seed=7)
-    rng = np.random.default_rng(1)
-    for seq in find_sequences(root / "data"):
-        write_points(points_path(root / "points", seq.name), synthesize_points(seq.read_gt(), seq.width, seq.height))
-        _pseudo_from_gt(seq, root / "pseudo", rng)
-    shutil.copytree(root / "data", root / "nogt")
-    for gt in (root / "nogt").glob("*/gt"):
-        shutil.rmtree(gt)
-    return root
+    return _labelled_dataset(tmp_path_factory.mktemp("motip"), num_frames=8, seed=7, noise_seed=1)
 
 
 @pytest.fixture(scope="module")
