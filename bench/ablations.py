@@ -114,12 +114,24 @@ def run_row(cfg, log=print) -> dict:
 
     The row's settings are kept in ``<work>/row.json``; resuming a folder made with other
     settings raises :class:`~pstrack.errors.PstrackError` (its finished steps would be
-    reused silently otherwise). Returns the pipeline's results dict."""
+    reused silently otherwise). A second process given the same row waits until the first
+    has finished it. Returns the pipeline's results dict."""
     from pstrack.errors import PstrackError
     from pstrack.pipeline import run_pipeline
 
-    check_row(cfg, claim=True)
-    results = run_pipeline(cfg, log=log)
+    import fcntl
+
+    Path(cfg.work).mkdir(parents=True, exist_ok=True)
+    # two bench processes may share a row (the full PS-Track row is in four tables): the
+    # second waits for the first here and then reads its finished steps back
+    with open(Path(cfg.work) / ".row.lock", "w") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            log(f"another process runs {cfg.work}; waiting for it")
+            fcntl.flock(lock, fcntl.LOCK_EX)
+        check_row(cfg, claim=True)
+        results = run_pipeline(cfg, log=log)
     if "points" not in results["scores"]:
         raise PstrackError("the pipeline gave no points-mode scores", cfg.work)
     return results

@@ -85,6 +85,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tau-dist", type=float, default=None, help="negatives: neighbours nearer than this (pixels)")
     p.add_argument("--max-negatives", type=int, default=None, help="negatives: at most this many (0: all)")
     p.add_argument("--motion", choices=("auto", "on", "off"), default=None, help="GrabCut's motion cue")
+    p.add_argument("--denoise", choices=("auto", "on", "off"), default=None,
+                   help="smooth noisy clicks per track first (offline mode; auto: when the noise "
+                        "estimated from the clicks is over 3 px)")
+    p.add_argument("--click-noise", dest="click_noise_px", type=float, default=None,
+                   help="the clicks' noise std in pixels (default: estimated from the clicks)")
     p.add_argument("--device", default=None, help="auto | cpu | cuda (sam / sam2)")
     p.add_argument("--config", help="YAML file with any of the config keys")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -93,7 +98,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     overrides = {k: getattr(args, k, None) for k in
                  ("data", "points", "out", "segmenter", "checkpoint", "workers", "mode", "negatives",
-                  "prior", "tau_dist", "max_negatives", "motion", "device")}
+                  "prior", "tau_dist", "max_negatives", "motion", "denoise", "click_noise_px", "device")}
     cfg = resolve_config(PseudoConfig, args.config, overrides)
     written = pseudo_label(cfg, progress=not args.quiet)
     print(f"pseudo boxes of {len(written)} sequence(s) in {cfg.out}")

@@ -31,7 +31,13 @@ box, a neighbour whose point lies inside the central ``negative_core`` part of t
 cannot cut the target.
 
 Boxes are centred on the point when ``recentre`` (points are box centres in the paper's
-protocol; with noisy clicks this gain shrinks).
+protocol). Noisy clicks (offline mode): the click noise of the sequence is estimated from
+the clicks themselves (:func:`~pstrack.motion.click_noise.estimate_click_noise`); when it
+exceeds ``denoise_min_px`` (``denoise="auto"``; ``"on"``: always, ``"off"``: never) every
+track's points are first replaced by a constant-velocity smoother's
+(:func:`~pstrack.motion.click_noise.smooth_clicks`), so that prompts, priors and box centres
+sit near the object's centre rather than on the click. ``click_noise_px`` gives the noise
+instead of estimating it.
 
 Score: ``S_joint = S_seg * (alpha * IoU(B_seg, B_prior) + beta)``; without prior the
 IoU term is ``no_prior_iou``. Failures (no mask, a box under ``min_box_area`` pixels^2
@@ -57,6 +63,7 @@ from pstrack.pseudo.segmenters.base import Prompt, Segmenter
 
 MODES = ("offline", "causal")
 FUSE = ("prior", "segment", "mean")
+DENOISE = ("auto", "on", "off")
 
 
 @dataclass
@@ -77,8 +84,13 @@ class TFPConfig:
             ``S_joint`` is in [0, 1]); ``no_prior_iou`` (0.5) is the IoU term without prior.
         fail_score: score of a failed mask replaced by its prior.
         min_box_area, max_box_fraction: masks outside these limits count as failed.
-        max_gap: causal mode: frames a track may be unseen before its filter restarts.
+        max_gap: frames a track may be unseen before its filter (causal mode) or its
+            click smoother restarts.
         kalman_std_position, kalman_std_velocity: the filter's noise (ByteTrack's).
+        denoise: smooth noisy clicks first (offline): ``auto`` (when the estimated noise
+            is over ``denoise_min_px``, default 3 px), ``on`` or ``off``.
+        click_noise_px: the clicks' noise std (pixels per axis); ``None``: estimated.
+        denoise_accel_px: the smoother's acceleration std (pixels / frame^2).
     """
 
     mode: str = "offline"
@@ -99,10 +111,18 @@ class TFPConfig:
     max_gap: int = 30
     kalman_std_position: float = 1.0 / 20
     kalman_std_velocity: float = 1.0 / 160
+    denoise: str = "auto"
+    click_noise_px: float | None = None
+    denoise_min_px: float = 3.0
+    denoise_accel_px: float = 0.5
 
     def __post_init__(self):
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, not {self.mode!r}")
+        if self.denoise not in DENOISE:
+            raise ValueError(f"denoise must be one of {DENOISE}, not {self.denoise!r}")
+        if self.click_noise_px is not None and not self.click_noise_px >= 0:
+            raise ValueError(f"click_noise_px must be >= 0 pixels, not {self.click_noise_px!r}")
         if self.fuse not in FUSE:
             raise ValueError(f"fuse must be one of {FUSE}, not {self.fuse!r}")
 
@@ -156,6 +176,8 @@ class TFP:
         self.cfg = config or TFPConfig()
         self.kf = KalmanBoxFilter(std_position=self.cfg.kalman_std_position,
                                   std_velocity=self.cfg.kalman_std_velocity)
+        self.click_noise: float = float("nan")   # of the last run: estimated (or given) px
+        self.denoised: bool = False              # of the last run: were the points smoothed
 
     # -- public ---------------------------------------------------------------------
     def run(self, frame: Callable[[int], np.ndarray], points: PointTable, width: int, height: int,
@@ -177,7 +199,25 @@ class TFP:
             return PseudoTable.make([], [], np.zeros((0, 4)), [], [], [])
         if self.cfg.mode == "causal":
             return self._causal(frame, pts, progress)
-        return self._offline(frame, pts, progress)
+        return self._offline(frame, self.denoise(pts), progress)
+
+    def denoise(self, pts: PointTable) -> PointTable:
+        """``pts`` with smoothed positions when the clicks look noisy (see the module
+        docstring); sets :attr:`click_noise` and :attr:`denoised`."""
+        from pstrack.motion.click_noise import estimate_click_noise, smooth_clicks
+
+        cfg = self.cfg
+        self.denoised = False
+        if cfg.denoise == "off":
+            self.click_noise = float("nan")
+            return pts
+        noise = cfg.click_noise_px if cfg.click_noise_px is not None else estimate_click_noise(pts)
+        self.click_noise = float(noise)
+        if not np.isfinite(noise) or noise <= 0 or (cfg.denoise == "auto" and noise <= cfg.denoise_min_px):
+            return pts
+        self.denoised = True
+        W, H = self._size
+        return smooth_clicks(pts, noise, cfg.denoise_accel_px, cfg.max_gap, W, H)
 
     # -- pieces ---------------------------------------------------------------------
     def _usable(self, box) -> bool:

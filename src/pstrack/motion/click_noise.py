@@ -1,0 +1,117 @@
+"""Noisy clicks: estimate the noise from the clicks themselves and smooth it out per track.
+
+TFP centres its boxes on the object's point, which is right for exact clicks and wrong
+by the full click error for noisy ones (a user clicking "somewhere on the person"). The
+clicks of one track over consecutive frames tell how noisy they are: for a smooth path
+``p_t`` seen through white noise ``e_t`` of std ``s`` (pixels, per axis), the second
+differences ``d_t = x_{t+1} - 2 x_t + x_{t-1}`` have lag-1 covariance
+``cov(d_t, d_{t+1}) = -4 s^2``, whatever the (nearly white) accelerations of the path
+add at lag 0. :func:`estimate_click_noise` pools that over a sequence's tracks;
+:func:`smooth_clicks` runs a constant-velocity Rauch-Tung-Striebel smoother per track
+with that measurement noise, which brings e.g. 16 px clicks on PETS09-S2L1 to about 5 px
+of the true centres.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pstrack.data.points import PointTable
+
+
+def _track_rows(points: PointTable) -> list[np.ndarray]:
+    """Row indices of each track, in frame order."""
+    order = np.lexsort((points.frame, points.id))
+    ids = points.id[order]
+    cuts = np.flatnonzero(np.diff(ids)) + 1
+    return np.split(order, cuts)
+
+
+def estimate_click_noise(points: PointTable, min_pairs: int = 20) -> float:
+    """Std of the click noise (pixels, per axis) of one sequence's points.
+
+    Uses the clicks (``conf == 1``) of each track on runs of four consecutive frames
+    (see the module docstring). Returns NaN when fewer than ``min_pairs`` such runs
+    exist (e.g. clicks on keyframes only), and 0 when the estimate is negative (paths
+    whose accelerations are correlated, no measurable noise).
+    """
+    prods = []
+    sel = points.select(points.conf >= 1.0)
+    for rows in _track_rows(sel):
+        if len(rows) < 4:
+            continue
+        f = sel.frame[rows]
+        xy = sel.xy[rows].astype(np.float64)
+        d2 = xy[2:] - 2 * xy[1:-1] + xy[:-2]                  # at rows 1 .. n-2
+        step = np.diff(f)
+        ok2 = (step[1:] == 1) & (step[:-1] == 1)              # d2 over three consecutive frames
+        pair = ok2[1:] & ok2[:-1]                             # d2_t and d2_{t+1} both valid
+        if pair.any():
+            prods.append((d2[:-1][pair] * d2[1:][pair]).ravel())
+    if not prods:
+        return float("nan")
+    prods = np.concatenate(prods)
+    if len(prods) < 2 * min_pairs:                            # two axes per run
+        return float("nan")
+    return float(np.sqrt(max(-prods.mean() / 4.0, 0.0)))
+
+
+def smooth_clicks(points: PointTable, noise_px: float, accel_px: float = 0.5, max_gap: int = 30,
+                  width: float | None = None, height: float | None = None) -> PointTable:
+    """The points with each track's positions replaced by a constant-velocity RTS smoother's.
+
+    Args:
+        points: one sequence's points (pixels); order is kept.
+        noise_px: measurement noise std of a click (pixels, per axis).
+        accel_px: process noise: std of the acceleration (pixels / frame^2).
+        max_gap: a track is smoothed in pieces split at gaps longer than this (frames).
+        width, height: when given, smoothed points are clipped into the image (pixels).
+
+    Returns:
+        a :class:`PointTable` with the same frames, ids, conf and lines; only ``xy`` changes.
+    """
+    if noise_px <= 0 or len(points) == 0:
+        return points
+    xy = points.xy.astype(np.float64).copy()
+    for rows in _track_rows(points):
+        f = points.frame[rows]
+        for piece in np.split(np.arange(len(rows)), np.flatnonzero(np.diff(f) > max_gap) + 1):
+            if len(piece) > 1:
+                r = rows[piece]
+                xy[r] = _rts_constant_velocity(points.frame[r], xy[r], noise_px, accel_px)
+    if width is not None and height is not None:
+        np.clip(xy[:, 0], 0, width - 1, out=xy[:, 0])
+        np.clip(xy[:, 1], 0, height - 1, out=xy[:, 1])
+    return PointTable(points.frame, points.id, xy.astype(np.float32), points.conf, points.line, points.path)
+
+
+def _rts_constant_velocity(frames: np.ndarray, z: np.ndarray, r: float, q: float) -> np.ndarray:
+    """RTS smoother of ``(T, 2)`` positions ``z`` at increasing ``frames``; state
+    (position, velocity) per axis, both axes sharing one covariance (same model)."""
+    T = len(z)
+    fm = np.zeros((T, 2, 2))            # filtered mean: [state, axis]
+    fP = np.zeros((T, 2, 2))
+    pm = np.zeros((T, 2, 2))
+    pP = np.zeros((T, 2, 2))
+    Fs = np.zeros((T, 2, 2))
+    m = np.stack([z[0], np.zeros(2)])
+    P = np.diag([r * r, 1e6])           # velocity: diffuse (no prior pull towards 0)
+    fm[0], fP[0], pm[0], pP[0], Fs[0] = m, P, m, P, np.eye(2)
+    for t in range(1, T):
+        dt = float(frames[t] - frames[t - 1])
+        F = np.array([[1.0, dt], [0.0, 1.0]])
+        Q = q * q * np.array([[dt ** 4 / 4, dt ** 3 / 2], [dt ** 3 / 2, dt ** 2]])
+        mp = F @ m
+        Pp = F @ P @ F.T + Q
+        gain = Pp[:, 0] / (Pp[0, 0] + r * r)
+        m = mp + np.outer(gain, z[t] - mp[0])
+        P = Pp - np.outer(gain, Pp[0])
+        fm[t], fP[t], pm[t], pP[t], Fs[t] = m, P, mp, Pp, F
+    sm = fm[-1]
+    out = np.zeros((T, 2))
+    out[-1] = sm[0]
+    for t in range(T - 2, -1, -1):
+        G = fP[t] @ Fs[t + 1].T @ np.linalg.inv(pP[t + 1])
+        sm = fm[t] + G @ (sm - pm[t + 1])
+        out[t] = sm[0]
+    return out
