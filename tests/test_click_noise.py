@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pstrack.data.points import PointTable
-from pstrack.motion.click_noise import estimate_click_noise, smooth_clicks
+from pstrack.motion.click_noise import estimate_click_noise, fuse_centres, smooth_clicks
 from pstrack.pseudo.segmenters.base import SegResult, Segmenter
 from pstrack.pseudo.tfp import TFP, TFPConfig
 
@@ -52,12 +52,28 @@ def test_smoothing_brings_noisy_clicks_near_the_true_centres_and_keeps_the_rows(
     clicks = noisy(truth, 16.0)
     order = np.random.default_rng(2).permutation(len(clicks))     # any row order
     shuffled = clicks.select(order)
-    out = smooth_clicks(shuffled, 16.0)
+    out, var = smooth_clicks(shuffled, 16.0)
     np.testing.assert_array_equal(out.frame, shuffled.frame)
     np.testing.assert_array_equal(out.id, shuffled.id)
     before = np.linalg.norm(shuffled.xy - truth.xy[order], axis=1).mean()
     after = np.linalg.norm(out.xy - truth.xy[order], axis=1).mean()
     assert before > 18 and after < 0.4 * before
+    assert np.all(var > 0) and np.all(var < 16.0 ** 2)             # the smoother knows it gained
+
+
+def test_fusion_weighs_two_centre_estimates_by_their_variances():
+    rng = np.random.default_rng(3)
+    truth = rng.uniform(0, 500, (4000, 2))
+    smoothed = truth + rng.normal(0, 6.0, truth.shape)               # variance 36, known
+    other = truth + rng.normal(0, 3.0, truth.shape)                  # variance 9, to be found
+    ok = np.ones(len(truth), bool)
+    ok[:10] = False
+    fused, w = fuse_centres(smoothed, np.full(len(truth), 36.0), other, ok)
+    assert w == pytest.approx(9 / (9 + 36), abs=0.05)
+    np.testing.assert_array_equal(fused[:10], smoothed[:10].astype(np.float32))
+    err = lambda a: np.linalg.norm(a[10:] - truth[10:], axis=1).mean()     # noqa: E731
+    assert err(fused) < err(other) < err(smoothed)
+    assert fuse_centres(smoothed, np.full(len(truth), 36.0), other, np.zeros(len(truth), bool))[1] == 1.0
 
 
 def test_smoothing_is_exact_on_straight_constant_speed_tracks_and_splits_at_gaps():
@@ -65,14 +81,14 @@ def test_smoothing_is_exact_on_straight_constant_speed_tracks_and_splits_at_gaps
     xy = np.stack([10.0 + 3 * f, 50.0 - 1 * f], 1)
     xy[20:] += 200                                                   # a jump across the gap
     pts = PointTable.make(f, np.ones(len(f)), xy)
-    out = smooth_clicks(pts, 8.0, max_gap=30)
+    out, _ = smooth_clicks(pts, 8.0, max_gap=30)
     np.testing.assert_allclose(out.xy, xy, atol=1e-2)
 
 
 def test_smoothed_points_stay_in_the_image():
     truth = walkers(n_tracks=1)
     edge = PointTable.make(truth.frame, truth.id, np.c_[np.full(len(truth), 1.0), truth.xy[:, 1]])
-    out = smooth_clicks(noisy(edge, 10.0), 10.0, width=640, height=480)
+    out, _ = smooth_clicks(noisy(edge, 10.0), 10.0, width=640, height=480)
     assert out.xy[:, 0].min() >= 0 and out.xy[:, 1].max() <= 479
 
 

@@ -9,7 +9,8 @@ differences ``d_t = x_{t+1} - 2 x_t + x_{t-1}`` have lag-1 covariance
 add at lag 0. :func:`estimate_click_noise` pools that over a sequence's tracks;
 :func:`smooth_clicks` runs a constant-velocity Rauch-Tung-Striebel smoother per track
 with that measurement noise, which brings e.g. 16 px clicks on PETS09-S2L1 to about 5 px
-of the true centres.
+of the true centres. :func:`fuse_centres` then weighs the smoothed clicks against another
+estimate of the centres (the segmenter's mask boxes) by their variances.
 """
 
 from __future__ import annotations
@@ -57,7 +58,8 @@ def estimate_click_noise(points: PointTable, min_pairs: int = 20) -> float:
 
 
 def smooth_clicks(points: PointTable, noise_px: float, accel_px: float = 0.5, max_gap: int = 30,
-                  width: float | None = None, height: float | None = None) -> PointTable:
+                  width: float | None = None, height: float | None = None
+                  ) -> tuple[PointTable, np.ndarray]:
     """The points with each track's positions replaced by a constant-velocity RTS smoother's.
 
     Args:
@@ -68,26 +70,31 @@ def smooth_clicks(points: PointTable, noise_px: float, accel_px: float = 0.5, ma
         width, height: when given, smoothed points are clipped into the image (pixels).
 
     Returns:
-        a :class:`PointTable` with the same frames, ids, conf and lines; only ``xy`` changes.
+        a :class:`PointTable` with the same frames, ids, conf and lines (only ``xy``
+        changes), and ``(N,)`` the smoother's posterior variance of each position
+        (pixels^2, per axis; ``noise_px^2`` for a track of one point).
     """
+    var = np.full(len(points), float(noise_px) ** 2)
     if noise_px <= 0 or len(points) == 0:
-        return points
+        return points, var
     xy = points.xy.astype(np.float64).copy()
     for rows in _track_rows(points):
         f = points.frame[rows]
         for piece in np.split(np.arange(len(rows)), np.flatnonzero(np.diff(f) > max_gap) + 1):
             if len(piece) > 1:
                 r = rows[piece]
-                xy[r] = _rts_constant_velocity(points.frame[r], xy[r], noise_px, accel_px)
+                xy[r], var[r] = _rts_constant_velocity(points.frame[r], xy[r], noise_px, accel_px)
     if width is not None and height is not None:
         np.clip(xy[:, 0], 0, width - 1, out=xy[:, 0])
         np.clip(xy[:, 1], 0, height - 1, out=xy[:, 1])
-    return PointTable(points.frame, points.id, xy.astype(np.float32), points.conf, points.line, points.path)
+    return PointTable(points.frame, points.id, xy.astype(np.float32), points.conf, points.line, points.path), var
 
 
-def _rts_constant_velocity(frames: np.ndarray, z: np.ndarray, r: float, q: float) -> np.ndarray:
+def _rts_constant_velocity(frames: np.ndarray, z: np.ndarray, r: float, q: float
+                           ) -> tuple[np.ndarray, np.ndarray]:
     """RTS smoother of ``(T, 2)`` positions ``z`` at increasing ``frames``; state
-    (position, velocity) per axis, both axes sharing one covariance (same model)."""
+    (position, velocity) per axis, both axes sharing one covariance (same model).
+    Returns the smoothed positions and their variances ``(T,)``."""
     T = len(z)
     fm = np.zeros((T, 2, 2))            # filtered mean: [state, axis]
     fP = np.zeros((T, 2, 2))
@@ -107,11 +114,37 @@ def _rts_constant_velocity(frames: np.ndarray, z: np.ndarray, r: float, q: float
         m = mp + np.outer(gain, z[t] - mp[0])
         P = Pp - np.outer(gain, Pp[0])
         fm[t], fP[t], pm[t], pP[t], Fs[t] = m, P, mp, Pp, F
-    sm = fm[-1]
+    sm, sP = fm[-1], fP[-1]
     out = np.zeros((T, 2))
-    out[-1] = sm[0]
+    var = np.zeros(T)
+    out[-1], var[-1] = sm[0], sP[0, 0]
     for t in range(T - 2, -1, -1):
         G = fP[t] @ Fs[t + 1].T @ np.linalg.inv(pP[t + 1])
         sm = fm[t] + G @ (sm - pm[t + 1])
-        out[t] = sm[0]
-    return out
+        sP = fP[t] + G @ (sP - pP[t + 1]) @ G.T
+        out[t], var[t] = sm[0], sP[0, 0]
+    return out, var
+
+
+def fuse_centres(smoothed: np.ndarray, smoothed_var: np.ndarray, other: np.ndarray, ok: np.ndarray,
+                 min_rows: int = 20) -> tuple[np.ndarray, float]:
+    """Inverse-variance mean of smoothed clicks and a second, independent estimate of
+    the same centres (e.g. mask-box centres), all ``(N, 2)`` pixels.
+
+    The second estimate's variance is not known: it is the robust variance of
+    ``other - smoothed`` over the ``ok`` rows less the smoother's mean posterior variance
+    (both per axis, pixels^2). Rows not ``ok`` keep ``smoothed``. Returns the fused
+    centres and the weight given to the smoothed clicks (1 when fewer than ``min_rows``
+    rows are ``ok``).
+    """
+    ok = np.asarray(ok, bool)
+    if ok.sum() < min_rows:
+        return smoothed.copy(), 1.0
+    res = (other[ok] - smoothed[ok]).ravel()
+    var_res = (1.4826 * np.median(np.abs(res - np.median(res)))) ** 2
+    var_click = float(np.mean(smoothed_var[ok]))
+    var_other = max(var_res - var_click, 1e-6)
+    w = var_other / (var_other + var_click)
+    out = smoothed.astype(np.float64).copy()
+    out[ok] = w * smoothed[ok] + (1 - w) * other[ok]
+    return out.astype(np.float32), float(w)

@@ -36,7 +36,9 @@ the clicks themselves (:func:`~pstrack.motion.click_noise.estimate_click_noise`)
 exceeds ``denoise_min_px`` (``denoise="auto"``; ``"on"``: always, ``"off"``: never) every
 track's points are first replaced by a constant-velocity smoother's
 (:func:`~pstrack.motion.click_noise.smooth_clicks`), so that prompts, priors and box centres
-sit near the object's centre rather than on the click. ``click_noise_px`` gives the noise
+sit near the object's centre rather than on the click; after the first segmentation pass
+the smoothed clicks are averaged with the masks' centres, weighted by their variances
+(:func:`~pstrack.motion.click_noise.fuse_centres`). ``click_noise_px`` gives the noise
 instead of estimating it.
 
 Score: ``S_joint = S_seg * (alpha * IoU(B_seg, B_prior) + beta)``; without prior the
@@ -178,6 +180,7 @@ class TFP:
                                   std_velocity=self.cfg.kalman_std_velocity)
         self.click_noise: float = float("nan")   # of the last run: estimated (or given) px
         self.denoised: bool = False              # of the last run: were the points smoothed
+        self.click_weight: float = 1.0           # of the last run: smoothed clicks' weight against masks
 
     # -- public ---------------------------------------------------------------------
     def run(self, frame: Callable[[int], np.ndarray], points: PointTable, width: int, height: int,
@@ -207,7 +210,7 @@ class TFP:
         from pstrack.motion.click_noise import estimate_click_noise, smooth_clicks
 
         cfg = self.cfg
-        self.denoised = False
+        self.denoised, self.click_weight = False, 1.0
         if cfg.denoise == "off":
             self.click_noise = float("nan")
             return pts
@@ -217,7 +220,8 @@ class TFP:
             return pts
         self.denoised = True
         W, H = self._size
-        return smooth_clicks(pts, noise, cfg.denoise_accel_px, cfg.max_gap, W, H)
+        smoothed, self._smoothed_var = smooth_clicks(pts, noise, cfg.denoise_accel_px, cfg.max_gap, W, H)
+        return smoothed
 
     # -- pieces ---------------------------------------------------------------------
     def _usable(self, box) -> bool:
@@ -287,6 +291,15 @@ class TFP:
     def _offline(self, frame, pts, progress) -> PseudoTable:
         groups = _frame_groups(pts)
         boxes, s_seg = self._segment_all(frame, pts, groups, None, progress)
+        if self.denoised:
+            # smoothed noisy clicks are still a few pixels off; the masks' centres are a
+            # second, independent estimate: weigh the two by their variances
+            from pstrack.motion.click_noise import fuse_centres
+
+            ok = np.all(np.isfinite(boxes), axis=1)
+            centres = np.where(ok[:, None], (boxes[:, :2] + boxes[:, 2:]) / 2, pts.xy)
+            xy, self.click_weight = fuse_centres(pts.xy, self._smoothed_var, centres, ok)
+            pts = PointTable(pts.frame, pts.id, xy, pts.conf, pts.line, pts.path)
         if not self.cfg.prior:
             return self._finish(pts, boxes, s_seg, np.full_like(boxes, np.nan), "segment")
         priors = self.track_priors(pts, boxes)
