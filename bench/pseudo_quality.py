@@ -7,7 +7,9 @@ N(0, sigma^2) pixels per axis). Every variant uses the default offline backend (
 with its motion cue): naive (no negatives, no prior), +negatives, the paper's causal TFP
 and the project's default TFP (offline: Kalman smoother, two passes). Prints mean IoU,
 fractions >= 0.5 / >= 0.7, Spearman(score, IoU), ms per object and total seconds, then
-the issue's targets for the default. gt is used only to make points and to score.
+the issue's targets for the default. "default, clicks not smoothed" is the default without
+its click-noise smoothing (``denoise="off"``; the same boxes as the default on exact
+clicks). gt is used only to make points and to score.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ VARIANTS = {
     "+negatives": dict(prior=False, recentre=False),
     "causal TFP (paper)": dict(mode="causal", recentre=False),
     "default TFP (offline)": dict(),
+    "default, clicks not smoothed": dict(denoise="off"),
 }
 TARGET_IOU = {"PETS09-S2L1": 0.70, "TUD-Campus": 0.55}
 
@@ -61,7 +64,8 @@ def main(argv=None) -> int:
             seg = make_segmenter(cfg)
             seg.set_background(bg)
             t1 = time.perf_counter()
-            table = TFP(seg, tfp_config(cfg)).run(seq.frame, pts, seq.width, seq.height)
+            tfp = TFP(seg, tfp_config(cfg))
+            table = tfp.run(seq.frame, pts, seq.width, seq.height)
             dt = time.perf_counter() - t1 + t_bg
             q = pseudo_quality(table, gt)
             q["ms_per_object"] = 1000 * dt / max(len(pts), 1)
@@ -69,7 +73,9 @@ def main(argv=None) -> int:
             results[(name, label)] = q
             print(f"{name:<12} {label:<22} meanIoU {q['mean_iou']:.3f}  >=0.5 {q['frac_iou50']:.3f}  "
                   f">=0.7 {q['frac_iou70']:.3f}  Spearman {q['spearman']:.3f}  "
-                  f"{q['ms_per_object']:.1f} ms/obj  {dt:.1f} s", flush=True)
+                  f"{q['ms_per_object']:.1f} ms/obj  {dt:.1f} s"
+                  + (f"  (click noise estimated {tfp.click_noise:.1f} px, smoothed: {tfp.denoised})"
+                     if label == "default TFP (offline)" else ""), flush=True)
     print()
     print(f"| sequence | variant | mean IoU | >=0.5 | >=0.7 | Spearman | ms/object | total s |")
     print("|---|---|---|---|---|---|---|---|")
