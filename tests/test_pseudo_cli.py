@@ -132,3 +132,19 @@ def test_read_pseudo_round_trip_and_errors(tmp_path):
     (tmp_path / "dup.txt").write_text("1,1,0,0,5,5,0.5,0.5,0.5\n1,1,0,0,5,5,0.5,0.5,0.5\n")
     with pytest.raises(PstrackError, match=r"dup.txt:2"):
         read_pseudo(tmp_path / "dup.txt")
+
+
+def test_click_noise_flags_reach_the_config(dataset, tmp_path):
+    import yaml
+
+    out = tmp_path / "out"
+    rc = main(["pseudo", "--data", str(dataset / "data"), "--points", str(dataset / "points"),
+               "--out", str(out), "--denoise", "on", "--click-noise", "4", "--quiet"])
+    assert rc == 0
+    cfg = yaml.safe_load((out / "config.yaml").read_text())
+    assert cfg["denoise"] == "on" and cfg["click_noise_px"] == 4.0
+    with pytest.raises(SystemExit):
+        main(["pseudo", "--data", str(dataset / "data"), "--points", str(dataset / "points"),
+              "--out", str(out), "--denoise", "maybe"])
+    assert main(["pseudo", "--data", str(dataset / "data"), "--points", str(dataset / "points"),
+                 "--out", str(tmp_path / "o2"), "--click-noise", "-3", "--quiet"]) == 2

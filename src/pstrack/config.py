@@ -22,7 +22,7 @@ def resolve_config(cls: type[T], yaml_path: str | Path | None = None,
                    overrides: dict[str, Any] | None = None) -> T:
     """Build ``cls`` from its defaults, then the keys of ``yaml_path``, then ``overrides``
     (entries whose value is ``None`` are ignored, so unset flags keep the YAML value).
-    Unknown keys are an error naming the file."""
+    Unknown keys, and values the config rejects, are errors naming the file."""
     values: dict[str, Any] = {}
     names = {f.name for f in dataclasses.fields(cls)}
     if yaml_path is not None:
@@ -36,7 +36,10 @@ def resolve_config(cls: type[T], yaml_path: str | Path | None = None,
     for key, val in (overrides or {}).items():
         if val is not None and key in names:
             values[key] = val
-    return cls(**values)
+    try:
+        return cls(**values)
+    except (ValueError, TypeError) as exc:           # a value the config's own checks reject
+        raise PstrackError(f"bad config value: {exc}", yaml_path) from None
 
 
 def load_yaml_mapping(path: str | Path) -> dict[str, Any]:
