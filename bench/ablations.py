@@ -63,6 +63,17 @@ _RUN_ONLY_TRAIN_KEYS = ("threads", "progress")
 # ----------------------------------------------------------------------------------------
 # Helpers shared with bench/sparse.py
 # ----------------------------------------------------------------------------------------
+def parse_sigmas(text: str) -> list[float]:
+    """``'0,8,16'`` -> ``[0.0, 8.0, 16.0]`` (pixels, sorted, 0 first so it is the base row)."""
+    try:
+        vals = sorted({float(v) for v in text.split(",") if v.strip()})
+    except ValueError:
+        raise SystemExit(f"--sigmas must be comma-separated numbers (px), not {text!r}") from None
+    if not vals or vals[0] < 0:
+        raise SystemExit("--sigmas needs values >= 0")
+    return vals
+
+
 def parse_size(text: str) -> list[int]:
     """``'HxW'`` (pixels) -> ``[H, W]``."""
     try:
@@ -248,6 +259,7 @@ def table_rows(args) -> dict[str, list[tuple[str, Setting]]]:
     from pstrack.model.detector import DetectorConfig
 
     default_lam = DetectorConfig().lambda_reg
+    sigmas = parse_sigmas(args.sigmas)
     lams = [(f"{v:g}", Setting(lambda_reg=v)) for v in LAMBDAS]
     if default_lam not in LAMBDAS:
         lams.append((f"{default_lam:g} (default)", Setting()))
@@ -258,11 +270,11 @@ def table_rows(args) -> dict[str, list[tuple[str, Setting]]]:
         seg.append(("sam2", Setting(segmenter="sam2", checkpoint=str(args.sam2_checkpoint))))
     return {
         "components": list(COMPONENTS),
-        "noise": [(f"{s:g}", Setting(noise_sigma=s)) for s in NOISE_SIGMAS],
+        "noise": [(f"{s:g}", Setting(noise_sigma=s)) for s in sigmas],
         "lambda_reg": lams,
         "pewa_p": [(f"{p:g}", Setting(pewa_p=p)) for p in PEWA_PS],
         "pseudo": [(f"components {lab}", st) for lab, st in COMPONENTS]
-                  + [(f"noise sigma = {s:g} px", Setting(noise_sigma=s)) for s in NOISE_SIGMAS],
+                  + [(f"noise sigma = {s:g} px", Setting(noise_sigma=s)) for s in sigmas],
         "segmenter": seg if len(seg) > 1 else [],
     }
 
@@ -387,6 +399,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--work", default="runs/ablations", help="output folder (resumable)")
     ap.add_argument("--only", action="append", choices=TABLES,
                     help="run only this table (repeatable); 'pseudo' needs the runs of tables 1-2")
+    ap.add_argument("--sigmas", default=",".join(f"{v:g}" for v in NOISE_SIGMAS),
+                    help="noise table: point-noise sigmas in px, comma separated (0 is the base row)")
     ap.add_argument("--sam-checkpoint", help="SAM v1 weights: adds the segmenter table (Table S3)")
     ap.add_argument("--sam2-checkpoint", help="SAM2 weights: adds the segmenter table (Table S3)")
     add_schedule_arguments(ap, "row")

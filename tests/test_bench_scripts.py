@@ -122,6 +122,20 @@ def test_ablations_resume_merge_and_refuse(ablations, ablation_run, capsys):
     assert _main(ablations, ["--smoke", "--work", str(work), "--only", "noise", "--seed", "3"]) == 2
     assert "other settings" in capsys.readouterr().err
     assert _main(ablations, ["--smoke", "--work", str(work), "--only", "segmenter"]) == 2
+    # a subset of the noise rows reads the finished ones back (the lock lets a second
+    # process wait for a shared row, then resume it)
+    assert _main(ablations, ["--smoke", "--work", str(work), "--only", "noise", "--sigmas", "16,0"]) == 0
+    sub = json.loads((work / "ablations.json").read_text())["tables"]["noise"]
+    assert [r["label"] for r in sub] == ["0", "16"]
+    assert sub == [r for r in payload["tables"]["noise"] if r["label"] in ("0", "16")]
+    assert model.stat().st_mtime_ns == before
+
+
+def test_ablation_sigmas_parse_sorted_and_refuse_bad_lists(ablations):
+    assert ablations.parse_sigmas("16, 0,8") == [0.0, 8.0, 16.0]
+    for bad in ("", "a,b", "-4"):
+        with pytest.raises(SystemExit):
+            ablations.parse_sigmas(bad)
 
 
 # ----------------------------------------------------------------------------------------
