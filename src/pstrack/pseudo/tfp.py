@@ -202,9 +202,9 @@ class TFP:
             return PseudoTable.make([], [], np.zeros((0, 4)), [], [], [])
         if self.cfg.mode == "causal":
             return self._causal(frame, pts, progress)
-        return self._offline(frame, self.denoise(pts), progress)
+        return self._offline(frame, self._denoise(pts), progress)
 
-    def denoise(self, pts: PointTable) -> PointTable:
+    def _denoise(self, pts: PointTable) -> PointTable:
         """``pts`` with smoothed positions when the clicks look noisy (see the module
         docstring); sets :attr:`click_noise` and :attr:`denoised`."""
         from pstrack.motion.click_noise import estimate_click_noise, smooth_clicks
