@@ -63,14 +63,15 @@ _RUN_ONLY_TRAIN_KEYS = ("threads", "progress")
 # ----------------------------------------------------------------------------------------
 # Helpers shared with bench/sparse.py
 # ----------------------------------------------------------------------------------------
-def parse_sigmas(text: str) -> list[float]:
-    """``'0,8,16'`` -> ``[0.0, 8.0, 16.0]`` (pixels, sorted, 0 first so it is the base row)."""
+def parse_numbers(text: str, flag: str = "--sigmas") -> list[float]:
+    """``'16,0,8'`` -> ``[0.0, 8.0, 16.0]`` (sorted, so a noise table's 0 is its base row);
+    ``SystemExit`` naming ``flag`` for anything but a list of numbers >= 0."""
     try:
         vals = sorted({float(v) for v in text.split(",") if v.strip()})
     except ValueError:
-        raise SystemExit(f"--sigmas must be comma-separated numbers (px), not {text!r}") from None
+        raise SystemExit(f"{flag} must be comma-separated numbers, not {text!r}") from None
     if not vals or vals[0] < 0:
-        raise SystemExit("--sigmas needs values >= 0")
+        raise SystemExit(f"{flag} needs values >= 0")
     return vals
 
 
@@ -259,10 +260,10 @@ def table_rows(args) -> dict[str, list[tuple[str, Setting]]]:
     from pstrack.model.detector import DetectorConfig
 
     default_lam = DetectorConfig().lambda_reg
-    sigmas = parse_sigmas(args.sigmas)
-    lams = [(f"{v:g}", Setting(lambda_reg=v)) for v in LAMBDAS]
-    if default_lam not in LAMBDAS:
-        lams.append((f"{default_lam:g} (default)", Setting()))
+    sigmas = parse_numbers(args.sigmas, "--sigmas")
+    lams = [(f"{v:g}" + (" (default)" if v == default_lam else ""),
+             Setting() if v == default_lam else Setting(lambda_reg=v))
+            for v in sorted(set(parse_numbers(args.lambdas, "--lambdas")) | {default_lam})]
     seg = [("grabcut (default)", Setting())]
     if args.sam_checkpoint:
         seg.append(("sam", Setting(segmenter="sam", checkpoint=str(args.sam_checkpoint))))
@@ -401,6 +402,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="run only this table (repeatable); 'pseudo' needs the runs of tables 1-2")
     ap.add_argument("--sigmas", default=",".join(f"{v:g}" for v in NOISE_SIGMAS),
                     help="noise table: point-noise sigmas in px, comma separated (0 is the base row)")
+    ap.add_argument("--lambdas", default=",".join(f"{v:g}" for v in LAMBDAS),
+                    help="lambda_reg table: box-loss weights, comma separated (the detector's "
+                         "default is always a row)")
     ap.add_argument("--sam-checkpoint", help="SAM v1 weights: adds the segmenter table (Table S3)")
     ap.add_argument("--sam2-checkpoint", help="SAM2 weights: adds the segmenter table (Table S3)")
     add_schedule_arguments(ap, "row")

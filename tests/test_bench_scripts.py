@@ -131,11 +131,15 @@ def test_ablations_resume_merge_and_refuse(ablations, ablation_run, capsys):
     assert model.stat().st_mtime_ns == before
 
 
-def test_ablation_sigmas_parse_sorted_and_refuse_bad_lists(ablations):
-    assert ablations.parse_sigmas("16, 0,8") == [0.0, 8.0, 16.0]
+def test_ablation_value_lists_parse_sorted_and_refuse_bad_lists(ablations):
+    assert ablations.parse_numbers("16, 0,8") == [0.0, 8.0, 16.0]
     for bad in ("", "a,b", "-4"):
-        with pytest.raises(SystemExit):
-            ablations.parse_sigmas(bad)
+        with pytest.raises(SystemExit, match="--lambdas"):
+            ablations.parse_numbers(bad, "--lambdas")
+    args = ablations.build_parser().parse_args(["--lambdas", "20,1"])
+    rows = ablations.table_rows(args)["lambda_reg"]
+    assert [lab for lab, _ in rows] == ["1", "5 (default)", "20"]
+    assert rows[1][1].slug == ablations.Setting().slug
 
 
 # ----------------------------------------------------------------------------------------
