@@ -105,6 +105,23 @@ def test_point_labels_take_pseudo_boxes_and_scores(marker_seq, tmp_path):
     assert sorted(only2) == [2]
 
 
+def test_a_click_tfp_moved_is_replaced_by_its_pseudo_box_centre(marker_seq, tmp_path):
+    pts, pse = tmp_path / "points", tmp_path / "pseudo"
+    write_points_and_pseudo(marker_seq, pts, pse, failed={(1, 3)})
+    rows = (pts / "seq01.txt").read_text().splitlines()
+    f, i, x, y = rows[0].split(",")
+    rows[0] = f"{f},{i},{float(x) + 6:.2f},{float(y) - 3:.2f}"        # a noisy click, 6.7 px off
+    f, i, x, y = rows[1].split(",")
+    rows[1] = f"{f},{i},{float(x) + 0.005:.3f},{y}"                  # file rounding only
+    f, i, x, y = rows[2].split(",")
+    rows[2] = f"{f},{i},{float(x) + 6:.2f},{y}"                      # off, but its box failed
+    (pts / "seq01.txt").write_text("\n".join(rows) + "\n")
+    f1 = point_labels(marker_seq, pts, pse)[1]
+    np.testing.assert_allclose(f1.points[0], [22, 40])                # the box centre
+    assert f1.points[1][0] == np.float32(float(rows[1].split(",")[2]))   # the click, exactly
+    assert f1.points[2][0] == pytest.approx(float(rows[2].split(",")[2]))
+
+
 def test_points_mode_errors_name_the_file(marker_seq, tmp_path):
     pts, pse = tmp_path / "points", tmp_path / "pseudo"
     write_points_and_pseudo(marker_seq, pts, pse)

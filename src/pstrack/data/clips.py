@@ -204,6 +204,9 @@ def _group(frames: np.ndarray, labels: FrameLabels) -> dict[int, FrameLabels]:
     return out
 
 
+MOVED_PX = 1.0      # frame pixels: a pseudo box centred this far from its click was moved by TFP
+
+
 def point_labels(seq, points_dir: str | Path, pseudo_dir: str | Path,
                  frame_range: tuple[int, int] | None = None) -> dict[int, FrameLabels]:
     """Labels of the ``points`` mode: frame -> :class:`FrameLabels` (frame pixels).
@@ -211,6 +214,11 @@ def point_labels(seq, points_dir: str | Path, pseudo_dir: str | Path,
     Reads ``<points_dir>/<seq>.txt`` and ``<pseudo_dir>/<seq>.txt`` only (never the gt).
     Each point takes the pseudo box of the same (frame, id) with its score; a point without
     one gets box score 0. ``frame_range`` keeps frames ``first..last`` (inclusive).
+
+    The object's location (heat-map peak, PEWA's heat-map) is the click, except where TFP
+    moved the box off it: a pseudo box whose centre lies more than ``MOVED_PX`` (1 px, above
+    the file's 0.01 px rounding) from the click was centred on TFP's smoothed estimate of a
+    noisy click, and its centre replaces the click. Exact clicks stay exactly as clicked.
     """
     pts = load_sequence_points(points_dir, seq)
     pseudo_path = Path(pseudo_dir) / f"{seq.name}.txt"
@@ -231,7 +239,11 @@ def point_labels(seq, points_dir: str | Path, pseudo_dir: str | Path,
     good = pb.score[jb] > 0                      # failed pseudo boxes keep score 0
     boxes[jp[good]] = pb_xyxy[jb[good]]
     scores[jp[good]] = pb.score[jb[good]]
-    return _group(pts.frame, FrameLabels(pts.xy.astype(np.float32), pts.id.astype(np.int64), boxes, scores))
+    xy = pts.xy.astype(np.float32).copy()
+    centres = (boxes[:, :2] + boxes[:, 2:]) / 2
+    moved = (scores > 0) & (np.linalg.norm(centres - xy, axis=1) > MOVED_PX)
+    xy[moved] = centres[moved]
+    return _group(pts.frame, FrameLabels(xy, pts.id.astype(np.int64), boxes, scores))
 
 
 def box_labels(seq, frame_range: tuple[int, int] | None = None) -> dict[int, FrameLabels]:

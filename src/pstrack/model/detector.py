@@ -20,7 +20,8 @@ out (no identity / no box for any object).
 Targets:
 
 - Centre heat-map: one Gaussian per point, peak 1 on **the cell holding the annotated point**
-  (not the box centre), elliptical with ``sigma_x = hm_alpha * w / 6``,
+  (not the box centre; for noisy clicks TFP's corrected point, see
+  :func:`pstrack.data.clips.point_labels`), elliptical with ``sigma_x = hm_alpha * w / 6``,
   ``sigma_y = hm_alpha * h / 6`` (box size in cells, TTFNet's rule; at least
   ``hm_min_sigma`` cells) and ``hm_fallback_sigma`` cells for a failed box. Focal loss.
 - Box: the point's cell predicts the distances from its centre to the four sides
