@@ -54,6 +54,7 @@ SMOKE_MODEL = {"head_channels": 16, "embed_dim": 8}
 TABLES = ("components", "noise", "lambda_reg", "pewa_p", "pseudo", "segmenter")
 NOISE_SIGMAS = (0.0, 8.0, 16.0, 32.0, 48.0)
 LAMBDAS = (1.0, 2.0, 3.0)
+WELL_ABOVE = 2.0        # HOTA points: what "TFP well above naive" is taken to mean
 PEWA_PS = (0.0, 0.5, 1.0)
 # runs whose config may change between a run and its resumption without changing results
 _RUN_ONLY_KEYS = ("progress", "device")
@@ -351,7 +352,8 @@ def checks(tables: dict[str, list[dict]]) -> list[str]:
     comp = tables.get("components") or []
     h = [_hota(comp, lab) for lab, _ in COMPONENTS]
     if h[0] is not None and h[1] is not None:
-        line("TFP over naive (row 2 - row 1)", h[1] - h[0], h[1] - h[0] > 0, "well above 0")
+        line("TFP over naive (row 2 - row 1)", h[1] - h[0], h[1] - h[0] >= WELL_ABOVE,
+             f"well above 0: at least {WELL_ABOVE:g}")
     if h[1] is not None and h[2] is not None:
         line("UGL (row 3 - row 2)", h[2] - h[1], h[2] >= h[1], ">= 0")
     if h[2] is not None and h[3] is not None:
