@@ -7,7 +7,7 @@ Rows with the same setting (e.g. the full PS-Track row of the components table, 
 of the noise table and p = 1 of the PEWA table) share one run. Tables:
 
 1. ``components`` (Table 7a): naive pseudo boxes (TFP's negatives and prior off) + L1 loss,
-   no PEWA / + TFP / + TFP + UGL / + TFP + UGL + PEWA;
+   no PEWA / + TFP / + TFP + UGL / + TFP + UGL + PEWA, and PS-Track with L1 in place of UGL;
 2. ``noise`` (Table 7b): sigma = 0, 8, 16, 32, 48 px of Gaussian noise on the training points;
 3. ``lambda_reg`` (Table 7c): lambda_reg in {1, 2, 3} (and the detector's default);
 4. ``pewa_p`` (Table S1): PEWA activation probability p in {0, 0.5, 1} (p = 0: no PEWA);
@@ -253,6 +253,7 @@ COMPONENTS = (
     ("(2) + TFP", Setting(tfp=True, box_loss="l1", pewa_p=0.0)),
     ("(3) + TFP + UGL", Setting(tfp=True, box_loss="ugl", pewa_p=0.0)),
     ("(4) + TFP + UGL + PEWA (PS-Track)", Setting()),
+    ("(5) PS-Track with L1 for UGL", Setting(tfp=True, box_loss="l1", pewa_p=1.0)),
 )
 
 
@@ -358,6 +359,8 @@ def checks(tables: dict[str, list[dict]]) -> list[str]:
         line("UGL (row 3 - row 2)", h[2] - h[1], h[2] >= h[1], ">= 0")
     if h[2] is not None and h[3] is not None:
         line("PEWA (row 4 - row 3)", h[3] - h[2], h[3] >= h[2], ">= 0")
+    if h[3] is not None and h[4] is not None:
+        line("UGL with PEWA (row 4 - row 5)", h[3] - h[4], h[3] >= h[4], ">= 0")
     noise = tables.get("noise") or []
     h0 = _hota(noise, "0")
     for s, limit in ((8, 1.0), (16, 1.0), (32, 3.0)):

@@ -67,7 +67,7 @@ def test_ablations_every_table_has_every_row(ablations, ablation_run):
     expected = {name: rows for name, rows in ablations.table_rows(
         ablations.build_parser().parse_args(["--smoke"])).items() if rows}
     assert set(tables) == set(expected) == {"components", "noise", "lambda_reg", "pewa_p", "pseudo"}
-    assert [len(tables[t]) for t in ("components", "noise", "lambda_reg", "pewa_p", "pseudo")] == [4, 5, 4, 3, 9]
+    assert [len(tables[t]) for t in ("components", "noise", "lambda_reg", "pewa_p", "pseudo")] == [5, 5, 4, 3, 10]
     text = (work / "ablations.md").read_text()
     for name, rows in tables.items():
         assert ablations.TITLES[name] in text
@@ -86,7 +86,7 @@ def test_ablation_rows_run_what_they_say(ablation_run):
     work, payload = ablation_run
     t = payload["tables"]
     runs = sorted(p.name for p in (work / "runs").iterdir())
-    assert len(runs) == len({r["run"] for rows in t.values() for r in rows}) == 12
+    assert len(runs) == len({r["run"] for rows in t.values() for r in rows}) == 13
     # rows of one setting share a run: full PS-Track = noise 0 = p 1 = default lambda_reg
     full = [t["components"][3], t["noise"][0], t["pewa_p"][2], t["lambda_reg"][3]]
     assert len({r["run"] for r in full}) == 1 and len({json.dumps(r["metrics"]) for r in full}) == 1
@@ -100,6 +100,8 @@ def test_ablation_rows_run_what_they_say(ablation_run):
     assert naive["train"]["model"]["box_loss"] == tfp_l1["train"]["model"]["box_loss"] == "l1"
     assert tfp_ugl["train"]["model"]["box_loss"] == "ugl" and not tfp_ugl["train"]["model"]["use_pewa"]
     assert cfg(t["pewa_p"][1]["run"])["train"]["model"]["pewa_p"] == 0.5
+    l1_pewa = cfg(t["components"][4]["run"])["train"]["model"]
+    assert l1_pewa["box_loss"] == "l1" and l1_pewa["use_pewa"] and l1_pewa["pewa_p"] == 1
     assert [cfg(r["run"])["noise_sigma"] for r in t["noise"]] == [0, 8, 16, 32, 48]
     assert [cfg(r["run"])["train"]["model"]["lambda_reg"] for r in t["lambda_reg"][:3]] == [1, 2, 3]
     assert len({json.dumps(cfg(r)["train"]["epochs"]) + str(cfg(r)["seed"]) for r in runs}) == 1
