@@ -61,6 +61,21 @@ class PointTable:
         """Rows ordered by frame, then id."""
         return self.select(np.lexsort((self.id, self.frame)))
 
+    def tracks(self) -> dict[int, np.ndarray]:
+        """Track id -> row indices ordered by frame; a repeated (frame, id) is a
+        :class:`~pstrack.errors.PstrackError` naming the file and line."""
+        order = np.lexsort((self.frame, self.id))
+        out: dict[int, np.ndarray] = {}
+        for tid, start, n in zip(*np.unique(self.id[order], return_index=True, return_counts=True)):
+            rows = order[start:start + n]
+            dup = np.flatnonzero(np.diff(self.frame[rows]) == 0)
+            if len(dup):
+                r = rows[dup[0] + 1]
+                raise PstrackError(f"duplicate point: frame {int(self.frame[r])} id {int(tid)} has two points",
+                                   self.path, int(self.line[r]) or None)
+            out[int(tid)] = rows
+        return out
+
     @staticmethod
     def make(frame, ids, xy, conf=None) -> "PointTable":
         frame = np.asarray(frame, dtype=np.int64)

@@ -132,27 +132,11 @@ class _Segment:
 # ----------------------------------------------------------------------------------------
 # Keyframes, spacing, confidence
 # ----------------------------------------------------------------------------------------
-def _tracks(points: PointTable) -> dict[int, np.ndarray]:
-    """Track id -> row indices of ``points`` ordered by frame; a repeated (frame, id) is an error."""
-    order = np.lexsort((points.frame, points.id))
-    ids = points.id[order]
-    out: dict[int, np.ndarray] = {}
-    for tid, start, n in zip(*np.unique(ids, return_index=True, return_counts=True)):
-        rows = order[start:start + n]
-        dup = np.flatnonzero(np.diff(points.frame[rows]) == 0)
-        if len(dup):
-            r = rows[dup[0] + 1]
-            raise PstrackError(f"duplicate point: frame {int(points.frame[r])} id {int(tid)} has two points",
-                               points.path, int(points.line[r]) or None)
-        out[int(tid)] = rows
-    return out
-
-
 def keyframe_spacing(points: PointTable) -> int:
     """The keyframe spacing K of a points table (frames): the most common frame difference
     between consecutive points of one track (the smallest such when tied); 1 when no track
     has two points."""
-    diffs = [np.diff(points.frame[rows]) for rows in _tracks(points).values()]
+    diffs = [np.diff(points.frame[rows]) for rows in points.tracks().values()]
     diffs = np.concatenate(diffs) if diffs else np.zeros(0, np.int64)
     if not len(diffs):
         return 1
@@ -396,7 +380,7 @@ def propagate_points(points: PointTable, method: str = "linear", frames_fn: Fram
         max_gap = default_max_gap(keyframe_spacing(points))
     if max_gap < 1:
         raise PstrackError(f"bad propagate config: max_gap must be >= 1 (got {max_gap})")
-    tracks = _tracks(points)
+    tracks = points.tracks()
     segments = []
     for tid, rows in tracks.items():
         for a, b in zip(rows[:-1], rows[1:]):

@@ -11,6 +11,11 @@ add at lag 0. :func:`estimate_click_noise` pools that over a sequence's tracks;
 with that measurement noise, which brings e.g. 16 px clicks on PETS09-S2L1 to about 5 px
 of the true centres. :func:`fuse_centres` then weighs the smoothed clicks against another
 estimate of the centres (the segmenter's mask boxes) by their variances.
+
+The smoother is not :class:`~pstrack.motion.kalman.KalmanBoxFilter`: that filter (ByteTrack's
+model) gives position the same process noise as measurement noise, so it follows the clicks
+almost step for step; smoothing clicks needs white-acceleration process noise well below
+the click noise.
 """
 
 from __future__ import annotations
@@ -18,14 +23,6 @@ from __future__ import annotations
 import numpy as np
 
 from pstrack.data.points import PointTable
-
-
-def _track_rows(points: PointTable) -> list[np.ndarray]:
-    """Row indices of each track, in frame order."""
-    order = np.lexsort((points.frame, points.id))
-    ids = points.id[order]
-    cuts = np.flatnonzero(np.diff(ids)) + 1
-    return np.split(order, cuts)
 
 
 def estimate_click_noise(points: PointTable, min_pairs: int = 20) -> float:
@@ -38,7 +35,7 @@ def estimate_click_noise(points: PointTable, min_pairs: int = 20) -> float:
     """
     prods = []
     sel = points.select(points.conf >= 1.0)
-    for rows in _track_rows(sel):
+    for rows in sel.tracks().values():
         if len(rows) < 4:
             continue
         f = sel.frame[rows]
@@ -78,7 +75,7 @@ def smooth_clicks(points: PointTable, noise_px: float, accel_px: float = 0.5, ma
     if noise_px <= 0 or len(points) == 0:
         return points, var
     xy = points.xy.astype(np.float64).copy()
-    for rows in _track_rows(points):
+    for rows in points.tracks().values():
         f = points.frame[rows]
         for piece in np.split(np.arange(len(rows)), np.flatnonzero(np.diff(f) > max_gap) + 1):
             if len(piece) > 1:

@@ -314,9 +314,7 @@ class TFP:
         cfg = self.cfg
         priors = np.full((len(pts), 4), np.nan, np.float32)
         ok = np.all(np.isfinite(boxes), axis=1)
-        for tid in np.unique(pts.id):
-            rows = np.flatnonzero(pts.id == tid)
-            rows = rows[np.argsort(pts.frame[rows], kind="stable")]
+        for rows in pts.tracks().values():
             if not ok[rows].any():
                 continue
             fr = pts.frame[rows]
