@@ -168,6 +168,26 @@ def check_row(cfg, claim: bool = False) -> None:
         atomic_write_text(marker, json.dumps(config_to_dict(cfg), indent=1))
 
 
+def data_label(args) -> str:
+    """What the tables were measured on, for their header line."""
+    if args.smoke:
+        return (f"SMOKE TEST (plumbing only): synthetic {SMOKE_SYNTH['num_seqs']} x "
+                f"{SMOKE_SYNTH['num_frames']} frames")
+    return f"PETS09-S2L1 ({args.data})"
+
+
+def write_report(work: Path, stem: str, text: str, payload: dict) -> None:
+    """Print ``text`` and write it to ``<work>/<stem>.md``, and ``payload`` plus the
+    machine's description to ``<work>/<stem>.json`` (both atomically)."""
+    from pstrack.fsutil import atomic_write_text
+
+    print("\n" + text)
+    atomic_write_text(work / f"{stem}.md", text + "\n")
+    atomic_write_text(work / f"{stem}.json",
+                      json.dumps({**payload, "machine": machine_info()}, indent=1, default=str))
+    print(f"\nwrote {work / (stem + '.md')} and {work / (stem + '.json')}")
+
+
 def pct(v) -> str:
     """A metric in [0, 1] as a percentage with one decimal ('-' when missing)."""
     return "-" if v is None else f"{100 * v:.1f}"
@@ -478,11 +498,7 @@ def main(argv=None) -> int:
     total = time.perf_counter() - t0
     records = {name: [row_record(lab, st, outcomes[st.slug]) for lab, st in rows] for name, rows in tables.items()}
     records = merge_earlier(work / "ablations.json", proto, records)
-    if args.smoke:
-        where = f"SMOKE TEST (plumbing only): synthetic {SMOKE_SYNTH['num_seqs']} x {SMOKE_SYNTH['num_frames']} frames"
-    else:
-        where = f"PETS09-S2L1 ({args.data})"
-    head = (f"{where}; trained on frames {proto['train_frames']} (points only), scored on frames "
+    head = (f"{data_label(args)}; trained on frames {proto['train_frames']} (points only), scored on frames "
             f"{proto['eval_frames']}; {proto['train']['epochs']} epoch(s) at "
             f"{proto['train']['input_size'][0]}x{proto['train']['input_size'][1]}, batch "
             f"{proto['train']['batch_size']}, seed {args.seed}, BYTE association. Metrics in %; "
@@ -497,15 +513,8 @@ def main(argv=None) -> int:
         parts.append("Table S3 (segmenters) skipped: no --sam-checkpoint / --sam2-checkpoint given.")
     parts.append(f"This invocation: {total:.0f} s for {len(cfgs)} runs (finished steps of earlier "
                  f"invocations are not counted again).")
-    text = "\n\n".join(parts)
-    print("\n" + text)
-    from pstrack.fsutil import atomic_write_text
-
-    atomic_write_text(work / "ablations.md", text + "\n")
-    payload = {"config": vars(args), "protocol": proto, "machine": machine_info(), "seconds": total,
-               "tables": records, "checks": notes}
-    atomic_write_text(work / "ablations.json", json.dumps(payload, indent=1, default=str))
-    print(f"\nwrote {work / 'ablations.md'} and {work / 'ablations.json'}")
+    write_report(work, "ablations", "\n\n".join(parts),
+                 {"config": vars(args), "protocol": proto, "seconds": total, "tables": records, "checks": notes})
     return 1 if any("error" in o for o in outcomes.values()) else 0
 
 

@@ -26,7 +26,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 import traceback
@@ -36,8 +35,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from ablations import (DATA, METRICS, SMOKE_SYNTH, add_schedule_arguments, check_row,  # noqa: E402
-                       machine_info, markdown, parse_size, pct, protocol, run_row)
+from ablations import (DATA, METRICS, add_schedule_arguments, check_row, data_label,  # noqa: E402
+                       markdown, parse_size, pct, protocol, run_row, write_report)
 
 KS = (1, 2, 5, 10)
 TARGET_K, TARGET_LOSS = 5, 2.0        # issue 8: K = 5 loses < 2 HOTA against K = 1
@@ -205,7 +204,6 @@ def main(argv=None) -> int:
     import torch
 
     from pstrack.errors import PstrackError
-    from pstrack.fsutil import atomic_write_text
 
     args = build_parser().parse_args(argv)
     try:
@@ -243,12 +241,8 @@ def main(argv=None) -> int:
             rows.append(record(k, {"error": f"{type(exc).__name__}: {exc}"}))
         print(f"=== K = {k}: {time.perf_counter() - t:.0f} s")
     total = time.perf_counter() - t0
-    if args.smoke:
-        where = f"SMOKE TEST (plumbing only): synthetic {SMOKE_SYNTH['num_seqs']} x {SMOKE_SYNTH['num_frames']} frames"
-    else:
-        where = f"PETS09-S2L1 ({args.data})"
     tr = proto["train"]
-    head = (f"{where}; clicks on keyframes 1, 1+K, ... of frames {proto['train_frames']} "
+    head = (f"{data_label(args)}; clicks on keyframes 1, 1+K, ... of frames {proto['train_frames']} "
             f"(gt centres + {args.noise_sigma:g} px noise), propagated with '{args.method}' "
             f"(max gap {args.max_gap or '3 K'} frames), TFP, points-mode training (PEWA + UGL) for "
             f"{tr['epochs']} epoch(s) at {tr['input_size'][0]}x{tr['input_size'][1]}, batch {tr['batch_size']}, "
@@ -264,13 +258,8 @@ def main(argv=None) -> int:
     if notes:
         parts.append("\n".join(f"- {n}" for n in notes))
     parts.append(f"This invocation: {total:.0f} s (finished steps of earlier invocations are not counted again).")
-    text = "\n\n".join(parts)
-    print("\n" + text)
-    atomic_write_text(work / "sparse.md", text + "\n")
-    payload = {"config": vars(args), "protocol": proto, "machine": machine_info(), "seconds": total,
-               "rows": rows, "checks": notes}
-    atomic_write_text(work / "sparse.json", json.dumps(payload, indent=1, default=str))
-    print(f"\nwrote {work / 'sparse.md'} and {work / 'sparse.json'}")
+    write_report(work, "sparse", "\n\n".join(parts),
+                 {"config": vars(args), "protocol": proto, "seconds": total, "rows": rows, "checks": notes})
     return 1 if any("error" in r for r in rows) else 0
 
 
