@@ -163,6 +163,14 @@ class FrameLabels:
     def select(self, mask) -> "FrameLabels":
         return FrameLabels(self.points[mask], self.ids[mask], self.boxes[mask], self.box_scores[mask])
 
+    def tensors(self) -> dict[str, torch.Tensor]:
+        """The detector's target tensors: ``points`` ``(N, 2)``, ``ids`` ``(N,)`` long,
+        ``boxes`` ``(N, 4)`` xyxy and ``box_scores`` ``(N,)``, in the labels' pixels."""
+        return {"points": torch.from_numpy(self.points.astype(np.float32)).reshape(-1, 2),
+                "ids": torch.from_numpy(self.ids.astype(np.int64)),
+                "boxes": torch.from_numpy(self.boxes.astype(np.float32)).reshape(-1, 4),
+                "box_scores": torch.from_numpy(self.box_scores.astype(np.float32))}
+
     def scaled(self, scale: float) -> "FrameLabels":
         """The same labels with every coordinate times ``scale``."""
         s = np.float32(scale)
@@ -484,10 +492,7 @@ class FrameDataset(torch.utils.data.Dataset):
         seq, frame = self.items[i]
         return {
             "image": torch.from_numpy(np.ascontiguousarray(canvas.transpose(2, 0, 1))),   # numpy: cheaper
-            "points": torch.from_numpy(lab.points.astype(np.float32)).reshape(-1, 2),
-            "ids": torch.from_numpy(lab.ids.astype(np.int64)),
-            "boxes": torch.from_numpy(lab.boxes.astype(np.float32)).reshape(-1, 4),
-            "box_scores": torch.from_numpy(lab.box_scores.astype(np.float32)),
+            **lab.tensors(),
             "seq": seq,
             "frame": frame,
         }
@@ -625,12 +630,7 @@ class ClipDataset(torch.utils.data.Dataset):
             canvas, lab = augment_sample(fd.images[p], fd.labels[p], fd.input_size, fd.pads[p],
                                          fd.augment, np.random.default_rng(key + [1]))
             canvases.append(canvas.transpose(2, 0, 1))
-            targets.append({
-                "points": torch.from_numpy(lab.points.astype(np.float32)).reshape(-1, 2),
-                "ids": torch.from_numpy(lab.ids.astype(np.int64)),
-                "boxes": torch.from_numpy(lab.boxes.astype(np.float32)).reshape(-1, 4),
-                "box_scores": torch.from_numpy(lab.box_scores.astype(np.float32)),
-            })
+            targets.append(lab.tensors())
         return {"images": torch.from_numpy(np.ascontiguousarray(np.stack(canvases))),
                 "targets": targets, "seq": fd.items[picks[0]][0],
                 "frames": [fd.items[p][1] for p in picks]}
