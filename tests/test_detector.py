@@ -14,13 +14,7 @@ from pstrack.model.detector import DetectorConfig, PointDetector, load_detector
 TINY = dict(head_channels=16, embed_dim=8, num_ids=4)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """One intra-op thread: on a shared 2-core machine two threads can be 10x slower."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _scene(h=64, w=96):

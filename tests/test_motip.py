@@ -26,13 +26,7 @@ TINY = ROOT / "configs" / "motip_tiny.yaml"
 SIZE = 64                                   # test frames are SIZE x SIZE pixels
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """Tiny tensors: one thread avoids OpenMP waits on a busy shared machine (restored after)."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def tiny_config(**changes) -> MotipConfig:

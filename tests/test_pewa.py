@@ -14,13 +14,7 @@ from pstrack.model.wavelets import dwt2, idwt2
 TINY = dict(backbone="resnet18", head_channels=16, embed_dim=8, num_ids=4)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """One intra-op thread: on a shared 2-core machine two threads can be 10x slower."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def test_pad_points_mask_and_values():

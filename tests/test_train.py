@@ -142,17 +142,24 @@ def test_same_seed_same_losses(dataset, tmp_path):
     assert a != c
 
 
-def test_interrupted_run_resumes_exactly(dataset, straight_run, tmp_path, monkeypatch):
-    _no_gt(monkeypatch)
-    out = tmp_path / "resumed"
-    original = FrameDataset.__getitem__
+def crash_in_second_epoch(monkeypatch, dataset_cls):
+    """Make ``dataset_cls`` raise KeyboardInterrupt on its first sample of epoch 1 (the
+    second), as a user's Ctrl-C would; returns the original ``__getitem__``."""
+    original = dataset_cls.__getitem__
 
-    def crash_in_second_epoch(self, i):
+    def crash(self, i):
         if self.epoch == 1:
             raise KeyboardInterrupt
         return original(self, i)
 
-    monkeypatch.setattr(FrameDataset, "__getitem__", crash_in_second_epoch)
+    monkeypatch.setattr(dataset_cls, "__getitem__", crash)
+    return original
+
+
+def test_interrupted_run_resumes_exactly(dataset, straight_run, tmp_path, monkeypatch):
+    _no_gt(monkeypatch)
+    out = tmp_path / "resumed"
+    original = crash_in_second_epoch(monkeypatch, FrameDataset)
     with pytest.raises(KeyboardInterrupt):
         train(_cfg(dataset, out))
     assert (out / "checkpoint.pt").is_file() and not (out / "model.pt").exists()
@@ -330,14 +337,7 @@ def test_motip_interrupted_run_resumes_exactly(motip_data, tmp_path, monkeypatch
                 pseudo=str(motip_data / "pseudo"), epochs=2, threads=1, progress=False, train_frames="1-6")
     straight = train(load_train_config(MOTIP_TINY, {**over, "out": str(tmp_path / "a")}))
     cfg = load_train_config(MOTIP_TINY, {**over, "out": str(tmp_path / "b")})
-    original = ClipDataset.__getitem__
-
-    def crash_in_second_epoch(self, i):
-        if self.epoch == 1:
-            raise KeyboardInterrupt
-        return original(self, i)
-
-    monkeypatch.setattr(ClipDataset, "__getitem__", crash_in_second_epoch)
+    original = crash_in_second_epoch(monkeypatch, ClipDataset)
     with pytest.raises(KeyboardInterrupt):
         train(cfg)
     assert (tmp_path / "b" / "checkpoint.pt").is_file() and not (tmp_path / "b" / "model.pt").exists()
