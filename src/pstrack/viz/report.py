@@ -34,7 +34,9 @@ def results_table_html(rows: dict[str, dict], ratio: dict[str, float] | None = N
 def write_report(path: str | Path, title: str, rows: dict[str, dict], ratio: dict[str, float] | None,
                  notes: list[str], images: list[tuple[str, Path]], videos: list[tuple[str, Path]]) -> Path:
     """Write ``path`` (HTML). ``images`` and ``videos`` are (caption, file) pairs, linked
-    relative to the report so that the folder can be moved as a whole."""
+    relative to the report so that the folder can be moved as a whole; videos should be
+    written by :class:`~pstrack.viz.video.FrameWriter` (H.264 mp4) so that browsers play
+    them. Files that do not exist are left out."""
     path = Path(path)
     base = path.parent
     parts = [f"<h1>{html.escape(title)}</h1>", results_table_html(rows, ratio)]
@@ -46,7 +48,7 @@ def write_report(path: str | Path, title: str, rows: dict[str, dict], ratio: dic
     for caption, vid in videos:
         src = _rel(vid, base)
         if src:
-            parts.append(f"<figure><video src='{src}' controls loop muted></video>"
+            parts.append(f"<figure><video src='{src}' controls loop muted playsinline preload='metadata'></video>"
                          f"<figcaption>{html.escape(caption)} (<a href='{src}'>{src}</a>)</figcaption></figure>")
     style = ("body{font-family:sans-serif;max-width:1100px;margin:2em auto}table{border-collapse:collapse}"
              "td,th{border:1px solid #ccc;padding:4px 10px;text-align:right}img,video{max-width:100%}")

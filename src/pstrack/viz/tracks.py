@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 
 from pstrack.viz.draw import draw_boxes, id_color
+from pstrack.viz.video import FrameWriter
 
 
 def draw_tracks(rgb: np.ndarray, xyxy: np.ndarray, ids: np.ndarray,
@@ -23,17 +24,15 @@ def draw_tracks(rgb: np.ndarray, xyxy: np.ndarray, ids: np.ndarray,
 
 def render_tracks(seq, result, path: str | Path, frames: tuple[int, int] | None = None,
                   trail_length: int = 15, fps: float | None = None) -> Path:
-    """Write an mp4 of ``result`` (a :class:`~pstrack.track.tracker.TrackResult`) over the
-    frames of ``seq`` (optionally only ``first..last``)."""
+    """Write an H.264 mp4 (see :mod:`pstrack.viz.video`) of ``result`` (a
+    :class:`~pstrack.track.tracker.TrackResult`, boxes xyxy pixels) over the frames of
+    ``seq`` (optionally only ``first..last``), at ``fps`` (default: the sequence's)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     numbers = [k for k in seq.frame_numbers if frames is None or frames[0] <= k <= frames[1]]
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps or seq.fps,
-                             (seq.width, seq.height))
     trails: dict[int, list[tuple[int, int]]] = {}
     order = np.argsort(result.frame, kind="stable")
     frame_sorted = result.frame[order]
-    try:
+    with FrameWriter(path, "mp4", fps=fps or seq.fps) as writer:
         for k in numbers:
             lo, hi = np.searchsorted(frame_sorted, [k, k + 1])
             idx = order[lo:hi]
@@ -42,8 +41,5 @@ def render_tracks(seq, result, path: str | Path, frames: tuple[int, int] | None 
                 trail = trails.setdefault(int(tid), [])
                 trail.append((int((box[0] + box[2]) / 2), int(box[3])))
                 del trail[:-trail_length]
-            img = draw_tracks(seq.frame(k), boxes, ids, trails)
-            writer.write(cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
-    finally:
-        writer.release()
+            writer.write(k, draw_tracks(seq.frame(k), boxes, ids, trails))
     return path
