@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "pseudo-eval": ("pstrack.commands.pseudo_eval", "score pseudo boxes against gt boxes"),
     "show": ("pstrack.commands.show", "draw labels on frames (show pseudo: pseudo boxes, Fig. 4)"),
     "train": ("pstrack.commands.train", "train a point-supervised detector"),
+    "annotate": ("pstrack.commands.annotate", "label sequences with clicks in a local web page (live pseudo boxes)"),
 }
 
 
