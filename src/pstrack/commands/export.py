@@ -1,0 +1,111 @@
+"""``pstrack export``: pseudo boxes or tracks -> a labelling tool or a training format.
+
+``pstrack export --pseudo DIR | --tracks DIR --data ROOT --to FORMAT --out PATH`` with
+FORMAT one of ``cvat-video`` (``<PATH>/<seq>.xml``), ``label-studio`` (``<PATH>/<seq>.json``
+plus ``label_config.xml``), ``coco`` (``<PATH>/annotations.json``), ``yolo``
+(``<PATH>/labels/``, ``data.yaml``), ``mot`` (``<PATH>/<seq>/gt/gt.txt``, ``seqinfo.ini``).
+COCO, YOLO and MOT exports get the frames they name under ``PATH`` (links to the image
+files, or JPEGs decoded from a video) unless ``--no-images``; ``--write-video`` writes an
+H.264 ``<PATH>/<seq>.mp4`` of each sequence for CVAT or Label Studio to annotate.
+
+Python: :func:`export_boxes` ``(fmt, data, out, pseudo=None, tracks=None, ...) -> dict``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from pstrack.errors import PstrackError
+from pstrack.formats import EXPORT_FORMATS
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--pseudo", help="pseudo-box folder (pstrack pseudo); failed boxes are left out")
+    src.add_argument("--tracks", help="tracks folder (pstrack track)")
+    p.add_argument("--data", required=True, help="dataset root (frame sizes, frame rate, frames)")
+    p.add_argument("--to", dest="fmt", required=True, choices=EXPORT_FORMATS, help="output format")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--classes", help="classes.json (track id -> class per sequence); default: the one "
+                                     "pstrack import wrote into the points folder")
+    p.add_argument("--split", help="dataset split (e.g. train)")
+    p.add_argument("--no-images", action="store_true", help="coco/yolo/mot: do not put the frames beside the labels")
+    p.add_argument("--write-video", action="store_true",
+                   help="cvat-video/label-studio: also write <out>/<seq>.mp4 (H.264) of the frames")
+    p.add_argument("--media-url", default="",
+                   help="label-studio: prefix of the video URL in each task (e.g. /data/local-files/?d=videos/)")
+
+
+def _video_name(seq) -> str:
+    from pstrack.data.sequence import VideoSource
+
+    return seq.source.path.name if isinstance(seq.source, VideoSource) else f"{seq.name}.mp4"
+
+
+def export_boxes(fmt: str, data, out, pseudo=None, tracks=None, classes=None, split: str | None = None,
+                 images: bool = True, write_video: bool = False, media_url: str = "") -> dict:
+    """Export boxes (see the module docstring). Returns ``{"files": [...], "boxes": {seq: n},
+    "dropped": {seq: failed pseudo boxes left out}}``."""
+    from pstrack.data.sequence import find_sequences
+    from pstrack.formats.boxes import load_boxes
+    from pstrack.formats.media import frame_image, sequence_video
+
+    if fmt not in EXPORT_FORMATS:
+        raise PstrackError(f"unknown export format '{fmt}' (one of {', '.join(EXPORT_FORMATS)})")
+    all_seqs = find_sequences(data, split=split)
+    boxes = load_boxes(all_seqs, pseudo, tracks, classes)
+    seqs = [s for s in all_seqs if s.name in boxes]
+    out = Path(out)
+    files: list[Path] = []
+    all_frames = tracks is not None
+    if fmt == "cvat-video":
+        from pstrack.formats.cvat import write_cvat_video
+
+        files += [write_cvat_video(out / f"{s.name}.xml", s, boxes[s.name]) for s in seqs]
+    elif fmt == "label-studio":
+        from pstrack.fsutil import atomic_write_text
+        from pstrack.formats.label_studio import label_config, write_label_studio_video
+
+        files += [write_label_studio_video(out / f"{s.name}.json", s, boxes[s.name], media_url + _video_name(s))
+                  for s in seqs]
+        names = sorted({c for b in boxes.values() for c in b.classes()})
+        files.append(atomic_write_text(out / "label_config.xml", label_config(classes=names, fps=seqs[0].fps)))
+    elif fmt == "coco":
+        from pstrack.formats.coco import write_coco_video
+
+        def image_path(seq, k):
+            if images:
+                return frame_image(seq, k, out / "images" / seq.name).relative_to(out).as_posix()
+            return f"images/{seq.name}/{int(k):06d}.jpg"
+
+        files.append(write_coco_video(out / "annotations.json", seqs, boxes, image_path, all_frames))
+    elif fmt == "yolo":
+        from pstrack.formats.yolo import write_yolo
+
+        files.append(write_yolo(out, seqs, boxes, all_frames,
+                                (lambda s, k, d: frame_image(s, k, d)) if images else (lambda s, k, d: None)))
+    elif fmt == "mot":
+        from pstrack.formats.mot import write_mot_gt
+
+        for s in seqs:
+            ext = ".jpg"
+            if images:
+                for k in s.frame_numbers:
+                    ext = frame_image(s, k, out / s.name / "img1").suffix
+            files.append(write_mot_gt(out, s, boxes[s.name], ext))
+    if write_video:
+        files += [sequence_video(s, out / _video_name(s)) for s in seqs]
+    return {"files": files, "boxes": {s.name: len(boxes[s.name]) for s in seqs},
+            "dropped": {s.name: boxes[s.name].dropped for s in seqs}}
+
+
+def run(args: argparse.Namespace) -> int:
+    result = export_boxes(args.fmt, args.data, args.out, args.pseudo, args.tracks, args.classes, args.split,
+                          not args.no_images, args.write_video, args.media_url)
+    for name, n in result["boxes"].items():
+        dropped = result["dropped"][name]
+        note = f" ({dropped} failed pseudo boxes left out)" if dropped else ""
+        print(f"{name}: {n} boxes{note}")
+    print(f"wrote {len(result['files'])} file(s) under {args.out}")
+    return 0

@@ -1,0 +1,213 @@
+"""Label Studio JSON: keypoint clicks in, ``videorectangle`` tracks out.
+
+Import — a Label Studio JSON export of an image project labelled with ``KeyPointLabels``,
+one task per frame::
+
+    [{"id": 7, "data": {"image": ".../PETS09-S2L1/img1/000001.jpg"},
+      "annotations": [{"result": [
+         {"id": "r1", "type": "keypointlabels", "original_width": 768, "original_height": 576,
+          "value": {"x": 41.2, "y": 60.5, "keypointlabels": ["person"]}},
+         {"id": "r1", "type": "number", "value": {"number": 3}}]}]}]
+
+``x`` / ``y`` are percent of the image. The **track id** is a per-region ``Number`` (or
+``TextArea``) result sharing the keypoint's region ``id`` (labelling config:
+``<Number name="track" toName="image" perRegion="true"/>``); without one, a label ending in a
+number is read as class and id (``person-3``, ``person 3``, ``3``). The **frame** is
+``data.frame`` when given, else the last run of digits in the image file name (``000001.jpg``
+and Label Studio's uploaded ``1a2b3c4d-000001.jpg`` are frame 1). The **sequence** is
+``data.sequence`` when given, else the folder above ``img1/`` in the image path, else the
+one the command names. A cancelled annotation is skipped; a task with two annotations is
+an error.
+
+Export — one task per sequence holding one ``videorectangle`` result per track: its
+``sequence`` lists ``{frame, x, y, width, height, enabled, rotation, time}`` keyframes
+(frames 1-based, box in percent, ``time = frame / fps`` seconds) with ``enabled: false`` on
+each segment's last frame, which ends the box's lifespan there.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path, PurePosixPath
+from urllib.parse import parse_qs, unquote, urlparse
+
+from pstrack.errors import PstrackError
+from pstrack.formats.boxes import BoxSet, segments
+from pstrack.formats.clicks import DEFAULT_CLASS, ClickSet
+from pstrack.fsutil import atomic_write_text
+
+IMAGE_EXTS = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
+_TRAILING_ID = re.compile(r"^(.*?)[\s_#:\-]*(\d+)$")
+_DIGITS = re.compile(r"(\d+)")
+
+
+def _load_json(path: Path):
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise PstrackError("no such file", path) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise PstrackError(f"cannot read Label Studio file: {exc}", path) from None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        ends = exc.pos >= len(text.rstrip()) or exc.msg.startswith("Unterminated string")
+        what = "truncated JSON file" if ends else "malformed JSON"
+        raise PstrackError(f"{what}: {exc.msg} (column {exc.colno})", path, exc.lineno) from None
+
+
+def _image_ref(data: dict) -> str | None:
+    if isinstance(data.get("image"), str):
+        return data["image"]
+    for v in data.values():
+        if isinstance(v, str) and PurePosixPath(urlparse(v).path).suffix.lower() in IMAGE_EXTS:
+            return v
+    return None
+
+
+def _image_path(ref: str) -> PurePosixPath:
+    """The file path inside an image reference (URL, Label Studio local-files ``?d=``)."""
+    url = urlparse(ref)
+    d = parse_qs(url.query).get("d")
+    return PurePosixPath(unquote(d[0] if d else url.path))
+
+
+def _frame_and_sequence(task: dict, where: str, path: Path) -> tuple[int, str | None]:
+    data = task["data"]
+    ref = _image_ref(data)
+    img = _image_path(ref) if ref else None
+    frame = data.get("frame")
+    if frame is None:
+        runs = _DIGITS.findall(img.stem) if img else []
+        if not runs:
+            raise PstrackError(f"{where}: cannot tell the frame: give data.frame or name the images by "
+                               "frame number (000001.jpg)", path)
+        frame = int(runs[-1])
+    try:
+        frame = int(frame)
+    except (TypeError, ValueError):
+        raise PstrackError(f"{where}: data.frame {frame!r} is not an integer", path) from None
+    seq = data.get("sequence")
+    if seq is None and img is not None and "img1" in img.parts[:-1]:
+        i = len(img.parts) - 1 - img.parts[::-1].index("img1")
+        seq = img.parts[i - 1] if i >= 1 else None
+    return frame, (str(seq) if seq is not None else None)
+
+
+def _track_id(region: dict, extras: list[dict], where: str, path: Path) -> tuple[int, str]:
+    labels = region["value"].get("keypointlabels") or region["value"].get("labels") or []
+    label = str(labels[0]).strip() if labels else ""
+    for ex in extras:
+        v = ex.get("value", {})
+        raw = v.get("number", (v.get("text") or [None])[0] if isinstance(v.get("text"), list) else v.get("text"))
+        if raw is None:
+            continue
+        try:
+            return int(float(str(raw).strip())), label or DEFAULT_CLASS
+        except ValueError:
+            raise PstrackError(f"{where}: per-region track id {raw!r} is not an integer", path) from None
+    m = _TRAILING_ID.match(label)
+    if not m:
+        raise PstrackError(f"{where}: keypoint has no track id: add a per-region Number named e.g. 'track', "
+                           "or use labels ending in the id ('person-3')", path)
+    return int(m.group(2)), m.group(1).strip() or DEFAULT_CLASS
+
+
+def read_label_studio_points(path: str | Path) -> list[ClickSet]:
+    """Clicks of a Label Studio JSON export of keypoint tasks (see the module docstring),
+    one :class:`ClickSet` per sequence named (``sequence`` ``None`` where none is).
+    Pixels (percent times ``original_width`` / ``original_height``) and 1-based frames."""
+    path = Path(path)
+    tasks = _load_json(path)
+    if isinstance(tasks, dict):
+        tasks = [tasks]
+    if not isinstance(tasks, list):
+        raise PstrackError("not a Label Studio export: expected a list of tasks", path)
+    by_seq: dict[str | None, dict] = {}
+    for n, task in enumerate(tasks):
+        tid_name = task.get("id", n) if isinstance(task, dict) else n
+        where = f"task {tid_name}"
+        if not isinstance(task, dict) or not isinstance(task.get("data"), dict):
+            raise PstrackError(f"{where}: a task needs a 'data' object", path)
+        anns = [a for a in task.get("annotations") or [] if not a.get("was_cancelled")]
+        if not anns:
+            continue
+        if len(anns) > 1:
+            raise PstrackError(f"{where} has {len(anns)} annotations; keep one per task before exporting", path)
+        frame, seq = _frame_and_sequence(task, where, path)
+        results = anns[0].get("result") or []
+        extras: dict[str, list[dict]] = {}
+        for r in results:
+            if r.get("type") not in ("keypointlabels", "keypoint"):
+                extras.setdefault(str(r.get("id")), []).append(r)
+        group = by_seq.setdefault(seq, {"rows": [], "labels": {}, "size": None, "size_where": ""})
+        for r in results:
+            if r.get("type") not in ("keypointlabels", "keypoint"):
+                continue
+            rw = f"{where} result '{r.get('id')}'"
+            value = r.get("value")
+            if not isinstance(value, dict):
+                raise PstrackError(f"{rw}: missing 'value'", path)
+            for key in ("x", "y"):
+                if not isinstance(value.get(key), (int, float)):
+                    raise PstrackError(f"{rw}: value is missing '{key}' (percent of the image)", path)
+            for key in ("original_width", "original_height"):
+                if not isinstance(r.get(key), (int, float)) or r[key] <= 0:
+                    raise PstrackError(f"{rw}: missing '{key}' (the image size in pixels)", path)
+            size = (int(r["original_width"]), int(r["original_height"]))
+            if group["size"] is None:
+                group["size"], group["size_where"] = size, f"{rw} original_width/height"
+            elif size != group["size"]:
+                raise PstrackError(f"{rw}: image size {size[0]}x{size[1]} differs from "
+                                   f"{group['size'][0]}x{group['size'][1]} ({group['size_where']})", path)
+            tid, cls = _track_id(r, extras.get(str(r.get("id")), []), rw, path)
+            previous = group["labels"].setdefault(tid, cls)
+            if previous != cls:
+                raise PstrackError(f"{rw}: track {tid} is '{cls}' here but '{previous}' elsewhere", path)
+            group["rows"].append({"frame": frame, "id": tid, "x": value["x"] / 100 * size[0],
+                                  "y": value["y"] / 100 * size[1], "conf": 1.0, "line": 0, "where": rw})
+    sets = [ClickSet.build(path, seq, g["rows"], g["labels"], g["size"], None, g["size_where"])
+            for seq, g in by_seq.items() if g["rows"]]
+    if not sets:
+        raise PstrackError("no keypoint results in any annotation", path)
+    return sets
+
+
+def label_config(boxes: BoxSet | None = None, classes: list[str] | None = None, fps: float = 25.0) -> str:
+    """The Label Studio labelling config the exported video tasks fit."""
+    names = classes if classes is not None else (boxes.classes() if boxes is not None else [DEFAULT_CLASS])
+    labels = "".join(f'\n    <Label value="{n}"/>' for n in names)
+    return (f'<View>\n  <Labels name="videoLabels" toName="video" allowEmpty="true">{labels}\n  </Labels>\n'
+            f'  <Video name="video" value="$video" framerate="{fps:g}"/>\n'
+            f'  <VideoRectangle name="box" toName="video"/>\n</View>\n')
+
+
+def video_task(seq, boxes: BoxSet, video_url: str) -> dict:
+    """One Label Studio video task (dict) holding the tracks of ``boxes`` on ``seq``."""
+    length = max(int(seq.length), int(boxes.frame.max(initial=0)))
+    fps = float(seq.fps)
+    results = []
+    for tid, rows in boxes.tracks().items():
+        items = []
+        for a, b in segments(boxes.frame[rows]):
+            for j, r in enumerate(rows[a:b]):
+                x, y, w, h = (float(v) for v in boxes.xywh[r])
+                k = int(boxes.frame[r])
+                items.append({"frame": k, "enabled": j < b - a - 1, "rotation": 0,
+                              "x": 100 * x / seq.width, "y": 100 * y / seq.height,
+                              "width": 100 * w / seq.width, "height": 100 * h / seq.height,
+                              "time": k / fps})
+        results.append({"id": f"track-{tid}", "type": "videorectangle", "from_name": "box", "to_name": "video",
+                        "origin": "prediction", "score": round(float(boxes.score[rows].mean()), 4),
+                        "meta": {"text": [f"pstrack track {tid}, mean {boxes.score_name} "
+                                          f"{float(boxes.score[rows].mean()):.3f}"]},
+                        "value": {"framesCount": length, "duration": length / fps, "sequence": items,
+                                  "labels": [boxes.label(tid)]}})
+    return {"data": {"video": video_url, "sequence": seq.name},
+            "annotations": [{"result": results, "was_cancelled": False, "ground_truth": False}]}
+
+
+def write_label_studio_video(path: str | Path, seq, boxes: BoxSet, video_url: str) -> Path:
+    """Write ``[video_task(...)]`` as JSON to ``path`` atomically (Label Studio's import)."""
+    return atomic_write_text(path, json.dumps([video_task(seq, boxes, video_url)], indent=1) + "\n")
