@@ -135,15 +135,17 @@ def test_cvat_outside_occluded_and_interpolated_rows(world, tmp_path):
 
 
 def test_label_studio_import_two_ways_of_naming_the_track(world, tmp_path):
-    root, name = world["root"], world["name"]
+    root = world["root"]
     for per_region in (True, False):
-        path = tmp_path / f"ls-{per_region}.json"
-        path.write_text(json.dumps(ls_tasks(world["clicks"][name], name, per_region)))
+        path = tmp_path / f"ls-{per_region}.json"        # both sequences in one export
+        path.write_text(json.dumps([t for seq, clicks in world["clicks"].items()
+                                    for t in ls_tasks(clicks, seq, per_region)]))
         out = tmp_path / f"p{per_region}"
         assert main(["import", "--from", "label-studio", str(path), "--data", str(root / "data"),
                      "--out", str(out)]) == 0
-        same_clicks(read_points(out / f"{name}.txt"), world["clicks"][name])
-        assert set(json.loads((out / "classes.json").read_text())[name].values()) == {"person"}
+        for seq, clicks in world["clicks"].items():
+            same_clicks(read_points(out / f"{seq}.txt"), clicks)
+            assert set(json.loads((out / "classes.json").read_text())[seq].values()) == {"person"}
 
 
 def test_csv_import_several_sequences_at_once(world, tmp_path):
@@ -230,11 +232,11 @@ def test_coco_export_reads_back(world, tmp_path):
     from pycocotools.coco import COCO
 
     out = export(world, "coco", tmp_path)
-    coco = COCO(str(out / "annotations.json"))
+    coco = COCO(str(out / "annotations" / "instances_default.json"))
     assert [v["name"] for v in coco.dataset["videos"]] == [world["name"]]
     got = {}
     for img in coco.loadImgs(coco.getImgIds()):
-        assert (out / img["file_name"]).is_file() and img["video_id"] == 1
+        assert (out / "images" / "default" / img["file_name"]).is_file() and img["video_id"] == 1
         for a in coco.loadAnns(coco.getAnnIds(imgIds=img["id"])):
             assert 0 <= a["score"] <= 1 and a["track_id"] == a["instance_id"]
             got[(img["frame_id"] + 1, a["mot_track_id"])] = np.array(a["bbox"])
@@ -289,7 +291,7 @@ def test_tracks_export_lists_every_frame(world, tmp_path):
     out = tmp_path / "coco"
     assert main(["export", "--tracks", str(tracks), "--data", str(root / "data"), "--to", "coco",
                  "--out", str(out), "--no-images"]) == 0
-    coco = COCO(str(out / "annotations.json"))
+    coco = COCO(str(out / "annotations" / "instances_default.json"))
     assert len(coco.getImgIds()) == FRAMES and len(coco.getAnnIds()) == 2      # empty frames are listed
 
 

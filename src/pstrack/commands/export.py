@@ -2,7 +2,8 @@
 
 ``pstrack export --pseudo DIR | --tracks DIR --data ROOT --to FORMAT --out PATH`` with
 FORMAT one of ``cvat-video`` (``<PATH>/<seq>.xml``), ``label-studio`` (``<PATH>/<seq>.json``
-plus ``label_config.xml``), ``coco`` (``<PATH>/annotations.json``), ``yolo``
+plus ``label_config.xml``), ``coco`` (``<PATH>/annotations/instances_default.json``,
+images in ``<PATH>/images/default/``), ``yolo``
 (``<PATH>/labels/``, ``data.yaml``), ``mot`` (``<PATH>/<seq>/gt/gt.txt``, ``seqinfo.ini``).
 COCO, YOLO and MOT exports get the frames they name under ``PATH`` (links to the image
 files, or JPEGs decoded from a video) unless ``--no-images``; ``--write-video`` writes an
@@ -32,15 +33,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--split", help="dataset split (e.g. train)")
     p.add_argument("--no-images", action="store_true", help="coco/yolo/mot: do not put the frames beside the labels")
     p.add_argument("--write-video", action="store_true",
-                   help="cvat-video/label-studio: also write <out>/<seq>.mp4 (H.264) of the frames")
+                   help="also write <out>/<seq>.mp4 (H.264, every frame at the sequence's frame rate), "
+                        "the video to create the CVAT / Label Studio task from")
     p.add_argument("--media-url", default="",
                    help="label-studio: prefix of the video URL in each task (e.g. /data/local-files/?d=videos/)")
 
 
 def _video_name(seq) -> str:
-    from pstrack.data.sequence import VideoSource
-
-    return seq.source.path.name if isinstance(seq.source, VideoSource) else f"{seq.name}.mp4"
+    """The video a CVAT / Label Studio task shows: ``<seq>.mp4`` (``--write-video`` writes it
+    from the very frames pstrack read, so that task frame k is MOT frame k)."""
+    return f"{seq.name}.mp4"
 
 
 def export_boxes(fmt: str, data, out, pseudo=None, tracks=None, classes=None, split: str | None = None,
@@ -72,14 +74,17 @@ def export_boxes(fmt: str, data, out, pseudo=None, tracks=None, classes=None, sp
         names = sorted({c for b in boxes.values() for c in b.classes()})
         files.append(atomic_write_text(out / "label_config.xml", label_config(classes=names, fps=seqs[0].fps)))
     elif fmt == "coco":
-        from pstrack.formats.coco import write_coco_video
+        from pstrack.formats.coco import COCO_SUBSET, write_coco_video
+
+        root = out / "images" / COCO_SUBSET
 
         def image_path(seq, k):
             if images:
-                return frame_image(seq, k, out / "images" / seq.name).relative_to(out).as_posix()
-            return f"images/{seq.name}/{int(k):06d}.jpg"
+                return frame_image(seq, k, root / seq.name).relative_to(root).as_posix()
+            return f"{seq.name}/{int(k):06d}.jpg"
 
-        files.append(write_coco_video(out / "annotations.json", seqs, boxes, image_path, all_frames))
+        files.append(write_coco_video(out / "annotations" / f"instances_{COCO_SUBSET}.json", seqs, boxes,
+                                      image_path, all_frames))
     elif fmt == "yolo":
         from pstrack.formats.yolo import write_yolo
 

@@ -1,8 +1,10 @@
 """COCO JSON with video fields (the CocoVID / TAO layout trackers train from).
 
-One ``annotations.json`` for all sequences: ``videos`` (``id, name, width, height, fps,
-length``), ``images`` (``id, file_name, width, height, video_id, frame_id``; ``frame_id``
-is 0-based, MOT frame minus one; ``file_name`` relative to the JSON's folder),
+The COCO layout (``<out>/annotations/instances_default.json``, images under
+``<out>/images/default/``), one file for all sequences: ``videos`` (``id, name, width,
+height, fps, length``), ``images`` (``id, file_name, width, height, video_id, frame_id``;
+``frame_id`` is 0-based, MOT frame minus one; ``file_name`` is ``<seq>/<frame:06d>.jpg``,
+relative to ``images/default/``),
 ``annotations`` (``id, image_id, video_id, category_id, track_id, instance_id, bbox``
 top-left xywh pixels, ``area, iscrowd, score``) and ``categories``. ``track_id`` is
 unique over the whole file (``instance_id`` likewise); the sequence's own id is kept in
@@ -19,6 +21,9 @@ import numpy as np
 
 from pstrack.formats.boxes import BoxSet
 from pstrack.fsutil import atomic_write_text
+
+# The subset name in the file and folder names (CVAT's and Datumaro's default).
+COCO_SUBSET = "default"
 
 
 def coco_video_dict(seqs: list, boxes: dict[str, BoxSet], image_path, all_frames: bool) -> dict:
@@ -49,7 +54,8 @@ def coco_video_dict(seqs: list, boxes: dict[str, BoxSet], image_path, all_frames
                     "id": ann_id, "image_id": image_id, "video_id": vid,
                     "category_id": cat_id[b.label(tid)], "track_id": global_track[tid],
                     "instance_id": global_track[tid], "mot_track_id": tid, "bbox": [x, y, w, h],
-                    "area": round(w * h, 2), "iscrowd": 0, "score": round(float(b.score[r]), 4)})
+                    "area": round(w * h, 2), "iscrowd": 0, "segmentation": [],
+                    "score": round(float(b.score[r]), 4)})
     return out
 
 
