@@ -66,8 +66,8 @@ def export_boxes(fmt: str, data, out, pseudo=None, tracks=None, classes=None, sp
 
         files += [write_cvat_video(out / f"{s.name}.xml", s, boxes[s.name]) for s in seqs]
     elif fmt == "label-studio":
-        from pstrack.fsutil import atomic_write_text
         from pstrack.formats.label_studio import label_config, write_label_studio_video
+        from pstrack.fsutil import atomic_write_text
 
         files += [write_label_studio_video(out / f"{s.name}.json", s, boxes[s.name], media_url + _video_name(s))
                   for s in seqs]

@@ -9,6 +9,7 @@ a class per track id. Failed pseudo boxes (``score = 0``, no usable box) are lef
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
@@ -68,7 +69,7 @@ def segments(frames: np.ndarray) -> list[tuple[int, int]]:
         return []
     cuts = np.flatnonzero(np.diff(frames) > 1) + 1
     edges = [0, *cuts.tolist(), len(frames)]
-    return list(zip(edges[:-1], edges[1:]))
+    return list(pairwise(edges))
 
 
 def _find_classes(folder: Path, classes: str | Path | None) -> dict[str, dict[int, str]]:

@@ -71,10 +71,12 @@ class ClickSet:
 
     @staticmethod
     def build(source: Path, sequence: str | None, rows: list[dict], labels: dict[int, str],
-              size=None, size_line=None, size_where: str = "") -> "ClickSet":
+              size=None, size_line=None, size_where: str = "") -> ClickSet:
         """From row dicts with keys frame, id, x, y, conf, line, where, source_frame."""
         n = len(rows)
-        get = lambda k, dt: np.array([r[k] for r in rows], dt).reshape(n)  # noqa: E731
+        def get(k, dt):
+            return np.array([r[k] for r in rows], dt).reshape(n)
+
         return ClickSet(Path(source), sequence, get("frame", np.int64), get("id", np.int64),
                         np.array([(r["x"], r["y"]) for r in rows], np.float64).reshape(n, 2),
                         get("conf", np.float64), get("line", np.int64), [r.get("where", "") for r in rows],

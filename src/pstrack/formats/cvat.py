@@ -45,7 +45,7 @@ def _load(path: Path) -> LinedTree:
             if not names:
                 raise PstrackError("CVAT export zip holds no annotations.xml", path)
             try:
-                data = z.read(sorted(names, key=len)[0])
+                data = z.read(min(names, key=len))
             except (zipfile.BadZipFile, OSError) as exc:
                 raise PstrackError(f"truncated or damaged zip: {exc}", path) from None
         return parse_xml(data, Path(f"{path}:annotations.xml"))

@@ -200,8 +200,8 @@ def video_task(seq, boxes: BoxSet, video_url: str) -> dict:
                               "time": k / fps})
         results.append({"id": f"track-{tid}", "type": "videorectangle", "from_name": "box", "to_name": "video",
                         "origin": "prediction", "score": round(float(boxes.score[rows].mean()), 4),
-                        "meta": {"text": [f"pstrack track {tid}, mean {boxes.score_name} "
-                                          f"{float(boxes.score[rows].mean()):.3f}"]},
+                        "meta": {"text": [(f"pstrack track {tid}, mean {boxes.score_name} "
+                                           f"{float(boxes.score[rows].mean()):.3f}")]},
                         "value": {"framesCount": length, "duration": length / fps, "sequence": items,
                                   "labels": [boxes.label(tid)]}})
     return {"data": {"video": video_url, "sequence": seq.name},

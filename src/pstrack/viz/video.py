@@ -8,6 +8,7 @@ H.264 encoder and its ``mp4v`` (MPEG-4 Part 2) clips do not play in Chromium.
 
 from __future__ import annotations
 
+import contextlib
 from fractions import Fraction
 from pathlib import Path
 
@@ -110,10 +111,8 @@ class FrameWriter:
     def abort(self) -> None:
         """Drop a half-written video."""
         if self._container is not None:
-            try:
+            with contextlib.suppress(Exception):     # the file is removed whatever the encoder says
                 self._container.close()
-            except Exception:  # noqa: BLE001 - the file is removed whatever the encoder says
-                pass
             self._container = None
             self._tmp.unlink(missing_ok=True)
 
