@@ -1,0 +1,160 @@
+"""The live TFP preview of the annotation page: pseudo boxes of one frame as you click.
+
+The boxes of frame ``k`` are the frame-``k`` rows of :class:`~pstrack.pseudo.tfp.TFP` run,
+with the settings and segmenter of ``pstrack pseudo`` (offline mode, GrabCut with the
+sequence's median background as motion cue when the camera is still), on the points of
+the frames ``k - window .. k + window``. With the whole sequence inside the window this is
+exactly what ``pstrack pseudo`` writes for frame ``k`` (tested); otherwise the prior's
+running median (``size_window`` = 10 frames by default) sees the same frames and only the
+smoother's far tail is cut.
+
+Speed: segmentations are cached by their prompt (frame, point, negatives, prior box), so a
+click re-segments only the prompts it changes (the clicked object, the neighbours it is a
+negative of, and the priors the smoother moves); second-pass segmentations of frames other
+than ``k`` are not computed at all, as only frame ``k``'s rows are shown.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import OrderedDict
+
+import numpy as np
+
+from pstrack.data.points import PointTable
+from pstrack.errors import warn
+from pstrack.pseudo.segmenters.base import Prompt, SegResult, Segmenter
+
+
+class CachingSegmenter(Segmenter):
+    """A segmenter whose results are cached by ``(frame, prompt)``.
+
+    Set :attr:`frame` to the frame number of the image before each :meth:`segment` call
+    (the frame function of :class:`FramePreview` does). With :attr:`target` set, prompts
+    with a box (TFP's second pass) on other frames get an empty result without being
+    segmented. Only each result's box and score are kept (no masks).
+    """
+
+    def __init__(self, inner: Segmenter, max_items: int = 50_000):
+        self.inner = inner
+        self.name = f"cached-{inner.name}"
+        self.max_items = int(max_items)
+        self.frame: int | None = None
+        self.target: int | None = None
+        self.calls = 0          # prompts actually segmented
+        self._cache: OrderedDict = OrderedDict()
+
+    def set_background(self, background) -> None:
+        if hasattr(self.inner, "set_background"):
+            self.inner.set_background(background)
+        self._cache.clear()
+
+    @staticmethod
+    def _key(frame, p: Prompt):
+        box = None if p.box is None else np.round(p.box, 3).tobytes()
+        return (frame, np.round(p.point, 3).tobytes(), np.round(p.negatives, 3).tobytes(), box)
+
+    def segment(self, image: np.ndarray, prompts: list[Prompt]) -> list[SegResult]:
+        out: list[SegResult | None] = [None] * len(prompts)
+        todo, keys = [], []
+        for n, p in enumerate(prompts):
+            if self.target is not None and self.frame != self.target and p.box is not None:
+                out[n] = SegResult(None, 0.0)
+                continue
+            key = self._key(self.frame, p)
+            hit = self._cache.get(key)
+            if hit is not None:
+                self._cache.move_to_end(key)
+                out[n] = SegResult(hit[0], hit[1])
+            else:
+                todo.append(n)
+                keys.append(key)
+        if todo:
+            results = self.inner.segment(image, [prompts[n] for n in todo])
+            self.calls += len(todo)
+            for n, key, res in zip(todo, keys, results):
+                box = None if res.box is None else np.asarray(res.box, np.float32).copy()
+                self._cache[key] = (box, float(res.score))
+                out[n] = SegResult(box, float(res.score))
+            while len(self._cache) > self.max_items:
+                self._cache.popitem(last=False)
+        return out
+
+
+class FramePreview:
+    """Pseudo boxes of one frame of a sequence (see the module docstring).
+
+    Args:
+        seq: the :class:`~pstrack.data.sequence.Sequence`.
+        config: a :class:`~pstrack.commands.pseudo.PseudoConfig` (default: ``pstrack
+            pseudo``'s defaults); its ``motion`` decides the motion cue.
+        window: frames on each side of ``k`` whose points TFP sees.
+        segmenter: the segmenter to wrap (default: the config's, GrabCut).
+    """
+
+    def __init__(self, seq, config=None, window: int = 10, segmenter: Segmenter | None = None):
+        from pstrack.commands.pseudo import PseudoConfig, make_segmenter, tfp_config
+
+        self.seq = seq
+        self.cfg = config if config is not None else PseudoConfig()
+        self.tfp_cfg = tfp_config(self.cfg)
+        self.window = int(window)
+        self.segmenter = CachingSegmenter(segmenter if segmenter is not None else make_segmenter(self.cfg))
+        self._lock = threading.Lock()
+        self._background_ready = False
+
+    def warm(self) -> None:
+        """Compute the motion cue (median background) now rather than on the first preview."""
+        with self._lock:
+            self._ensure_background()
+
+    def _ensure_background(self) -> None:
+        if self._background_ready:
+            return
+        from pstrack.pseudo.background import sequence_background
+
+        bg = None
+        if self.cfg.motion != "off":
+            bg = sequence_background(self.seq, self.cfg.background_samples, self.cfg.motion_threshold)
+            if bg is None and self.cfg.motion == "on":
+                warn(f"{self.seq.name}: the camera does not look static; GrabCut runs without motion cue")
+        self.segmenter.set_background(bg)
+        self._background_ready = True
+
+    def boxes(self, points: PointTable, k: int) -> dict:
+        """Pseudo boxes of frame ``k`` from ``points`` (the sequence's points, pixels).
+
+        Returns ``{"frame", "boxes": [{"id", "x", "y", "w", "h", "score", "s_seg",
+        "iou_prior"}], "ms", "segmented"}``: top-left xywh pixels, ``score`` is ``S_joint``
+        (times the point's confidence), ``ms`` the compute time, ``segmented`` how many
+        prompts were segmented (not cached).
+        """
+        from pstrack.pseudo.tfp import TFP
+
+        t0 = time.perf_counter()
+        with self._lock:
+            self._ensure_background()
+            near = points.select(np.abs(points.frame - k) <= self.window)
+            if not np.any(near.frame == k):
+                return {"frame": k, "boxes": [], "ms": 0.0, "segmented": 0}
+            seg = self.segmenter
+            calls = seg.calls
+            seg.target = int(k)
+
+            def frame(j: int) -> np.ndarray:
+                seg.frame = int(j)
+                return self.seq.frame(int(j))
+
+            try:
+                table = TFP(seg, self.tfp_cfg).run(frame, near, self.seq.width, self.seq.height)
+            finally:
+                seg.target = None
+            rows = np.flatnonzero(table.frame == k)
+            boxes = [{"id": int(table.id[r]), "x": float(table.xywh[r, 0]), "y": float(table.xywh[r, 1]),
+                      "w": float(table.xywh[r, 2]), "h": float(table.xywh[r, 3]),
+                      "score": float(table.score[r]), "s_seg": float(table.s_seg[r]),
+                      "iou_prior": float(table.iou_prior[r])} for r in rows]
+            segmented = seg.calls - calls
+        return {"frame": k, "boxes": boxes, "ms": round((time.perf_counter() - t0) * 1000, 2),
+                "segmented": segmented}

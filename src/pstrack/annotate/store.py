@@ -1,0 +1,591 @@
+"""The labels of one sequence while it is annotated, saved on every change.
+
+What the store holds (pixels, 1-based frames, integer track ids >= 1):
+
+- **anchors**, the points the user owns: *clicks* (``conf = 1``) and points *pre-placed
+  from motion* on a frame the user stepped to (``conf < 1``, see :meth:`SequenceStore.preplace`);
+- **fills**: the frames between two anchors of a track filled by the propagation of
+  ``pstrack propagate`` (:func:`~pstrack.data.propagate.propagate_points`, ``conf < 1``),
+  recomputed whenever an anchor of that track changes;
+- **not-visible marks** ``(frame, id)``: the object is not on that frame; a mark removes
+  the point there and cuts the track: no fill and no pre-placement crosses it;
+- **flags** ``(frame, id)``: a pseudo box the user found wrong (the box as shown).
+
+Files, all written atomically (temporary file, fsync, rename), state first, on every change
+before the change is acknowledged:
+
+- ``<points>/annotate/<seq>.json``: the state (anchors with their kind, marks, flags,
+  per-point versions, counters): the truth, from which the points file is made;
+- ``<points>/<seq>.txt``: the points file every pstrack command reads, ``frame,id,x,y[,conf]``
+  (:func:`~pstrack.data.points.write_points`): anchors and fills; a click has ``conf = 1``,
+  every machine-placed point ``conf < 1``, so ``pstrack pseudo`` weighs its box down;
+- ``<points>/annotate/<seq>.flags.txt``: ``frame,id,x,y,w,h,score`` of the flagged pseudo
+  boxes (top-left xywh pixels, ``score`` the ``S_joint`` shown).
+
+On opening, the state file is checked against the points file by the hash it recorded: a
+points file left one write behind (a crash between the two renames) is rewritten from the
+state; a points file changed by someone else (or one without state file, e.g. from
+``pstrack points``) is imported with every row kept as an anchor (``conf = 1`` a click,
+``conf < 1`` a pre-placed point), so nothing in it is lost.
+
+Several tabs: every change names one ``(frame, id)`` and is applied to the server's state
+as it arrives, so tabs never overwrite each other's other points; on the *same* point the
+last write wins. Each tab (``client``) has its own undo history (in memory, not kept over a
+restart); undoing a change is refused with :class:`ConflictError` when another tab has
+written that point since. One server per points folder: a second store on the same
+folder is refused (an ``flock`` on ``<points>/annotate/.lock``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from pstrack.data.points import PointTable, annotation_cost, format_points, points_path, read_points
+from pstrack.data.propagate import (DEFAULT_TAU, METHODS, default_max_gap, propagate_points,
+                                    propagated_confidence)
+from pstrack.errors import PstrackError, warn
+from pstrack.fsutil import atomic_write_text
+
+STATE_VERSION = 1
+IDLE_CAP_S = 60.0          # a pause longer than this between two changes is not counted as work
+KINDS = ("click", "motion", "fill")
+
+
+class ConflictError(PstrackError):
+    """A change refused because another tab changed the same point since (undo)."""
+
+
+@dataclass
+class Anchor:
+    """A point the user owns: ``kind`` ``click`` (conf 1) or ``motion`` (pre-placed, conf < 1);
+    ``x, y`` pixels."""
+
+    x: float
+    y: float
+    conf: float
+    kind: str
+
+
+def state_dir(points_dir: str | Path) -> Path:
+    """Folder of the annotation state files inside a points folder."""
+    return Path(points_dir) / "annotate"
+
+
+def state_path(points_dir: str | Path, name: str) -> Path:
+    return state_dir(points_dir) / f"{name}.json"
+
+
+def flags_path(points_dir: str | Path, name: str) -> Path:
+    return state_dir(points_dir) / f"{name}.flags.txt"
+
+
+def _sha(text: str) -> str:
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+class FolderLock:
+    """An exclusive ``flock`` on ``<points>/annotate/.lock`` for the life of a server."""
+
+    def __init__(self, points_dir: str | Path):
+        import fcntl
+
+        path = state_dir(points_dir) / ".lock"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self._fh = open(path, "a+")
+        try:
+            fcntl.flock(self._fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            self._fh.close()
+            raise PstrackError("another pstrack annotate is serving this points folder "
+                               "(two servers would overwrite each other)", path) from None
+
+    def release(self) -> None:
+        if not self._fh.closed:
+            self._fh.close()      # closing the file drops the flock
+
+
+class SequenceStore:
+    """The annotation of one sequence (see the module docstring).
+
+    Args:
+        name: sequence name (the points file is ``<points_dir>/<name>.txt``).
+        width, height: image size (pixels); points must lie in ``[0, width] x [0, height]``.
+        frames: 1-based frame numbers that have an image.
+        points_dir: the points folder.
+        every: keyframe spacing K (the page steps K frames; fills span up to ``max_gap``).
+        method: propagation method of the fills (``linear``, ``kalman``, ``flow``).
+        tau: confidence decay of fills and pre-placed points, frames.
+        max_gap: longest gap filled or pre-placed across, frames (default ``3 * K``).
+        frames_fn: frame number -> RGB image (needed by ``flow`` only).
+        clock: seconds (``time.monotonic`` by default; tests pass their own).
+    """
+
+    def __init__(self, name: str, width: int, height: int, frames, points_dir: str | Path,
+                 every: int = 1, method: str = "linear", tau: float = DEFAULT_TAU,
+                 max_gap: int | None = None, frames_fn=None, clock=time.monotonic):
+        if every < 1:
+            raise PstrackError(f"--every must be >= 1 (got {every})")
+        if method not in METHODS:
+            raise PstrackError(f"unknown propagation method {method!r} (known: {', '.join(METHODS)})")
+        self.name, self.width, self.height = name, int(width), int(height)
+        self.frames = sorted(int(k) for k in frames)
+        self._frame_set = set(self.frames)
+        self.points_dir = Path(points_dir)
+        self.every, self.method, self.tau = int(every), method, float(tau)
+        self.max_gap = int(max_gap) if max_gap is not None else default_max_gap(self.every)
+        self.frames_fn = frames_fn
+        self.clock = clock
+        self.lock = threading.RLock()
+        self.anchors: dict[tuple[int, int], Anchor] = {}
+        self.hidden: set[tuple[int, int]] = set()
+        self.flags: dict[tuple[int, int], dict] = {}
+        self.versions: dict[tuple[str, int, int], int] = {}   # (what, frame, id) -> rev of its last write
+        self.fills: dict[int, dict[int, tuple[float, float, float]]] = {}   # id -> frame -> (x, y, conf)
+        self.frame_rev: dict[int, int] = {}
+        self.rev = 0
+        self.clicks = 0
+        self.seconds = 0.0
+        self._last_change: float | None = None
+        self._undo: dict[str, list[dict]] = {}
+        self._points_sha = ""
+        self._load()
+
+    # ------------------------------------------------------------------------------
+    # paths
+    @property
+    def points_file(self) -> Path:
+        return points_path(self.points_dir, self.name)
+
+    @property
+    def state_file(self) -> Path:
+        return state_path(self.points_dir, self.name)
+
+    @property
+    def flags_file(self) -> Path:
+        return flags_path(self.points_dir, self.name)
+
+    # ------------------------------------------------------------------------------
+    # reading
+    def table(self) -> PointTable:
+        """Every point (anchors and fills) as a :class:`PointTable` (pixels), sorted."""
+        with self.lock:
+            rows = [(f, i, a.x, a.y, a.conf) for (f, i), a in self.anchors.items()]
+            rows += [(f, i, x, y, c) for i, fr in self.fills.items() for f, (x, y, c) in fr.items()]
+        if not rows:
+            return PointTable.make([], [], np.zeros((0, 2)), [])
+        arr = np.array(rows, dtype=np.float64)
+        return PointTable.make(arr[:, 0], arr[:, 1], arr[:, 2:4], arr[:, 4]).sorted()
+
+    def ids(self) -> list[int]:
+        """Every track id that has an anchor, a mark or a flag, sorted."""
+        with self.lock:
+            keys = set(self.anchors) | self.hidden | set(self.flags)
+            return sorted({i for _, i in keys})
+
+    def frame_points(self, k: int) -> list[dict]:
+        """The points of frame ``k``: ``{"id", "x", "y", "conf", "kind"}`` (pixels), by id."""
+        with self.lock:
+            out = [{"id": i, "x": a.x, "y": a.y, "conf": a.conf, "kind": a.kind}
+                   for (f, i), a in self.anchors.items() if f == k]
+            for i, fr in self.fills.items():
+                if k in fr:
+                    x, y, c = fr[k]
+                    out.append({"id": i, "x": x, "y": y, "conf": c, "kind": "fill"})
+        return sorted(out, key=lambda p: p["id"])
+
+    def trails(self, k: int, length: int = 5) -> dict[int, list[list[float]]]:
+        """Per id, ``[frame, x, y]`` of its points on the ``length`` frames before ``k``
+        (pixels, oldest first)."""
+        out: dict[int, list[list[float]]] = {}
+        with self.lock:
+            for (f, i), a in self.anchors.items():
+                if k - length <= f < k:
+                    out.setdefault(i, []).append([f, a.x, a.y])
+            for i, fr in self.fills.items():
+                for f, (x, y, _) in fr.items():
+                    if k - length <= f < k:
+                        out.setdefault(i, []).append([f, x, y])
+        return {i: sorted(v) for i, v in sorted(out.items())}
+
+    def frame_state(self, k: int, trail: int = 5) -> dict:
+        """Everything the page draws for frame ``k`` (JSON-ready)."""
+        self._check_frame(k)
+        with self.lock:
+            return {"frame": k, "rev": self.rev, "points": self.frame_points(k),
+                    "hidden": sorted(i for f, i in self.hidden if f == k),
+                    "flags": sorted(i for f, i in self.flags if f == k),
+                    "trails": {str(i): v for i, v in self.trails(k, trail).items()},
+                    "ids": self.ids(), "stats": self.stats()}
+
+    def changed_since(self, rev: int) -> list[int]:
+        """Frames changed after revision ``rev`` (for other tabs to redraw)."""
+        with self.lock:
+            return sorted(f for f, r in self.frame_rev.items() if r > rev)
+
+    def stats(self) -> dict:
+        """The counters the page shows: clicks, objects, frames done, seconds spent, points
+        in the file, and :func:`~pstrack.data.points.annotation_cost` of the user's clicks
+        against one box per point."""
+        with self.lock:
+            n_points = len(self.anchors) + sum(len(fr) for fr in self.fills.values())
+            done = {f for f, _ in self.anchors} | {f for f, _ in self.hidden}
+            return {"clicks": self.clicks, "objects": len({i for _, i in self.anchors}),
+                    "frames_done": len(done), "frames": len(self.frames),
+                    "seconds": round(self.seconds, 1), "points": n_points,
+                    "motion_points": sum(a.kind == "motion" for a in self.anchors.values()),
+                    "cost": annotation_cost(self.clicks, n_points)}
+
+    # ------------------------------------------------------------------------------
+    # changes (each: one undo step, written before it returns)
+    def set_point(self, frame: int, tid: int, x: float, y: float, client: str = "") -> dict:
+        """A click: the point of ``tid`` on ``frame`` is ``(x, y)`` pixels (added, moved, or a
+        pre-placed / filled point corrected: it becomes a click). Clears a not-visible mark."""
+        self._check_frame(frame)
+        self._check_id(tid)
+        x, y = self._check_xy(x, y)
+        with self.lock:
+            before = self.clicks
+            self.clicks += 1
+            return self._apply(client, [(frame, tid, Anchor(x, y, 1.0, "click"), False)], before)
+
+    def delete_point(self, frame: int, tid: int, client: str = "") -> dict:
+        """Remove the point of ``tid`` on ``frame``: an anchor is deleted; a filled point,
+        which would come back from its keyframes, becomes a not-visible mark."""
+        self._check_frame(frame)
+        with self.lock:
+            if (frame, tid) in self.anchors:
+                return self._apply(client, [(frame, tid, None, False)])
+            if frame in self.fills.get(tid, {}):
+                return self._apply(client, [(frame, tid, None, True)])
+        raise PstrackError(f"id {tid} has no point on this frame", frame=frame)
+
+    def set_hidden(self, frame: int, tid: int, hidden: bool = True, client: str = "") -> dict:
+        """Mark ``tid`` as not visible on ``frame`` (its point there is removed) or unmark it."""
+        self._check_frame(frame)
+        self._check_id(tid)
+        with self.lock:
+            if hidden:
+                return self._apply(client, [(frame, tid, None, True)])
+            cur = self.anchors.get((frame, tid))
+            return self._apply(client, [(frame, tid, cur, False)])
+
+    def preplace(self, frame: int, client: str = "") -> dict:
+        """Identity help on a frame the user steps to: every track whose last anchor lies
+        before ``frame`` (at most ``max_gap`` frames, no not-visible mark in between) and that
+        has no point or mark on ``frame`` gets a point moved on by its motion: constant
+        velocity from its last two anchors (one anchor: the same position), clipped into
+        the image, ``conf = c_last * exp(-d / tau)`` with ``d`` frames from its last anchor.
+        Returns the change (``placed``: the ids placed)."""
+        self._check_frame(frame)
+        with self.lock:
+            changes = []
+            for tid, rows in self._anchor_frames().items():
+                before = [f for f in rows if f < frame]
+                if not before or any(f >= frame for f in rows):
+                    continue
+                if (frame, tid) in self.hidden or frame in self.fills.get(tid, {}):
+                    continue
+                f1 = before[-1]
+                if frame - f1 > self.max_gap or self._hidden_between(tid, f1, frame):
+                    continue
+                a1 = self.anchors[(f1, tid)]
+                x, y = a1.x, a1.y
+                if len(before) > 1:
+                    f0 = before[-2]
+                    a0 = self.anchors[(f0, tid)]
+                    if f1 - f0 <= self.max_gap and not self._hidden_between(tid, f0, f1):
+                        vx, vy = (a1.x - a0.x) / (f1 - f0), (a1.y - a0.y) / (f1 - f0)
+                        x, y = a1.x + vx * (frame - f1), a1.y + vy * (frame - f1)
+                x = float(np.clip(x, 0, self.width))
+                y = float(np.clip(y, 0, self.height))
+                conf = float(propagated_confidence(frame - f1, a1.conf, self.tau))
+                changes.append((frame, tid, Anchor(x, y, conf, "motion"), False))
+            if not changes:
+                return {"rev": self.rev, "frames": [], "placed": []}
+            out = self._apply(client, changes)
+            out["placed"] = [c[1] for c in changes]
+            return out
+
+    def accept(self, frame: int, client: str = "") -> dict:
+        """The user confirms the pre-placed and filled points of ``frame``: they become
+        clicks (``conf = 1``) where they are."""
+        self._check_frame(frame)
+        with self.lock:
+            changes = [(frame, p["id"], Anchor(p["x"], p["y"], 1.0, "click"), False)
+                       for p in self.frame_points(frame) if p["kind"] != "click"]
+            if not changes:
+                return {"rev": self.rev, "frames": []}
+            return self._apply(client, changes)
+
+    def set_flag(self, frame: int, tid: int, flagged: bool = True, box=None, score: float | None = None,
+                 note: str = "", client: str = "") -> dict:
+        """Flag (or unflag) the pseudo box of ``tid`` on ``frame``; ``box`` is the box as shown,
+        top-left xywh pixels, ``score`` its ``S_joint``."""
+        self._check_frame(frame)
+        self._check_id(tid)
+        value = None
+        if flagged:
+            b = [float(v) for v in (box if box is not None else [math.nan] * 4)]
+            if len(b) != 4:
+                raise PstrackError("a flagged box needs 4 numbers x, y, w, h (pixels)", frame=frame)
+            value = {"box": b, "score": float("nan") if score is None else float(score), "note": str(note)[:200]}
+        with self.lock:
+            return self._apply_flag(client, frame, tid, value)
+
+    def undo(self, client: str = "") -> dict:
+        """Undo the last change of ``client``; refused (:class:`ConflictError`) when another
+        tab wrote one of its points since. ``{"undone": False}`` when there is nothing to undo."""
+        with self.lock:
+            stack = self._undo.get(client) or []
+            if not stack:
+                return {"undone": False, "rev": self.rev, "frames": []}
+            step = stack[-1]
+            for key in step["keys"]:
+                if self.versions.get(key, 0) != step["rev"]:
+                    what, f, i = key
+                    raise ConflictError(f"cannot undo: another tab changed id {i} on frame {f} since",
+                                        frame=f)
+            stack.pop()
+            rev = self._next_rev()
+            touched = set()
+            for (what, f, i), before in step["before"].items():
+                key = (what, f, i)
+                if what == "pt":
+                    if before is None:
+                        self.anchors.pop((f, i), None)
+                    else:
+                        self.anchors[(f, i)] = Anchor(**before)
+                elif what == "hid":
+                    (self.hidden.add if before else self.hidden.discard)((f, i))
+                else:
+                    if before is None:
+                        self.flags.pop((f, i), None)
+                    else:
+                        self.flags[(f, i)] = dict(before)
+                self.versions[key] = rev
+                touched.add((f, i))
+            self.clicks = step["clicks_before"]
+            frames = self._after_change(touched, rev)
+            return {"undone": True, "rev": rev, "frames": frames}
+
+    # ------------------------------------------------------------------------------
+    # internals
+    def _check_frame(self, k: int) -> None:
+        if int(k) not in self._frame_set:
+            raise PstrackError(f"frame {k} has no image (frames {self.frames[0]}-{self.frames[-1]})"
+                               if self.frames else "the sequence has no frames", frame=int(k))
+
+    @staticmethod
+    def _check_id(tid: int) -> None:
+        if int(tid) != tid or tid < 1:
+            raise PstrackError(f"track ids are integers >= 1 (got {tid})")
+
+    def _check_xy(self, x: float, y: float) -> tuple[float, float]:
+        x, y = float(x), float(y)
+        if not (math.isfinite(x) and math.isfinite(y)) or not (0 <= x <= self.width and 0 <= y <= self.height):
+            raise PstrackError(f"point ({x:g}, {y:g}) lies outside the {self.width}x{self.height} image")
+        return x, y
+
+    def _next_rev(self) -> int:
+        self.rev += 1
+        now = self.clock()
+        if self._last_change is not None:
+            self.seconds += min(max(now - self._last_change, 0.0), IDLE_CAP_S)
+        self._last_change = now
+        return self.rev
+
+    def _apply(self, client: str, changes, clicks_before: int | None = None) -> dict:
+        """Apply ``[(frame, id, Anchor or None, hidden)]`` as one undo step and save;
+        ``clicks_before`` is the click count an undo restores."""
+        clicks_before = self.clicks if clicks_before is None else clicks_before
+        before: dict = {}
+        rev = self._next_rev()
+        touched = set()
+        for f, i, anchor, hide in changes:
+            a_old = self.anchors.get((f, i))
+            before[("pt", f, i)] = None if a_old is None else dict(vars(a_old))
+            before[("hid", f, i)] = (f, i) in self.hidden
+            if anchor is None:
+                self.anchors.pop((f, i), None)
+            else:
+                self.anchors[(f, i)] = anchor
+            (self.hidden.add if hide else self.hidden.discard)((f, i))
+            self.versions[("pt", f, i)] = rev
+            self.versions[("hid", f, i)] = rev
+            touched.add((f, i))
+        self._push_undo(client, before, rev, clicks_before)
+        return {"rev": rev, "frames": self._after_change(touched, rev)}
+
+    def _apply_flag(self, client: str, frame: int, tid: int, value) -> dict:
+        old = self.flags.get((frame, tid))
+        rev = self._next_rev()
+        if value is None:
+            self.flags.pop((frame, tid), None)
+        else:
+            self.flags[(frame, tid)] = value
+        self.versions[("flag", frame, tid)] = rev
+        self._push_undo(client, {("flag", frame, tid): None if old is None else dict(old)}, rev, self.clicks)
+        return {"rev": rev, "frames": self._after_change({(frame, tid)}, rev, refill=False)}
+
+    def _push_undo(self, client: str, before: dict, rev: int, clicks_before: int) -> None:
+        stack = self._undo.setdefault(client, [])
+        stack.append({"before": before, "keys": list(before), "rev": rev, "clicks_before": clicks_before})
+        del stack[:-500]
+
+    def _after_change(self, touched, rev: int, refill: bool = True) -> list[int]:
+        """Recompute the fills of the touched tracks, note the changed frames, save."""
+        frames = {f for f, _ in touched}
+        if refill:
+            for tid in {i for _, i in touched}:
+                old = dict(self.fills.get(tid, {}))
+                self._refill(tid)
+                new = self.fills.get(tid, {})
+                frames |= {f for f in set(old) | set(new) if old.get(f) != new.get(f)}
+        for f in frames:
+            self.frame_rev[f] = rev
+        self._save()
+        return sorted(frames)
+
+    def _anchor_frames(self) -> dict[int, list[int]]:
+        out: dict[int, list[int]] = {}
+        for f, i in self.anchors:
+            out.setdefault(i, []).append(f)
+        return {i: sorted(v) for i, v in out.items()}
+
+    def _hidden_between(self, tid: int, f1: int, f2: int) -> bool:
+        """Whether ``tid`` has a not-visible mark on a frame in ``(f1, f2]``."""
+        return any(i == tid and f1 < f <= f2 for f, i in self.hidden)
+
+    def _refill(self, tid: int) -> None:
+        """The fills of one track: :func:`propagate_points` over each run of its anchors that
+        no not-visible mark cuts; nothing on a frame with a mark or without image."""
+        frames = sorted(f for f, i in self.anchors if i == tid)
+        self.fills.pop(tid, None)
+        if len(frames) < 2:
+            return
+        marks = sorted(f for f, i in self.hidden if i == tid)
+        run, runs = 0, []
+        for n, f in enumerate(frames):
+            if n and any(frames[n - 1] < m < f for m in marks):
+                run += 1
+            runs.append(run + 1)
+        xy = np.array([[self.anchors[(f, tid)].x, self.anchors[(f, tid)].y] for f in frames])
+        conf = np.array([self.anchors[(f, tid)].conf for f in frames])
+        table = PointTable.make(frames, runs, xy, conf)
+        frames_fn = None
+        if self.method == "flow":
+            frames_fn = (lambda k: self.frames_fn(k) if k in self._frame_set else None)
+        full = propagate_points(table, self.method, frames_fn, max_gap=self.max_gap, tau=self.tau,
+                                image_size=(self.width, self.height))
+        new = {}
+        anchor_set = set(frames)
+        for f, (x, y), c in zip(full.frame, full.xy, full.conf):
+            f = int(f)
+            if f in anchor_set or f not in self._frame_set or (f, tid) in self.hidden:
+                continue
+            new[f] = (float(x), float(y), float(c))
+        if new:
+            self.fills[tid] = new
+
+    # ------------------------------------------------------------------------------
+    # files
+    def _state_dict(self, points_sha: str, prev_sha: str) -> dict:
+        return {
+            "version": STATE_VERSION, "sequence": self.name, "rev": self.rev,
+            "every": self.every, "method": self.method,
+            "anchors": [[f, i, a.x, a.y, a.conf, a.kind] for (f, i), a in sorted(self.anchors.items())],
+            "hidden": sorted([f, i] for f, i in self.hidden),
+            "flags": [[f, i, v["box"], v["score"], v["note"]] for (f, i), v in sorted(self.flags.items())],
+            "versions": [[w, f, i, r] for (w, f, i), r in sorted(self.versions.items())],
+            "frame_rev": sorted([f, r] for f, r in self.frame_rev.items()),
+            "clicks": self.clicks, "seconds": self.seconds,
+            "points_sha": points_sha, "prev_sha": prev_sha,
+        }
+
+    def _flags_text(self) -> str:
+        lines = []
+        for (f, i), v in sorted(self.flags.items()):
+            x, y, w, h = v["box"]
+            lines.append(f"{f},{i},{x:.2f},{y:.2f},{w:.2f},{h:.2f},{v['score']:.4f}\n")
+        return "".join(lines)
+
+    def _save(self) -> None:
+        """State file first (the truth), then the points file, then the flags file."""
+        text = format_points(self.table())
+        sha = _sha(text)
+        prev = self._points_sha
+        atomic_write_text(self.state_file, json.dumps(self._state_dict(sha, prev), separators=(",", ":")))
+        if sha != prev or not self.points_file.is_file():
+            atomic_write_text(self.points_file, text)
+        self._points_sha = sha
+        flags_text = self._flags_text()
+        if flags_text or self.flags_file.is_file():
+            atomic_write_text(self.flags_file, flags_text)
+
+    def _load(self) -> None:
+        state = None
+        if self.state_file.is_file():
+            try:
+                state = json.loads(self.state_file.read_text())
+            except (OSError, ValueError) as exc:
+                raise PstrackError(f"unreadable annotation state ({exc}); move it away to start "
+                                   "again from the points file", self.state_file) from None
+            if state.get("version") != STATE_VERSION or state.get("sequence") != self.name:
+                raise PstrackError("annotation state of another version or sequence", self.state_file)
+        text = self.points_file.read_text() if self.points_file.is_file() else None
+        if state is None:
+            if text is not None:
+                self._import(text)
+                self._save()
+            return
+        self._restore(state)
+        sha = _sha(text) if text is not None else None
+        if sha == state["points_sha"]:
+            self._points_sha = sha
+            return
+        if text is None or sha == state["prev_sha"]:
+            self._save()          # the points file was one write behind: rewrite it from the state
+            return
+        warn(f"{self.points_file}: changed outside pstrack annotate; every row is kept as a label "
+             "(conf 1: a click, conf < 1: a pre-placed point)")
+        self.anchors.clear()
+        self.fills.clear()
+        self._import(text)
+        self._save()
+
+    def _restore(self, s: dict) -> None:
+        self.rev = int(s["rev"])
+        self.anchors = {(int(f), int(i)): Anchor(float(x), float(y), float(c), str(k))
+                        for f, i, x, y, c, k in s["anchors"]}
+        self.hidden = {(int(f), int(i)) for f, i in s["hidden"]}
+        self.flags = {(int(f), int(i)): {"box": [float(v) for v in b], "score": float(sc), "note": str(n)}
+                      for f, i, b, sc, n in s["flags"]}
+        self.versions = {(str(w), int(f), int(i)): int(r) for w, f, i, r in s["versions"]}
+        self.frame_rev = {int(f): int(r) for f, r in s["frame_rev"]}
+        self.clicks = int(s["clicks"])
+        self.seconds = float(s["seconds"])
+        for tid in {i for _, i in self.anchors}:
+            self._refill(tid)
+
+    def _import(self, text: str) -> None:
+        """Every row of a points file as an anchor (checked like any points file)."""
+        pts = read_points(self.points_file, self.width, self.height) if text.strip() else None
+        if pts is None:
+            return
+        off = np.flatnonzero(~np.isin(pts.frame, self.frames))
+        if len(off):
+            raise PstrackError(f"points row labels frame {int(pts.frame[off[0]])}, which has no image",
+                               self.points_file, int(pts.line[off[0]]))
+        for f, i, (x, y), c in zip(pts.frame, pts.id, pts.xy, pts.conf):
+            self.anchors[(int(f), int(i))] = Anchor(float(x), float(y), float(c),
+                                                    "click" if c >= 1 else "motion")
+        for tid in {int(i) for i in pts.id}:
+            self._refill(tid)
