@@ -342,3 +342,17 @@ def test_unknown_sequence_is_an_error(world, tmp_path):
     path.write_text(cvat_xml("some task", points_rows()))
     with pytest.raises(PstrackError, match="cannot tell which sequence"):
         import_points("cvat-video", [path], world["root"] / "data", tmp_path / "p")
+
+
+def test_classes_are_found_up_the_chain_of_configs(tmp_path):
+    from pstrack.formats.boxes import _find_classes
+    from pstrack.formats.clicks import write_classes
+
+    imported, propagated, pseudo = tmp_path / "imported", tmp_path / "propagated", tmp_path / "pseudo"
+    write_classes(imported, {"s": {3: "car"}})
+    for folder, parent in ((propagated, imported), (pseudo, propagated)):
+        folder.mkdir()
+        (folder / "config.yaml").write_text(f"points: {parent}\n")
+    assert _find_classes(pseudo, None) == {"s": {3: "car"}}
+    (imported / "classes.json").unlink()
+    assert _find_classes(pseudo, None) == {}

@@ -73,21 +73,25 @@ def segments(frames: np.ndarray) -> list[tuple[int, int]]:
 
 
 def _find_classes(folder: Path, classes: str | Path | None) -> dict[str, dict[int, str]]:
+    """The classes of ``folder``'s tracks: ``classes`` if given, else the first
+    ``classes.json`` found going up the chain of ``config.yaml`` ``points`` entries
+    (pseudo folder -> propagated points -> imported points), else none."""
+    import yaml
+
     if classes is not None:
         return read_classes(classes)
-    here = folder / CLASSES_FILE
-    if here.is_file():
-        return read_classes(here)
-    cfg = folder / "config.yaml"
-    if cfg.is_file():       # a pseudo-box folder names the points folder it came from
-        import yaml
-
-        try:
-            points = (yaml.safe_load(cfg.read_text()) or {}).get("points")
-        except yaml.YAMLError:
-            points = None
-        if points and (Path(points) / CLASSES_FILE).is_file():
-            return read_classes(Path(points) / CLASSES_FILE)
+    seen = set()
+    while folder is not None and folder.resolve() not in seen:
+        seen.add(folder.resolve())
+        if (folder / CLASSES_FILE).is_file():
+            return read_classes(folder / CLASSES_FILE)
+        cfg, folder = folder / "config.yaml", None
+        if cfg.is_file():
+            try:
+                points = (yaml.safe_load(cfg.read_text()) or {}).get("points")
+            except (yaml.YAMLError, AttributeError):
+                points = None
+            folder = Path(points) if points else None
     return {}
 
 
@@ -97,8 +101,9 @@ def load_boxes(seqs, pseudo: str | Path | None = None, tracks: str | Path | None
 
     Exactly one of ``pseudo`` (pseudo-box folder) and ``tracks`` (tracks folder) is
     given. Classes come from ``classes`` (a ``classes.json``), else from the folder's
-    ``classes.json``, else from the points folder a pseudo folder's ``config.yaml``
-    names (``pstrack import`` writes it there). Every row's frame must have an image.
+    ``classes.json``, else from the points folder its ``config.yaml`` names, and so on
+    (``pstrack import`` writes ``classes.json`` into the points folder it makes). Every
+    row's frame must have an image.
     """
     from pstrack.data.motio import read_mot
     from pstrack.pseudo.io import read_pseudo
