@@ -155,6 +155,7 @@ class SequenceStore:
         self.seconds = 0.0
         self._last_change: float | None = None
         self._undo: dict[str, list[dict]] = {}
+        self._prev_versions: dict = {}
         self._points_sha = ""
         self._load()
 
@@ -370,7 +371,13 @@ class SequenceStore:
                         self.flags.pop((f, i), None)
                     else:
                         self.flags[(f, i)] = dict(before)
-                self.versions[key] = rev
+                # the key is back at its version before the step, so that this tab's earlier
+                # steps on it stay undoable while a write by another tab still blocks them
+                prev = step["prev_versions"].get(key, 0)
+                if prev:
+                    self.versions[key] = prev
+                else:
+                    self.versions.pop(key, None)
                 touched.add((f, i))
             self.clicks = step["clicks_before"]
             frames = self._after_change(touched, rev)
@@ -409,7 +416,10 @@ class SequenceStore:
         before: dict = {}
         rev = self._next_rev()
         touched = set()
+        self._prev_versions = {}
         for f, i, anchor, hide in changes:
+            for what in ("pt", "hid"):
+                self._prev_versions[(what, f, i)] = self.versions.get((what, f, i), 0)
             a_old = self.anchors.get((f, i))
             before[("pt", f, i)] = None if a_old is None else dict(vars(a_old))
             before[("hid", f, i)] = (f, i) in self.hidden
@@ -426,6 +436,7 @@ class SequenceStore:
 
     def _apply_flag(self, client: str, frame: int, tid: int, value) -> dict:
         old = self.flags.get((frame, tid))
+        self._prev_versions = {("flag", frame, tid): self.versions.get(("flag", frame, tid), 0)}
         rev = self._next_rev()
         if value is None:
             self.flags.pop((frame, tid), None)
@@ -437,7 +448,8 @@ class SequenceStore:
 
     def _push_undo(self, client: str, before: dict, rev: int, clicks_before: int) -> None:
         stack = self._undo.setdefault(client, [])
-        stack.append({"before": before, "keys": list(before), "rev": rev, "clicks_before": clicks_before})
+        stack.append({"before": before, "keys": list(before), "rev": rev, "clicks_before": clicks_before,
+                      "prev_versions": dict(self._prev_versions)})
         del stack[:-500]
 
     def _after_change(self, touched, rev: int, refill: bool = True) -> list[int]:
