@@ -31,6 +31,26 @@ PROBE = """(v) => new Promise(resolve => {
 })"""
 
 
+# Seeks one video to ``t`` seconds and returns the grey level of its centre pixel (or the
+# error). Reading pixels back needs the page and the clip to share an origin: file:// pages
+# get that from --allow-file-access-from-files.
+PIXEL_AT = """([v, t]) => new Promise(resolve => {
+  const timer = setTimeout(() => resolve('timeout'), 10000);
+  v.addEventListener('seeked', () => {
+    clearTimeout(timer);
+    try {
+      const c = document.createElement('canvas');
+      c.width = v.videoWidth; c.height = v.videoHeight;
+      const g = c.getContext('2d');
+      g.drawImage(v, 0, 0);
+      const px = g.getImageData(c.width >> 1, c.height >> 1, 1, 1).data;
+      resolve((px[0] + px[1] + px[2]) / 3);
+    } catch (e) { resolve(String(e)); }
+  }, {once: true});
+  v.currentTime = t;
+})"""
+
+
 def _browser():
     if not Path(CHROMIUM).is_file():
         pytest.skip(f"no Chromium at {CHROMIUM} (apt-get install chromium)")
@@ -84,7 +104,7 @@ def test_every_report_video_loads_in_chromium(tmp_path):
     sync_playwright = _browser()
     page_path, expected = _report(tmp_path)
     with sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=[*FLAGS, "--allow-file-access-from-files"])
         try:
             page = browser.new_page(viewport={"width": 1100, "height": 900})
             page.goto(page_path.as_uri())
@@ -97,6 +117,10 @@ def test_every_report_video_loads_in_chromium(tmp_path):
                 assert got["why"] == "loadeddata" and got["error"] is None, (src, got)
                 assert (got["width"], got["height"]) == (width, height), (src, got)
                 assert got["duration"] == pytest.approx(duration, abs=0.02), (src, got)
+            # the plain clip's frame k is grey 20 k: the first and the last frame decode right
+            plain = page.query_selector("video[src='plain.mp4']")
+            assert page.evaluate(PIXEL_AT, [plain, 0.5 / 6]) == pytest.approx(20, abs=6)
+            assert page.evaluate(PIXEL_AT, [plain, 11.5 / 6]) == pytest.approx(240, abs=6)
             shot = tmp_path / "report.png"
             page.screenshot(path=str(shot), full_page=True)
         finally:
