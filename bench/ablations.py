@@ -129,10 +129,10 @@ def run_row(cfg, log=print) -> dict:
     settings raises :class:`~pstrack.errors.PstrackError` (its finished steps would be
     reused silently otherwise). A second process given the same row waits until the first
     has finished it. Returns the pipeline's results dict."""
+    import fcntl
+
     from pstrack.errors import PstrackError
     from pstrack.pipeline import run_pipeline
-
-    import fcntl
 
     Path(cfg.work).mkdir(parents=True, exist_ok=True)
     # two bench processes may share a row (the full PS-Track row is in four tables): the

@@ -13,7 +13,7 @@ the gt box centres, TFP pseudo boxes (GrabCut segmenter), then trains the tiny c
 (``configs/motip_tiny.yaml``: model, input size, lr, clipping, clips per step) from the same
 initial weights twice, once on points +
 pseudo boxes (UGL, PEWA) and once on gt boxes, for ``--steps`` steps of the same clips
-(fixed seed; the trainer's clips, :func:`pstrack.data.clips.build_clip_dataset`: a random
+(fixed seed; the trainer's clips, :func:`pstrack.train.datasets.build_clip_dataset`: a random
 interval and one augmentation draw per clip, as the tiny config says; the box baseline uses
 MOTIP's L1 + GIoU, no PEWA), tracks the held-out sequence with
 :class:`~pstrack.track.motip_tracker.MotipTracker` and scores it (HOTA, DetA, AssA, MOTA,
@@ -41,9 +41,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def clip_batches(dataset, batch: int, seed: int):
-    """Endless batches from a :class:`~pstrack.data.clips.ClipDataset`, reshuffled (and
+    """Endless batches from a :class:`~pstrack.train.datasets.ClipDataset`, reshuffled (and
     re-augmented) each epoch: ``(images float (B, T, 3, H, W) in [0, 1], targets [B][T])``."""
-    from pstrack.data.clips import collate_clips
+    from pstrack.train.datasets import collate_clips
 
     epoch = 0
     while True:
@@ -87,14 +87,18 @@ def train_tiny(cfg, dataset, steps: int, seed: int, init_state: dict, lr: float,
 
 def run_tiny(args) -> int:
     from pstrack.commands.points import make_points
-    from pstrack.commands.pseudo import PseudoConfig, pseudo_label
-    from pstrack.data.clips import build_clip_dataset
     from pstrack.data.sequence import open_sequence
     from pstrack.data.synthetic import generate_dataset
     from pstrack.eval.metrics import evaluate
     from pstrack.model.motip import build_motip, load_motip_config
-    from pstrack.track.motip_tracker import track_sequence_motip
-    from pstrack.train.trainer import load_train_config
+    from pstrack.pseudo.labelling import PseudoConfig, pseudo_label
+    from pstrack.model.inference import MotipInference
+    from pstrack.model.inference import MotipInference
+    from pstrack.track.base import Detections
+    from pstrack.track.motip_tracker import MotipTracker
+    from pstrack.track.sequence import track_sequence
+    from pstrack.train.config import load_train_config
+    from pstrack.train.datasets import build_clip_dataset
 
     work = Path(args.work or tempfile.mkdtemp(prefix="motip_tiny_"))
     data, points, pseudo = work / "data", work / "points", work / "pseudo"
@@ -129,7 +133,7 @@ def run_tiny(args) -> int:
         print(f"{mode}: training {args.steps} steps ...", flush=True)
         model, ips = train_tiny(mode_cfg, ds, args.steps, args.seed, init, lr,
                                 float(schedule["grad_clip"]), int(schedule["batch_size"]))
-        res = track_sequence_motip(model, eval_seq, input_size)
+        res = track_sequence(MotipInference(model, input_size), MotipTracker(model), eval_seq, batch_size=1)
         pred = work / f"tracks_{mode}"
         res.write(pred / f"{eval_seq.name}.txt")
         figures = evaluate(eval_seq.path, pred)["combined"]
@@ -145,7 +149,9 @@ def run_tiny(args) -> int:
 
 
 def run_gpu_check(args) -> int:
+    from pstrack.model.inference import MotipInference
     from pstrack.model.motip import build_motip, load_motip_config
+    from pstrack.track.base import Detections
     from pstrack.track.motip_tracker import MotipTracker
 
     if not torch.cuda.is_available():
@@ -195,14 +201,21 @@ def run_gpu_check(args) -> int:
     torch.cuda.reset_peak_memory_stats()
     with torch.no_grad():
         model.class_embed[-1].bias.fill_(0.0)        # untrained: make some queries confident
-    tracker = MotipTracker(model, autocast=dtype)
-    frames = images[0, :min(args.clip, args.infer_frames)]
-    tracker.update(frames[0])
+    detector = MotipInference(model, tuple(images.shape[-2:]), "cuda", dtype)
+    tracker = MotipTracker(model)
+    frames = [(f * 255).to(torch.uint8).permute(1, 2, 0).contiguous().cpu().numpy()
+              for f in images[0, :min(args.clip, args.infer_frames)]]
+
+    def step(rgb):
+        (det,) = detector.detect_frames([rgb])
+        return tracker.update(Detections(det["boxes"], det["scores"], det["embeddings"]))
+
+    step(frames[0])
     torch.cuda.synchronize()
     t0 = time.perf_counter()
     count = 0
     while count < args.infer_frames:
-        tracker.update(frames[count % len(frames)])
+        step(frames[count % len(frames)])
         count += 1
     torch.cuda.synchronize()
     sec = time.perf_counter() - t0

@@ -26,7 +26,11 @@ DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "PETS09-S2L1"
 
 
 def main(argv=None) -> int:
-    from pstrack.pipeline import METRIC_KEYS, PipelineConfig, results_table, run_pipeline
+    from pstrack.pipeline import (
+        PipelineConfig,
+        results_table,
+        run_pipeline,
+    )
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", default=str(DATA), help="the PETS09-S2L1 sequence folder")

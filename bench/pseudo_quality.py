@@ -21,11 +21,12 @@ from pathlib import Path
 
 import numpy as np
 
-from pstrack.commands.pseudo import PseudoConfig, make_segmenter, tfp_config
-from pstrack.data.points import synthesize_points
+from pstrack.data.groundtruth import read_gt
 from pstrack.data.sequence import open_sequence
+from pstrack.eval.pseudo_quality import pseudo_quality
+from pstrack.labels.points import synthesize_points
 from pstrack.pseudo.background import sequence_background
-from pstrack.pseudo.quality import pseudo_quality
+from pstrack.pseudo.labelling import PseudoConfig, make_segmenter, tfp_config
 from pstrack.pseudo.tfp import TFP
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
@@ -51,7 +52,7 @@ def main(argv=None) -> int:
     results = {}
     for name in SEQUENCES:
         seq = open_sequence(DATA / name)
-        gt = seq.read_gt()
+        gt = read_gt(seq)
         if args.frames:
             gt = gt.select(gt.frame <= args.frames)
         pts = synthesize_points(gt, seq.width, seq.height, args.noise, np.random.default_rng(0))

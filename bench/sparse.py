@@ -35,8 +35,19 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from ablations import (DATA, METRICS, add_schedule_arguments, check_row, data_label,  # noqa: E402
-                       markdown, parse_size, pct, protocol, run_row, write_report)
+from ablations import (  # noqa: E402
+    DATA,
+    METRICS,
+    add_schedule_arguments,
+    check_row,
+    data_label,
+    markdown,
+    parse_size,
+    pct,
+    protocol,
+    run_row,
+    write_report,
+)
 
 KS = (1, 2, 5, 10)
 TARGET_K, TARGET_LOSS = 5, 2.0        # issue 8: K = 5 loses < 2 HOTA against K = 1
@@ -55,12 +66,18 @@ def make_keyframes(seqs, out: Path, every: int, frames: tuple[int, int] | None, 
     training ``frames``, gt centres plus ``noise_sigma`` px of noise (the noise of every
     point is drawn before the keyframes are picked, so each K sees the same clicks).
     Returns the clicks, the gt boxes of the training frames and the annotation cost."""
-    from pstrack.data.points import annotation_cost, points_path, synthesize_points, write_points
+    from pstrack.data.groundtruth import read_gt
+    from pstrack.labels.points import (
+        annotation_cost,
+        points_path,
+        synthesize_points,
+        write_points,
+    )
 
     rng = np.random.default_rng(seed)
     clicks = boxes = 0
     for seq in seqs:
-        pts = in_range(synthesize_points(seq.read_gt(), seq.width, seq.height, noise_sigma, rng), frames)
+        pts = in_range(synthesize_points(read_gt(seq), seq.width, seq.height, noise_sigma, rng), frames)
         keys = pts.select((pts.frame - 1) % every == 0)
         write_points(points_path(out, seq.name), keys)
         clicks += len(keys)
@@ -72,17 +89,19 @@ def propagate_and_score(data: str, seqs, keyframes: Path, out: Path, every: int,
                         max_gap: int | None, frames: tuple[int, int] | None) -> dict:
     """``pstrack propagate`` of ``keyframes`` into ``out``, then the point error (pixels)
     of the result against the true centres of the training ``frames``: per sequence
-    (:func:`~pstrack.data.propagate.point_errors`) and pooled (``mean``, ``propagated_mean``,
+    (:func:`~pstrack.eval.point_errors.point_errors`) and pooled (``mean``, ``propagated_mean``,
     ``n``, ``n_propagated``, ``missing``, ``extra``)."""
-    from pstrack.data.points import load_sequence_points, synthesize_points
-    from pstrack.data.propagate import default_max_gap, point_errors, propagate_dataset
+    from pstrack.data.groundtruth import read_gt
+    from pstrack.eval.point_errors import point_errors
+    from pstrack.labels.points import load_sequence_points, synthesize_points
+    from pstrack.labels.propagate import default_max_gap, propagate_dataset
 
     # K is known here: pass the gap it implies rather than let propagate infer the spacing
     # (a track with a single keyframe would look like K = 1 to it)
     info = propagate_dataset(data, keyframes, out, method=method, max_gap=max_gap or default_max_gap(every))
     per_seq = {}
     for seq in seqs:
-        truth = in_range(synthesize_points(seq.read_gt(), seq.width, seq.height, 0.0), frames)
+        truth = in_range(synthesize_points(read_gt(seq), seq.width, seq.height, 0.0), frames)
         keys = load_sequence_points(keyframes, seq)
         prop = load_sequence_points(out, seq)
         per_seq[seq.name] = point_errors(prop, truth, keys)
@@ -103,7 +122,7 @@ def propagate_and_score(data: str, seqs, keyframes: Path, out: Path, every: int,
 def run_k(k: int, args, proto: dict, work: Path) -> dict:
     """Keyframes -> propagate -> pipeline (TFP, train, track, eval) for one K, resumable;
     returns ``{"keyframes", "propagation", "results"}``."""
-    from pstrack.data.clips import parse_frame_range
+    from pstrack.data.ranges import parse_frame_range
     from pstrack.pipeline import Pipeline
 
     cfg = k_config(k, args, proto, work)
@@ -186,7 +205,7 @@ def checks(rows: list[dict]) -> list[str]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from pstrack.data.propagate import METHODS
+    from pstrack.labels.propagate import METHODS
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", default=str(DATA), help="the PETS09-S2L1 sequence folder")

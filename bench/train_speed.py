@@ -7,7 +7,7 @@ Usage::
 
 Builds a small synthetic dataset (box labels, augmentation on: the trainer's real data
 path), two detectors from the same initial weights, one with PEWA and one without, and
-times the trainer's own optimizer step (:func:`pstrack.train.trainer.train_step`, data
+times the trainer's own optimizer step (:func:`pstrack.train.loop.train_step`, data
 loading included) in alternating blocks of ``--steps`` steps after a warm-up, the order
 inside each round swapped every round, so that both variants see the same machine load.
 Prints per-block figures, the median images/s of each, their ratio and PEWA's cost. Then
@@ -35,12 +35,14 @@ def _size(text: str) -> tuple[int, int]:
 
 
 def main(argv=None) -> int:
-    from pstrack.data.clips import Augment, build_frame_dataset, collate_frames, prepare_image
     from pstrack.data.sequence import find_sequences
     from pstrack.data.synthetic import generate_dataset
+    from pstrack.devices import amp_dtype, resolve_device
     from pstrack.model.detector import DetectorConfig, PointDetector
-    from pstrack.devices import resolve_device
-    from pstrack.train.trainer import amp_dtype, param_groups, train_step
+    from pstrack.model.transform import prepare_image
+    from pstrack.train.augment import Augment
+    from pstrack.train.datasets import build_frame_dataset, collate_frames
+    from pstrack.train.loop import param_groups, train_step
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--input-size", type=_size, default=(288, 384), help="H x W (default 288x384)")

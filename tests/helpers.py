@@ -49,3 +49,12 @@ def make_sequence(root: Path, name: str = "seq01", frames: int = 5, width: int =
         gt_rows = [f"{k},1,{5 + k},10,10,10,1,1,1" for k in range(1, frames + 1)]
     (folder / "gt" / "gt.txt").write_text("\n".join(gt_rows) + "\n")
     return folder
+
+
+def forbid_gt(monkeypatch) -> None:
+    """Make every read of ground truth fail (the gt reader and the one label builder that
+    imports it), for tests that a points-mode step never reads gt."""
+    def refuse(*a, **k):
+        raise AssertionError("a gt file was read in points mode")
+    monkeypatch.setattr("pstrack.data.groundtruth.read_gt", refuse)
+    monkeypatch.setattr("pstrack.labels.box_targets.read_gt", refuse)

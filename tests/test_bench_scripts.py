@@ -169,8 +169,9 @@ def test_sparse_table_has_every_k(sparse, sparse_run):
 
 @pytest.mark.slow
 def test_sparse_clicks_are_the_keyframes_of_the_training_frames(sparse_run):
-    from pstrack.data.points import read_points
+    from pstrack.data.groundtruth import read_gt
     from pstrack.data.sequence import find_sequences
+    from pstrack.labels.points import read_points
 
     work, payload = sparse_run
     first, last = (int(v) for v in payload["protocol"]["train_frames"].split("-"))
@@ -179,7 +180,7 @@ def test_sparse_clicks_are_the_keyframes_of_the_training_frames(sparse_run):
         k, folder = r["K"], work / f"k{r['K']}-kalman-noise0"
         n = 0
         for seq in seqs:
-            gt = seq.read_gt()
+            gt = read_gt(seq)
             f = gt.frame[(gt.frame >= first) & (gt.frame <= last)]
             n += int(np.count_nonzero((f - 1) % k == 0))
             keys = read_points(folder / "keyframes" / f"{seq.name}.txt")

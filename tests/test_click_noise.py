@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pstrack.data.points import PointTable
+from pstrack.labels.points import PointTable
 from pstrack.motion.click_noise import estimate_click_noise, fuse_centres, smooth_clicks
-from pstrack.pseudo.segmenters.base import SegResult, Segmenter
+from pstrack.pseudo.segmenters.base import Segmenter, SegResult
 from pstrack.pseudo.tfp import TFP, TFPConfig
 
 
@@ -24,6 +24,14 @@ def walkers(n_tracks=6, n_frames=120, seed=0):
     return PointTable.make(np.concatenate(frame), np.concatenate(ids), np.concatenate(xy))
 
 
+def estimate(points: PointTable) -> float:
+    return estimate_click_noise(points.frame, points.id, points.xy)
+
+
+def smooth(points: PointTable, noise: float, **kw):
+    return smooth_clicks(points.frame, points.id, points.xy, noise, **kw)
+
+
 def noisy(truth: PointTable, sigma: float, seed=1) -> PointTable:
     rng = np.random.default_rng(seed)
     return PointTable.make(truth.frame, truth.id, truth.xy + rng.normal(0, sigma, truth.xy.shape))
@@ -31,20 +39,22 @@ def noisy(truth: PointTable, sigma: float, seed=1) -> PointTable:
 
 @pytest.mark.parametrize("sigma", [4.0, 16.0, 32.0])
 def test_noise_is_estimated_from_the_clicks_within_15_percent(sigma):
-    assert estimate_click_noise(noisy(walkers(), sigma)) == pytest.approx(sigma, rel=0.15)
+    assert estimate(noisy(walkers(), sigma)) == pytest.approx(sigma, rel=0.15)
 
 
 def test_exact_clicks_on_smooth_paths_estimate_almost_no_noise():
-    assert estimate_click_noise(walkers()) < 0.5
+    assert estimate(walkers()) < 0.5
 
 
 def test_keyframe_clicks_and_propagated_points_give_no_estimate():
     truth = walkers()
     keys = truth.select((truth.frame - 1) % 5 == 0)
-    assert np.isnan(estimate_click_noise(keys))
-    # propagated points (conf < 1) between the keyframes are not clicks: still no estimate
+    assert np.isnan(estimate(keys))
+    # propagated points (conf < 1) between the keyframes are not clicks: TFP leaves them out
     conf = np.where((truth.frame - 1) % 5 == 0, 1.0, 0.8)
-    assert np.isnan(estimate_click_noise(PointTable.make(truth.frame, truth.id, truth.xy, conf)))
+    tfp = TFP(EchoSegmenter(), TFPConfig(negatives=False))
+    tfp.run(lambda k: np.zeros((600, 700, 3), np.uint8), PointTable.make(truth.frame, truth.id, truth.xy, conf), 700, 600)
+    assert np.isnan(tfp.click_noise) and not tfp.denoised
 
 
 def test_smoothing_brings_noisy_clicks_near_the_true_centres_and_keeps_the_rows():
@@ -52,11 +62,10 @@ def test_smoothing_brings_noisy_clicks_near_the_true_centres_and_keeps_the_rows(
     clicks = noisy(truth, 16.0)
     order = np.random.default_rng(2).permutation(len(clicks))     # any row order
     shuffled = clicks.select(order)
-    out, var = smooth_clicks(shuffled, 16.0)
-    np.testing.assert_array_equal(out.frame, shuffled.frame)
-    np.testing.assert_array_equal(out.id, shuffled.id)
+    out, var = smooth(shuffled, 16.0)
+    assert out.shape == shuffled.xy.shape and len(var) == len(shuffled)
     before = np.linalg.norm(shuffled.xy - truth.xy[order], axis=1).mean()
-    after = np.linalg.norm(out.xy - truth.xy[order], axis=1).mean()
+    after = np.linalg.norm(out - truth.xy[order], axis=1).mean()
     assert before > 18 and after < 0.4 * before
     assert np.all(var > 0) and np.all(var < 16.0 ** 2)             # the smoother knows it gained
 
@@ -81,15 +90,15 @@ def test_smoothing_is_exact_on_straight_constant_speed_tracks_and_splits_at_gaps
     xy = np.stack([10.0 + 3 * f, 50.0 - 1 * f], 1)
     xy[20:] += 200                                                   # a jump across the gap
     pts = PointTable.make(f, np.ones(len(f)), xy)
-    out, _ = smooth_clicks(pts, 8.0, max_gap=30)
-    np.testing.assert_allclose(out.xy, xy, atol=1e-2)
+    out, _ = smooth(pts, 8.0, max_gap=30)
+    np.testing.assert_allclose(out, xy, atol=1e-2)
 
 
 def test_smoothed_points_stay_in_the_image():
     truth = walkers(n_tracks=1)
     edge = PointTable.make(truth.frame, truth.id, np.c_[np.full(len(truth), 1.0), truth.xy[:, 1]])
-    out, _ = smooth_clicks(noisy(edge, 10.0), 10.0, width=640, height=480)
-    assert out.xy[:, 0].min() >= 0 and out.xy[:, 1].max() <= 479
+    out, _ = smooth(noisy(edge, 10.0), 10.0, width=640, height=480)
+    assert out[:, 0].min() >= 0 and out[:, 1].max() <= 479
 
 
 class EchoSegmenter(Segmenter):

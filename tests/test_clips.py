@@ -7,14 +7,28 @@ import cv2
 import numpy as np
 import pytest
 import torch
+from helpers import SHARED_DATA, forbid_gt, write_seqinfo
 
-from helpers import SHARED_DATA, write_seqinfo
-from pstrack.data.clips import (Augment, FrameLabels, augment_sample, boxes_to_frame, boxes_to_input,
-                                build_clip_dataset, build_frame_dataset, collate_clips, collate_frames,
-                                parse_frame_range, point_labels, points_to_input, prepare_image)
-from pstrack.pseudo.io import read_pseudo
-from pstrack.data.sequence import Sequence, find_sequences, open_sequence
+from pstrack.data.groundtruth import read_gt
+from pstrack.data.ranges import parse_frame_range
+from pstrack.data.sequence import find_sequences, open_sequence
 from pstrack.errors import PstrackError
+from pstrack.labels.point_targets import point_labels
+from pstrack.labels.pseudo_boxes import read_pseudo
+from pstrack.labels.targets import FrameLabels
+from pstrack.model.transform import (
+    boxes_to_frame,
+    boxes_to_input,
+    points_to_input,
+    prepare_image,
+)
+from pstrack.train.augment import Augment, augment_sample
+from pstrack.train.datasets import (
+    build_clip_dataset,
+    build_frame_dataset,
+    collate_clips,
+    collate_frames,
+)
 
 COLOURS = [(255, 0, 0), (0, 255, 0), (0, 0, 255), (255, 255, 0)]
 BG = 40
@@ -42,7 +56,7 @@ def write_marker_sequence(root, name="seq01", frames=3, width=160, height=128):
 def write_points_and_pseudo(seq, points_dir, pseudo_dir, drop_pseudo=(), failed=()):
     """Points at the gt box centres; pseudo boxes = gt boxes with score 0.8, except the
     (frame, id) pairs in ``drop_pseudo`` (no row) and ``failed`` (score 0)."""
-    gt = seq.read_gt()
+    gt = read_gt(seq)
     points_dir.mkdir(exist_ok=True)
     pseudo_dir.mkdir(exist_ok=True)
     prow, brow = [], []
@@ -150,9 +164,7 @@ def test_points_mode_never_reads_gt(tmp_path, monkeypatch):
     for s in seqs:
         write_points_and_pseudo(s, pts, pse)
         s.gt_path.unlink()
-    def no_gt(*a, **k):
-        raise AssertionError("gt read in points mode")
-    monkeypatch.setattr(Sequence, "read_gt", no_gt)
+    forbid_gt(monkeypatch)
     ds = build_frame_dataset(find_sequences(data), "points", (96, 128), pts, pse, progress=False)
     assert len(ds) == 6 and ds.num_ids == 8          # 4 ids in each of 2 sequences
     assert ds.id_classes[("a", 1)] == 0 and ds.id_classes[("b", 4)] == 7
@@ -287,7 +299,7 @@ def test_clip_frames_share_one_augmentation_and_keep_ids(tmp_path, monkeypatch):
     for s in seqs:
         write_points_and_pseudo(s, pts, pse)
         s.gt_path.unlink()
-    monkeypatch.setattr(Sequence, "read_gt", lambda *a, **k: pytest.fail("gt read in points mode"))
+    forbid_gt(monkeypatch)
     aug = Augment(hflip_p=0.5, scale_range=(0.7, 1.3), brightness=0, contrast=0, saturation=0, hue=0)
     ds = build_clip_dataset(find_sequences(data), "points", (128, 160), pts, pse, augment=aug, seed=2,
                             clip_length=4, max_interval=2, progress=False)
@@ -362,14 +374,15 @@ def test_video_sequence_frames_cached_resized():
     assert len(ds) == 6 and ds.images[0].shape == (288, 384, 3)
     tensor, scale, pad = prepare_image(seq.frame(3), (288, 384))
     assert np.array_equal(ds[2]["image"].numpy(), np.round(tensor.numpy() * 255).astype(np.uint8))
-    assert ds.num_ids == len({int(i) for i in seq.read_gt().select(seq.read_gt().frame <= 6).id})
+    assert ds.num_ids == len({int(i) for i in read_gt(seq).select(read_gt(seq).frame <= 6).id})
 
 
 def test_frames_read_on_demand_equal_the_cached_ones(tmp_path):
     """``cache_frames=False`` (large datasets) gives the same samples as the in-memory cache."""
     from helpers import make_sequence
-    from pstrack.data.clips import LazyFrames, build_frame_dataset
+
     from pstrack.data.sequence import open_sequence
+    from pstrack.train.datasets import LazyFrames, build_frame_dataset
 
     seq = open_sequence(make_sequence(tmp_path, frames=4, width=64, height=48))
     cached = build_frame_dataset([seq], "box", (64, 96), augment=Augment(), seed=3, progress=False)

@@ -7,13 +7,19 @@ import warnings
 import cv2
 import numpy as np
 import pytest
-
 from helpers import SHARED_DATA, make_sequence, write_seqinfo
+
 from pstrack.cli import main
+from pstrack.data.groundtruth import read_gt
 from pstrack.data.motio import read_mot
-from pstrack.data.points import PointTable, read_points, synthesize_points, write_points
 from pstrack.data.sequence import find_sequences, open_sequence
 from pstrack.errors import PstrackError, PstrackWarning
+from pstrack.labels.points import (
+    PointTable,
+    read_points,
+    synthesize_points,
+    write_points,
+)
 
 needs_data = pytest.mark.skipif(not SHARED_DATA.is_dir(), reason="../shared/data is absent")
 
@@ -33,7 +39,7 @@ def test_video_sequences(name, frames, size, boxes):
     first = seq.frame(1)                       # backwards: cached, not re-decoded
     assert first.shape == (*size, 3)
     assert not np.array_equal(first, last)
-    assert len(seq.read_gt()) == boxes
+    assert len(read_gt(seq)) == boxes
 
 
 @needs_data
@@ -204,7 +210,7 @@ def test_points_row_without_image(tmp_path):
     folder = make_sequence(tmp_path, frames=3)
     (tmp_path / "pts").mkdir()
     (tmp_path / "pts" / "seq01.txt").write_text("1,1,5,5\n4,1,5,5\n")
-    from pstrack.data.points import load_sequence_points
+    from pstrack.labels.points import load_sequence_points
     with pytest.raises(PstrackError, match=r"seq01.txt:2: .*frame 4"):
         load_sequence_points(tmp_path / "pts", open_sequence(folder))
 

@@ -10,9 +10,10 @@ import warnings
 
 import numpy as np
 import pytest
-
 from helpers import SHARED_DATA, make_sequence
+
 from pstrack.cli import main
+from pstrack.data.groundtruth import read_gt
 from pstrack.data.motio import MotTable, read_mot
 from pstrack.data.sequence import find_sequences
 from pstrack.errors import PstrackError, PstrackWarning
@@ -56,7 +57,7 @@ def check_tud(figs):
 @needs_tud
 def test_tud_campus_reference_figures():
     (seq,) = find_sequences(TUD)
-    gt = seq.read_gt(evaluated_only=True)
+    gt = read_gt(seq, evaluated_only=True)
     pred = read_mot(TUD / "reference" / "tracker.txt")
     figs = evaluate_sequence(gt, pred, num_frames=seq.length)
     check_tud(figs)
@@ -71,7 +72,7 @@ def test_tud_campus_reference_figures():
 @needs_tud
 def test_tud_campus_frame_range():
     (seq,) = find_sequences(TUD)
-    gt = seq.read_gt()
+    gt = read_gt(seq)
     pred = read_mot(TUD / "reference" / "tracker.txt")
     part = evaluate_sequence(gt, pred, frames=(30, 60))
     sel = lambda t: t.select((t.frame >= 30) & (t.frame <= 60))  # noqa: E731

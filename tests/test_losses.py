@@ -5,8 +5,15 @@ import math
 import pytest
 import torch
 
-from pstrack.model.losses import (box_loss, focal_heatmap_loss, giou_box_loss, id_loss,
-                                  l1_box_loss, normalised_box_error, ugl_loss)
+from pstrack.model.losses import (
+    box_loss,
+    focal_heatmap_loss,
+    giou_box_loss,
+    id_loss,
+    l1_box_loss,
+    normalised_box_error,
+    ugl_loss,
+)
 
 # box 1: pred (0, 0, 10, 20), target (1, 2, 11, 18): w = 10, h = 16,
 #        e = (-1/10, -2/16, -1/10, 2/16) = (-0.1, -0.125, -0.1, 0.125)

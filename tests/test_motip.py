@@ -13,11 +13,23 @@ import pytest
 import torch
 
 from pstrack.errors import PstrackError
-from pstrack.model.motip import (MotipConfig, build_motip, compiled_kernel, load_motip,
-                                 load_motip_config, ms_deform_attn, ms_deform_attn_torch,
-                                 motip_param_groups)
-from pstrack.model.motip.criterion import (build_id_tokens, detection_losses, id_cross_entropy,
-                                           pad_problems, switch_permutation)
+from pstrack.model.motip import (
+    MotipConfig,
+    build_motip,
+    compiled_kernel,
+    load_motip,
+    load_motip_config,
+    motip_param_groups,
+    ms_deform_attn,
+    ms_deform_attn_torch,
+)
+from pstrack.model.motip.criterion import (
+    build_id_tokens,
+    detection_losses,
+    id_cross_entropy,
+    pad_problems,
+    switch_permutation,
+)
 from pstrack.model.motip.matcher import MatchCosts, hungarian_match, normalise_targets
 from pstrack.track.motip_tracker import DROPPED, NEWBORN, MotipTracker, assign_ids
 
@@ -122,8 +134,9 @@ def test_compiled_kernel_request_without_kernel_is_an_error():
 
 # -- configs -------------------------------------------------------------------------------
 def test_config_files_load_and_fit_the_train_config():
-    from pstrack.train.trainer import TrainConfig
     import yaml
+
+    from pstrack.train.config import TrainConfig
 
     train_fields = {f.name for f in dataclasses.fields(TrainConfig)}
     for name in ("motip_tiny.yaml", "motip_dancetrack.yaml"):
@@ -365,24 +378,32 @@ def test_update_applies_the_detection_threshold_and_writes_mot(tmp_path):
     from helpers import make_sequence
     from pstrack.data.motio import read_mot
     from pstrack.data.sequence import open_sequence
-    from pstrack.track.motip_tracker import track_sequence_motip
+    from pstrack.model.inference import MotipInference
+    from pstrack.track.base import Detections
+    from pstrack.track.sequence import track_sequence
 
     torch.manual_seed(0)
     model = build_motip(tiny_config())
     with torch.no_grad():                       # every query confident: newborns fill the vocabulary
         model.class_embed[-1].bias.fill_(3.0)
+    detector = MotipInference(model, (64, 64))
     tracker = MotipTracker(model)
-    frame = square_clips(1, 1)[0][0, 0]
-    tr = tracker.update(frame)
+    frame = (square_clips(1, 1)[0][0, 0] * 255).round().to(torch.uint8).permute(1, 2, 0).numpy()
+
+    def update():
+        (det,) = detector.detect_frames([frame])
+        return tracker.update(Detections(det["boxes"], det["scores"], det["embeddings"]))
+
+    tr = update()
     assert len(tr) == model.cfg.num_id_vocabulary and bool((tr.scores > 0.3).all())
     assert sorted(tr.ids.tolist()) == list(range(1, len(tr) + 1))
     with torch.no_grad():                       # nothing above det_thresh: no tracks
         model.class_embed[-1].bias.fill_(-5.0)
-    assert len(tracker.update(frame)) == 0
+    assert len(update()) == 0
     with torch.no_grad():
         model.class_embed[-1].bias.fill_(3.0)
     seq = open_sequence(make_sequence(tmp_path, frames=3, width=64, height=48))
-    res = track_sequence_motip(model, seq, (64, 64))
+    res = track_sequence(detector, MotipTracker(model), seq, batch_size=1)
     assert res.frames == 3 and len(res.ids) > 0
     assert bool((res.xyxy[:, 2] <= 64).all() and (res.xyxy[:, 3] <= 48).all())
     path = res.write(tmp_path / "out" / "seq01.txt")

@@ -6,13 +6,19 @@ import cv2
 import numpy as np
 import pytest
 import yaml
-
 from helpers import make_sequence
+
 from pstrack.cli import main
-from pstrack.data.points import PointTable, read_points
-from pstrack.data.propagate import (FlowParams, PropagateConfig, keyframe_spacing, point_errors,
-                                    propagate_dataset, propagate_points, propagated_confidence)
 from pstrack.errors import PstrackError
+from pstrack.eval.point_errors import point_errors
+from pstrack.labels.points import PointTable, read_points
+from pstrack.labels.propagate import (
+    PropagateConfig,
+    keyframe_spacing,
+    propagate_dataset,
+    propagate_points,
+)
+from pstrack.motion.fill import FlowParams, propagated_confidence
 
 
 def _track(frames, xy, tid=1) -> PointTable:
@@ -62,7 +68,7 @@ def test_linear_motion_is_exact_with_linear_and_close_with_kalman():
 
 
 def test_kalman_fill_does_not_depend_on_the_nominal_box_height(monkeypatch):
-    import pstrack.data.propagate as prop
+    import pstrack.motion.fill as prop
 
     t = np.arange(1, 22)
     keys = _keyframes(_track(t, _circle(t)), 4)

@@ -10,12 +10,13 @@ import numpy as np
 import pytest
 
 from pstrack.cli import main
-from pstrack.commands import pseudo as pseudo_cmd
-from pstrack.commands.pseudo import PseudoConfig, pseudo_label
-from pstrack.data.points import synthesize_points, write_points
+from pstrack.pseudo import labelling as pseudo_cmd
+from pstrack.data.groundtruth import read_gt
 from pstrack.data.sequence import find_sequences
 from pstrack.errors import PstrackError
-from pstrack.pseudo.io import PseudoTable, read_pseudo, write_pseudo
+from pstrack.labels.points import synthesize_points, write_points
+from pstrack.labels.pseudo_boxes import PseudoTable, read_pseudo, write_pseudo
+from pstrack.pseudo.labelling import PseudoConfig, pseudo_label
 
 
 @pytest.fixture(scope="module")
@@ -25,7 +26,7 @@ def dataset(tmp_path_factory):
     root = tmp_path_factory.mktemp("pseudo_data")
     generate_dataset(root / "data", num_seqs=3, num_frames=10, num_objects=3, seed=3, width=160, height=128)
     for s in find_sequences(root / "data"):
-        write_points(root / "points" / f"{s.name}.txt", synthesize_points(s.read_gt(), s.width, s.height))
+        write_points(root / "points" / f"{s.name}.txt", synthesize_points(read_gt(s), s.width, s.height))
     return root
 
 
@@ -42,7 +43,7 @@ def test_pseudo_writes_files_and_config(dataset, tmp_path):
     names = sorted(s.name for s in find_sequences(dataset / "data"))
     assert sorted(files(out)) == [f"{n}.txt" for n in names]
     t = read_pseudo(out / f"{names[0]}.txt")
-    pts = synthesize_points(find_sequences(dataset / "data")[0].read_gt(), 160, 128)
+    pts = synthesize_points(read_gt(find_sequences(dataset / "data")[0]), 160, 128)
     assert len(t) == len(pts)                                   # one row per point
     assert all(len(line.split(",")) == 9 for line in (out / f"{names[0]}.txt").read_text().splitlines())
     assert np.all((t.score >= 0) & (t.score <= 1))

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from pstrack.cli import main
+from pstrack.data.groundtruth import read_gt
 from pstrack.data.sequence import find_sequences
 from pstrack.data.synthetic import SynthConfig, generate_dataset, make_scenes
 from pstrack.errors import PstrackError
@@ -40,7 +41,7 @@ def test_reads_back_as_motchallenge(tmp_path):
     for seq in seqs:
         assert (seq.num_frames, seq.length, seq.width, seq.height, seq.fps) == (8, 8, 96, 80, 30.0)
         assert seq.frame(8).shape == (80, 96, 3)
-        gt = seq.read_gt()
+        gt = read_gt(seq)
         assert len(gt) > 0 and set(gt.frame) <= set(range(1, 9))
         assert set(gt.id) <= {1, 2, 3, 4}
         assert np.all(gt.score == 1) and np.all(gt.extra[:, 0] == 1)

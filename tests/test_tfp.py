@@ -7,10 +7,11 @@ import numpy as np
 import pytest
 
 from pstrack.boxes import iou_pairs
-from pstrack.data.points import PointTable
+from pstrack.eval.pseudo_quality import pseudo_quality
+from pstrack.labels.points import PointTable
 from pstrack.motion.kalman import KalmanBoxFilter, xyxy_to_xyah
-from pstrack.pseudo.quality import joint_score, pseudo_quality
-from pstrack.pseudo.segmenters.base import SegResult, Segmenter
+from pstrack.pseudo.scoring import joint_score
+from pstrack.pseudo.segmenters.base import Segmenter, SegResult
 from pstrack.pseudo.segmenters.grabcut import GrabCutSegmenter
 from pstrack.pseudo.tfp import TFP, TFPConfig, centre_on, choose_negatives
 

@@ -7,15 +7,18 @@ import cv2
 import numpy as np
 import pytest
 import torch
-
 from helpers import make_sequence
+
 from pstrack.cli import main
 from pstrack.config import save_config
-from pstrack.data.clips import boxes_to_input, letterbox_params
+from pstrack.data.groundtruth import read_gt
 from pstrack.data.motio import read_mot
 from pstrack.data.sequence import find_sequences, open_sequence
 from pstrack.eval.metrics import evaluate_sequence
-from pstrack.track.tracker import detect_frames, track_sequence
+from pstrack.model.transform import boxes_to_input, letterbox_params
+from pstrack.model.inference import DenseInference
+from pstrack.track.dataset import DETECTOR_BYTE_DEFAULTS, make_association
+from pstrack.track.sequence import track_sequence
 
 INPUT = (96, 128)
 
@@ -26,7 +29,7 @@ class OracleModel(torch.nn.Module):
 
     def __init__(self, seq, order):
         super().__init__()
-        self.gt = seq.read_gt()
+        self.gt = read_gt(seq)
         self.order = list(order)
         self.scale, self.pad, _ = letterbox_params(seq.width, seq.height, INPUT)
 
@@ -45,8 +48,8 @@ class OracleModel(torch.nn.Module):
 def test_detections_come_back_in_frame_pixels(tmp_path):
     seq = open_sequence(make_sequence(tmp_path, frames=3, width=64, height=48))
     model = OracleModel(seq, [2])
-    (det,) = detect_frames(model, [seq.frame(2)], INPUT)
-    gt = seq.read_gt().select(seq.read_gt().frame == 2)
+    (det,) = DenseInference(model, INPUT).detect_frames([seq.frame(2)])
+    gt = read_gt(seq).select(read_gt(seq).frame == 2)
     assert np.allclose(det["boxes"], gt.xyxy, atol=1e-3)
     assert det["embeddings"].shape == (1, 4)
 
@@ -56,18 +59,20 @@ def test_oracle_detections_track_perfectly(tmp_path):
 
     generate_dataset(tmp_path / "d", num_seqs=1, num_frames=30, num_objects=3, width=128, height=96, seed=2)
     (seq,) = find_sequences(tmp_path / "d")
-    res = track_sequence(OracleModel(seq, seq.frame_numbers), seq, INPUT, batch_size=4)
+    res = track_sequence(DenseInference(OracleModel(seq, seq.frame_numbers), INPUT),
+                         make_association("byte", seq.fps), seq, batch_size=4)
     res.write(tmp_path / "out" / f"{seq.name}.txt")
     pred = read_mot(tmp_path / "out" / f"{seq.name}.txt")
     assert pred.xywh.shape[1] == 4 and set(np.unique(pred.frame)) <= set(seq.frame_numbers)
-    m = evaluate_sequence(seq.read_gt(), pred)
+    m = evaluate_sequence(read_gt(seq), pred)
     assert m["MOTA"] > 0.9 and m["IDSW"] == 0 and m["HOTA"] > 0.8
     assert res.frames == 30 and res.detector_seconds > 0 and res.association_seconds > 0
 
 
 def test_frame_range(tmp_path):
     seq = open_sequence(make_sequence(tmp_path, frames=6, width=64, height=48))
-    res = track_sequence(OracleModel(seq, [3, 4, 5]), seq, INPUT, frames=(3, 5))
+    res = track_sequence(DenseInference(OracleModel(seq, [3, 4, 5]), INPUT), make_association("byte", seq.fps),
+                         seq, frames=(3, 5))
     assert res.frames == 3 and set(res.frame.tolist()) <= {3, 4, 5}
 
 
@@ -82,7 +87,10 @@ def run_dir(tmp_path):
     run = tmp_path / "run"
     run.mkdir()
     save_config(cfg, run / "config.yaml")
-    torch.save(PointDetector(cfg.detector_config()).state_dict(), run / "model.pt")
+    model = PointDetector(cfg.detector_config())
+    with torch.no_grad():          # confident everywhere, so that BYTE keeps tracks to check
+        model.heads.heatmap[-1].bias.fill_(6.0)
+    torch.save(model.state_dict(), run / "model.pt")
     return run
 
 
@@ -94,6 +102,7 @@ def test_track_command_writes_mot_and_video(tmp_path, run_dir, capsys):
     printed = capsys.readouterr().out
     assert "detector" in printed and "association" in printed and "fps" in printed
     text = (out / "seq01.txt").read_text()
+    assert text.splitlines(), "the detector (score threshold 0) should give tracks to check"
     for line in text.splitlines():
         assert line.endswith(",-1,-1,-1") and len(line.split(",")) == 10
     cap = cv2.VideoCapture(str(out / "seq01.mp4"))
@@ -116,17 +125,35 @@ def test_track_rejects_a_folder_that_is_no_run(tmp_path, capsys):
 
 def test_optimized_detector_gives_the_models_detections():
     from pstrack.model.detector import DetectorConfig, PointDetector
-    from pstrack.track.tracker import OptimizedDetector, inference_detector
 
     torch.manual_seed(0)
     model = PointDetector(DetectorConfig(head_channels=16, embed_dim=8, score_threshold=0.0,
                                          max_detections=20)).eval()
-    fast = inference_detector(model, INPUT, "cpu", batch_size=2)
-    assert isinstance(fast, OptimizedDetector)
+    fast = DenseInference(model, INPUT, "cpu", batch_size=2)
+    assert fast.optimized
     images = torch.rand(3, 3, *INPUT)              # another batch size than traced with
     with torch.no_grad():
         want, got = model(images), fast(images)
     for w, g in zip(want, got):
         assert torch.allclose(w["scores"], g["scores"], atol=1e-4)
         assert torch.allclose(w["boxes"], g["boxes"], atol=1e-2)
-    assert inference_detector(model, INPUT, "cpu", optimize=False) is model
+    assert not DenseInference(model, INPUT, "cpu", optimize=False).optimized
+
+
+def test_track_dataset_uses_the_default_byte_thresholds(tmp_path, run_dir, monkeypatch):
+    import pstrack.track.dataset as tracking
+
+    made = []
+    real = tracking.make_association
+
+    def spy(name="byte", frame_rate=30.0, **params):
+        tracker = real(name, frame_rate, **params)
+        made.append(tracker)
+        return tracker
+
+    monkeypatch.setattr(tracking, "make_association", spy)
+    data = make_sequence(tmp_path / "data", frames=3, width=64, height=48)
+    tracking.track_dataset(run_dir, data, tmp_path / "tracks", device="cpu", progress=False)
+    assert len(made) == 1
+    assert made[0].high_score_threshold == DETECTOR_BYTE_DEFAULTS["high_score_threshold"]
+    assert made[0].new_track_threshold == DETECTOR_BYTE_DEFAULTS["new_track_threshold"]

@@ -14,14 +14,19 @@ import numpy as np
 import pytest
 import torch
 import yaml
+from helpers import forbid_gt
 
 from pstrack.cli import main
-from pstrack.data.clips import FrameDataset, prepare_image
-from pstrack.data.points import points_path, synthesize_points, write_points
-from pstrack.data.sequence import Sequence, find_sequences
+from pstrack.data.groundtruth import read_gt
+from pstrack.data.sequence import find_sequences
+from pstrack.devices import amp_dtype
 from pstrack.errors import PstrackError, PstrackWarning
-from pstrack.train import TrainConfig, load_model, load_train_config, train
-from pstrack.train.trainer import amp_dtype, lr_factor, param_groups
+from pstrack.labels.points import points_path, synthesize_points, write_points
+from pstrack.model.transform import prepare_image
+from pstrack.runs import load_model
+from pstrack.train import TrainConfig, load_train_config, train
+from pstrack.train.datasets import FrameDataset
+from pstrack.train.loop import lr_factor, param_groups
 
 INPUT = (96, 128)
 TINY_MODEL = {"head_channels": 32, "embed_dim": 16}
@@ -30,7 +35,7 @@ TINY_MODEL = {"head_channels": 32, "embed_dim": 16}
 def _pseudo_from_gt(seq, out_dir: Path, rng) -> None:
     """Test fixture only: pseudo boxes = gt boxes with 5 % noise, scores in [0.3, 1], a tenth
     failed (score 0). The real pseudo boxes come from the TFP module."""
-    gt = seq.read_gt()
+    gt = read_gt(seq)
     xywh = gt.xywh + rng.normal(0, 0.05, gt.xywh.shape) * gt.xywh[:, [2, 3, 2, 3]]
     score = rng.uniform(0.3, 1.0, len(gt))
     score[rng.random(len(gt)) < 0.1] = 0.0
@@ -49,7 +54,7 @@ def _labelled_dataset(root: Path, num_frames: int, seed: int, noise_seed: int) -
                      seed=seed)
     rng = np.random.default_rng(noise_seed)
     for seq in find_sequences(root / "data"):
-        write_points(points_path(root / "points", seq.name), synthesize_points(seq.read_gt(), seq.width, seq.height))
+        write_points(points_path(root / "points", seq.name), synthesize_points(read_gt(seq), seq.width, seq.height))
         _pseudo_from_gt(seq, root / "pseudo", rng)
     shutil.copytree(root / "data", root / "nogt")
     for gt in (root / "nogt").glob("*/gt"):
@@ -81,9 +86,7 @@ def _keep_thread_count():
 
 
 def _no_gt(monkeypatch):
-    def refuse(*a, **k):
-        raise AssertionError("a gt file was read in points mode")
-    monkeypatch.setattr(Sequence, "read_gt", refuse)
+    forbid_gt(monkeypatch)
 
 
 def _rows(path: Path) -> list[list[str]]:
@@ -319,18 +322,18 @@ def test_motip_cli_train_then_track(motip_run, motip_data, tmp_path, capsys):
 
 
 def test_motip_thresholds_refused_for_dense_runs():
-    from pstrack.track.tracker import track_run_sequence
+    from pstrack.track.dataset import run_association
 
     with pytest.raises(PstrackError, match="dense-detector run"):
-        track_run_sequence(None, {"input_size": [96, 128]}, None, motip_thresholds={"det_thresh": 0.5})
+        run_association(None, {"input_size": [96, 128]}, 30.0, motip_thresholds={"det_thresh": 0.5})
     with pytest.raises(PstrackError, match="unknown MOTIP thresholds: det"):
-        track_run_sequence(None, {"input_size": [96, 128], "arch": "motip"}, None, motip_thresholds={"det": 0.5})
+        run_association(None, {"input_size": [96, 128], "arch": "motip"}, 30.0, motip_thresholds={"det": 0.5})
     with pytest.raises(PstrackError, match="arch must be one of"):
         TrainConfig(arch="detr")
 
 
 def test_motip_interrupted_run_resumes_exactly(motip_data, tmp_path, monkeypatch):
-    from pstrack.data.clips import ClipDataset
+    from pstrack.train.datasets import ClipDataset
 
     _no_gt(monkeypatch)
     over = dict(data=str(motip_data / "nogt"), points=str(motip_data / "points"),

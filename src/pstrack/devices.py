@@ -15,3 +15,16 @@ def resolve_device(device: str) -> str:
     if str(device).startswith("cuda") and not torch.cuda.is_available():
         raise PstrackError(f"--device {device} asked for, but no CUDA device is available")
     return device
+
+
+def amp_dtype(amp: str, device: str) -> torch.dtype | None:
+    """The autocast dtype for ``amp`` on ``device`` (``None``: fp32)."""
+    if amp == "off":
+        return None
+    if amp == "fp16":
+        if not device.startswith("cuda"):
+            raise PstrackError("amp 'fp16' needs a CUDA device (use bf16 on CPU)")
+        return torch.float16
+    if amp == "bf16" or not device.startswith("cuda"):
+        return torch.bfloat16
+    return torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16

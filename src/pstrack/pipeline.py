@@ -20,9 +20,30 @@ from pathlib import Path
 
 import numpy as np
 
-from pstrack.config import save_config
+from pstrack.config import resolve_config, save_config
+from pstrack.data.groundtruth import read_gt
+from pstrack.data.motio import read_mot
+from pstrack.data.ranges import parse_frame_range
+from pstrack.data.sequence import find_sequences
+from pstrack.data.synthetic import generate_dataset
 from pstrack.errors import PstrackError, PstrackWarning
+from pstrack.eval.metrics import combine_scores, score_sequence, summarise
+from pstrack.eval.pseudo_quality import pseudo_quality
+from pstrack.eval.pseudo_quality import summarise as summarise_pseudo
 from pstrack.fsutil import atomic_write_text
+from pstrack.labels.points import (
+    annotation_cost,
+    points_path,
+    synthesize_points,
+    write_points,
+)
+from pstrack.labels.pseudo_boxes import read_pseudo
+from pstrack.pseudo.labelling import PseudoConfig, pseudo_label
+from pstrack.pseudo.show import show_pseudo
+from pstrack.track.dataset import track_dataset
+from pstrack.train.config import load_train_config
+from pstrack.train.loop import train
+from pstrack.viz.report import write_report
 
 METRIC_KEYS = ("HOTA", "DetA", "AssA", "MOTA", "IDF1")
 
@@ -37,7 +58,7 @@ class PipelineConfig:
     inclusive, or ``None`` = all).
     Labels: ``points_dir`` (your own clicks; ``None`` = synthesise from gt centres with
     ``noise_sigma`` pixels of noise, ``seed``).
-    Steps: ``pseudo`` (TFP settings), ``train`` (:class:`~pstrack.train.trainer.TrainConfig`
+    Steps: ``pseudo`` (TFP settings), ``train`` (:class:`~pstrack.train.config.TrainConfig`
     fields shared by both label modes), ``modes`` (which label modes to train: ``points``,
     ``box``), ``association`` (BYTE parameters), ``render`` (mp4 of the eval tracks).
     """
@@ -103,8 +124,6 @@ class Pipeline:
         return Path(self.cfg.data) if self.cfg.data else self.work / "data"
 
     def sequences(self, names: list[str] | None):
-        from pstrack.data.sequence import find_sequences
-
         seqs = find_sequences(self.data_root, split=self.cfg.split)
         if names is None:
             return seqs
@@ -123,22 +142,17 @@ class Pipeline:
 
     # -- steps --------------------------------------------------------------------------
     def make_data(self):
-        from pstrack.data.synthetic import generate_dataset
-
         paths = generate_dataset(self.data_root, overwrite=True, **self.cfg.synth)
         return [p.name for p in paths]
 
     def make_points(self):
         """Points of the training sequences and frames only (what a user would click):
         gt box centres plus ``noise_sigma`` pixels of noise."""
-        from pstrack.data.clips import parse_frame_range
-        from pstrack.data.points import annotation_cost, points_path, synthesize_points, write_points
-
         rng = np.random.default_rng(self.cfg.seed)
         frames = parse_frame_range(self.cfg.train_frames)
         n_points = 0
         for seq in self.sequences(self.cfg.train_sequences):
-            pts = synthesize_points(seq.read_gt(), seq.width, seq.height, self.cfg.noise_sigma, rng)
+            pts = synthesize_points(read_gt(seq), seq.width, seq.height, self.cfg.noise_sigma, rng)
             if frames is not None:
                 pts = pts.select((pts.frame >= frames[0]) & (pts.frame <= frames[1]))
             write_points(points_path(self.work / "points", seq.name), pts)
@@ -149,12 +163,6 @@ class Pipeline:
         """TFP over the training sequences (those with a points file); returns the
         pseudo-box quality against gt on the training frames (a diagnostic: gt is read
         only to score, after the pseudo boxes are written)."""
-        from pstrack.commands.pseudo import PseudoConfig, pseudo_label
-        from pstrack.config import resolve_config
-        from pstrack.data.clips import parse_frame_range
-        from pstrack.pseudo.io import read_pseudo
-        from pstrack.pseudo.quality import pseudo_quality, summarise
-
         settings = {**self.cfg.pseudo, **overrides, "data": str(self.data_root), "points": str(points_dir),
                     "out": str(self.work / out_name)}
         cfg = resolve_config(PseudoConfig, None, settings)
@@ -165,25 +173,21 @@ class Pipeline:
         frames = parse_frame_range(self.cfg.train_frames)
         per_seq = {}
         for seq in self.sequences(self.cfg.train_sequences):
-            gt = seq.read_gt()
+            gt = read_gt(seq)
             if frames is not None:
                 gt = gt.select((gt.frame >= frames[0]) & (gt.frame <= frames[1]))
             per_seq[seq.name] = pseudo_quality(read_pseudo(files[seq.name]), gt)
-        return summarise(per_seq)
+        return summarise_pseudo(per_seq)
 
     def make_pseudo_picture(self, points_dir: Path):
         """Naive pseudo boxes (no negatives, no prior) for comparison, and a few frames with
         points, naive boxes (red) and TFP boxes (green)."""
-        from pstrack.commands.show import show_pseudo
-
         naive = self.make_pseudo(points_dir, "pseudo_naive", negatives=False, prior=False)
         files = show_pseudo(self.data_root, self.work / "pseudo", self.work / "pseudo_picture",
                             compare=self.work / "pseudo_naive", points=points_dir, step=10, max_frames=2)
         return {"naive": naive, "pictures": [str(f) for f in files]}
 
     def train_mode(self, mode: str, points_dir: Path):
-        from pstrack.train.trainer import load_train_config, train
-
         overrides = {k: v for k, v in self.cfg.train.items() if k != "model"}
         overrides.update(data=str(self.data_root), split=self.cfg.split, labels=mode,
                          out=str(self.work / f"run_{mode}"), train_frames=self.cfg.train_frames,
@@ -197,11 +201,6 @@ class Pipeline:
         return str(run)
 
     def track_and_score(self, mode: str):
-        from pstrack.data.clips import parse_frame_range
-        from pstrack.data.motio import read_mot
-        from pstrack.eval.metrics import combine_scores, score_sequence, summarise
-        from pstrack.track.tracker import track_dataset
-
         frames = parse_frame_range(self.cfg.eval_frames)
         out = self.work / f"tracks_{mode}"
         seqs = self.sequences(self.cfg.eval_sequences)
@@ -212,7 +211,7 @@ class Pipeline:
         raws, per_seq, fps = [], {}, []
         for seq in seqs:
             res = results[seq.name]
-            raw = score_sequence(seq.read_gt(), read_mot(out / f"{seq.name}.txt"), frames=frames)
+            raw = score_sequence(read_gt(seq), read_mot(out / f"{seq.name}.txt"), frames=frames)
             raws.append(raw)
             per_seq[seq.name] = summarise(raw)
             fps.append((res.frames, res.detector_seconds, res.association_seconds))
@@ -265,8 +264,6 @@ def results_table(results: dict) -> str:
 
 def write_pipeline_report(pipe: Pipeline, results: dict) -> Path:
     """``work/report.html``: the table, loss curves, a pseudo-label picture, a tracked clip."""
-    from pstrack.viz.report import write_report
-
     work = pipe.work
     rows = {f"{m}-supervised": s["combined"] for m, s in results["scores"].items()}
     notes = [f"Scored on {', '.join(next(iter(results['scores'].values()))['sequences'])}"

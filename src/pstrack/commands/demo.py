@@ -11,6 +11,8 @@ from __future__ import annotations
 import argparse
 import time
 
+from pstrack.pipeline import PipelineConfig, results_table, run_pipeline
+
 
 def demo_config(work: str = "pstrack-demo", data: str | None = None, epochs: int | None = None,
                 seed: int = 0, train_frames: str | None = None, eval_frames: str | None = None,
@@ -21,8 +23,6 @@ def demo_config(work: str = "pstrack-demo", data: str | None = None, epochs: int
     "half" protocol); a ResNet-18 detector at 256x320 trained with bf16 on the CPU. With
     ``data`` the same on a real dataset (all its sequences, split by ``train_frames`` /
     ``eval_frames`` when given)."""
-    from pstrack.pipeline import PipelineConfig
-
     train = {"epochs": epochs or 6, "input_size": [256, 320], "batch_size": 8, "threads": threads}
     if data is None:
         return PipelineConfig(work=work, seed=seed,
@@ -45,8 +45,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pstrack.pipeline import results_table, run_pipeline
-
     t0 = time.perf_counter()
     cfg = demo_config(args.work, args.data, args.epochs, args.seed, args.train_frames, args.eval_frames,
                       args.threads)

@@ -10,8 +10,14 @@ from pathlib import Path
 
 import numpy as np
 
-from pstrack.data.points import annotation_cost, points_path, synthesize_points, write_points
+from pstrack.data.groundtruth import read_gt
 from pstrack.data.sequence import find_sequences
+from pstrack.labels.points import (
+    annotation_cost,
+    points_path,
+    synthesize_points,
+    write_points,
+)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -40,7 +46,7 @@ def make_points(data: str | Path, out: str | Path, noise_sigma: float = 0.0, see
     per_seq = {}
     n_points = n_boxes = 0
     for seq in find_sequences(data, split=split):
-        gt = seq.read_gt(evaluated_only=True)
+        gt = read_gt(seq, evaluated_only=True)
         pts = synthesize_points(gt, seq.width, seq.height, noise_sigma, rng)
         if every > 1:
             pts = pts.select((pts.frame - 1) % every == 0)

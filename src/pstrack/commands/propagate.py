@@ -4,9 +4,9 @@ Reads ``<points>/<seq>.txt`` (the clicks of every K-th frame, e.g. from
 ``pstrack points --every K``), writes ``<out>/<seq>.txt`` with every frame of each track's
 keyframe span filled (5th column: the propagated point's confidence) and ``<out>/config.yaml``.
 
-Python: :func:`pstrack.data.propagate.propagate_dataset` (keyword arguments),
-:func:`pstrack.data.propagate.run_propagate` (a config object),
-:func:`pstrack.data.propagate.propagate_points` (one sequence in memory).
+Python: :func:`pstrack.labels.propagate.propagate_dataset` (keyword arguments),
+:func:`pstrack.labels.propagate.run_propagate` (a config object),
+:func:`pstrack.labels.propagate.propagate_points` (one sequence in memory).
 """
 
 from __future__ import annotations
@@ -15,7 +15,8 @@ import argparse
 import dataclasses
 
 from pstrack.config import resolve_config
-from pstrack.data.propagate import METHODS, FlowParams, PropagateConfig, run_propagate
+from pstrack.labels.propagate import METHODS, PropagateConfig, run_propagate
+from pstrack.motion.fill import FlowParams
 
 _FLOW_FLAGS = {"flow_radius": "radius", "flow_grid": "grid", "flow_fb_max": "fb_max",
                "flow_end_max": "end_max"}

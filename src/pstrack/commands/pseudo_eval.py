@@ -14,8 +14,12 @@ import argparse
 import json
 from pathlib import Path
 
+from pstrack.data.groundtruth import read_gt
+from pstrack.data.sequence import find_sequences
 from pstrack.errors import PstrackError
+from pstrack.eval.pseudo_quality import pseudo_quality, summarise
 from pstrack.fsutil import atomic_write_text
+from pstrack.labels.pseudo_boxes import pseudo_path, read_pseudo
 
 _FIELDS = ("n_gt", "n_matched", "n_failed", "mean_iou", "frac_iou50", "frac_iou70", "spearman")
 
@@ -36,19 +40,15 @@ def pseudo_eval(gt_root: str | Path, pseudo_dir: str | Path, out: str | Path | N
     """Score every sequence of ``gt_root`` that has a pseudo-box file in ``pseudo_dir``.
 
     Returns ``{"sequences": {name: figures}, "overall": figures}`` with the figures of
-    :func:`pstrack.pseudo.quality.pseudo_quality` (without the per-row arrays); written as
+    :func:`pstrack.eval.pseudo_quality.pseudo_quality` (without the per-row arrays); written as
     JSON to ``out`` when given.
     """
-    from pstrack.data.sequence import find_sequences
-    from pstrack.pseudo.io import pseudo_path, read_pseudo
-    from pstrack.pseudo.quality import pseudo_quality, summarise
-
     per = {}
     for seq in find_sequences(gt_root):
         path = pseudo_path(pseudo_dir, seq.name)
         if not path.is_file() or seq.gt_path is None:
             continue
-        per[seq.name] = pseudo_quality(read_pseudo(path), seq.read_gt())
+        per[seq.name] = pseudo_quality(read_pseudo(path), read_gt(seq))
     if not per:
         raise PstrackError("no sequence has both a gt file and a pseudo-box file", pseudo_dir)
     result = {"sequences": {k: {f: v[f] for f in _FIELDS} for k, v in per.items()},

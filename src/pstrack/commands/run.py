@@ -8,6 +8,9 @@ from __future__ import annotations
 
 import argparse
 
+from pstrack.config import resolve_config
+from pstrack.pipeline import PipelineConfig, results_table, run_pipeline
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", required=True,
@@ -17,9 +20,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pstrack.config import resolve_config
-    from pstrack.pipeline import PipelineConfig, results_table, run_pipeline
-
     cfg = resolve_config(PipelineConfig, args.config, {"work": args.work})
     results = run_pipeline(cfg)
     print(results_table(results))

@@ -5,12 +5,16 @@ motip``) identifies them with its ID decoder, under the thresholds ``--det-thres
 ``--newborn-thresh``, ``--id-thresh`` and ``--miss-tolerance`` (defaults: the run's config,
 the paper's 0.3 / 0.6 / 0.2 / 30 frames).
 
-Python: :func:`pstrack.track.tracker.track_dataset`.
+Python: :func:`pstrack.track.dataset.track_dataset`.
 """
 
 from __future__ import annotations
 
 import argparse
+
+from pstrack.data.ranges import parse_frame_range
+from pstrack.runs import read_run_config, run_arch
+from pstrack.track.dataset import MOTIP_THRESHOLDS, track_dataset
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -36,18 +40,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pstrack.data.clips import parse_frame_range
-    from pstrack.track.tracker import MOTIP_THRESHOLDS, track_dataset
-
     frames = parse_frame_range(args.frames)
     thresholds = {k: getattr(args, k) for k in MOTIP_THRESHOLDS}
     results = track_dataset(args.model, args.data, args.out, args.device, args.split, frames,
                             args.render, use_embeddings=args.embeddings, motip_thresholds=thresholds)
+    association = "ID decoder" if run_arch(read_run_config(args.model)) == "motip" else "association"
     for name, r in results.items():
-        if r.association_seconds > 0:
-            speed = (f"detector {r.detector_fps:.1f} fps, association {r.association_fps:.0f} fps, "
-                     f"end-to-end {r.fps:.1f} fps")
-        else:                          # MOTIP: the ID decoder runs inside the model's step
-            speed = f"detector + ID decoder {r.fps:.1f} fps"
+        speed = (f"detector {r.detector_fps:.1f} fps, {association} {r.association_fps:.0f} fps, "
+                 f"end-to-end {r.fps:.1f} fps")
         print(f"{name}: {r.frames} frames, {len(set(r.ids.tolist()))} tracks -> {args.out}/{name}.txt | {speed}")
     return 0

@@ -3,7 +3,7 @@ query-based MOTIP arm (``--arch motip``, e.g. with ``--config configs/motip_tiny
 into a run folder.
 
 The work is done by :func:`pstrack.train.train` with a :class:`pstrack.train.TrainConfig`
-(defaults, then ``--config`` YAML, then flags); see :mod:`pstrack.train.trainer` for the run
+(defaults, then ``--config`` YAML, then flags); see :mod:`pstrack.train.loop` for the run
 folder's files. ``--resume`` continues an interrupted run; without ``--config`` it reads the
 run's own ``config.yaml``, so ``pstrack train --out RUN --resume`` is enough. Several GPUs:
 ``torchrun --nproc_per_node N -m pstrack.cli train ...``.
@@ -15,6 +15,8 @@ import argparse
 from pathlib import Path
 
 from pstrack.errors import PstrackError
+from pstrack.runs import ARCHS
+from pstrack.train import TrainConfig, ddp, load_train_config, train
 
 # flag destination -> TrainConfig field
 _FLAGS = {"arch": "arch", "data": "data", "split": "split", "seqmap": "seqmap", "labels": "labels",
@@ -33,10 +35,6 @@ def _input_size(text: str) -> tuple[int, int]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from pstrack.train import TrainConfig
-
-    from pstrack.train.trainer import ARCHS
-
     d = TrainConfig()
     parser.add_argument("--arch", choices=ARCHS,
                         help="'dense': the point detector + BYTE (default); 'motip': Deformable DETR + "
@@ -80,8 +78,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pstrack.train import load_train_config, train
-
     overrides = {field: getattr(args, flag) for flag, field in _FLAGS.items()}
     overrides["augment"] = args.augment
     overrides["cache_frames"] = args.cache_frames
@@ -96,7 +92,6 @@ def run(args: argparse.Namespace) -> int:
     if cfg.data is None:
         raise PstrackError("no training data: pass --data ROOT")
     run_dir = train(cfg, resume=args.resume)
-    from pstrack.train import ddp
 
     if ddp.env_dist_info().is_main:
         print(f"trained model: {run_dir / 'model.pt'} (config {run_dir / 'config.yaml'}, "

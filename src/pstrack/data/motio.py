@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pstrack.boxes import xywh_to_xyxy
 from pstrack.errors import PstrackError
 from pstrack.fsutil import atomic_write_text
 
@@ -94,8 +95,6 @@ class MotTable:
     @property
     def xyxy(self) -> np.ndarray:
         """``(N, 4)`` float32 boxes as xyxy pixels."""
-        from pstrack.boxes import xywh_to_xyxy
-
         return xywh_to_xyxy(self.xywh)
 
     def frames(self) -> np.ndarray:

@@ -148,7 +148,8 @@ class Sequence:
         width, height: declared frame size in pixels.
         fps: frame rate (frames per second).
         length: number of frames (seqinfo ``seqLength``, or counted when unlabelled).
-        gt_path: ``gt/gt.txt`` if the folder has one, else ``None``.
+        gt_path: ``gt/gt.txt`` if the folder has one, else ``None`` (read it with
+            :func:`pstrack.data.groundtruth.read_gt`).
     """
 
     name: str
@@ -207,22 +208,6 @@ class Sequence:
             yield k, self.frame(k)
 
     # -- labels -----------------------------------------------------------------------
-    def read_gt(self, evaluated_only: bool = True):
-        """Ground truth as a :class:`~pstrack.data.motio.MotTable` (xywh pixels).
-
-        With ``evaluated_only`` the rows with conf == 0 are dropped. Every row's frame
-        must have an image, else :class:`PstrackError` names the gt line.
-        """
-        from pstrack.data.motio import read_mot
-
-        if self.gt_path is None:
-            raise PstrackError("sequence has no gt/gt.txt", self.path)
-        table = read_mot(self.gt_path, what="gt")
-        self.check_labelled_frames(table.frame, table.line, self.gt_path, "gt")
-        if evaluated_only:
-            table = table.select(table.score != 0)
-        return table
-
     def check_labelled_frames(self, frames: np.ndarray, lines: np.ndarray, path: Path, what: str) -> None:
         """Raise :class:`PstrackError` at the first label row whose frame has no image."""
         frames = np.asarray(frames)

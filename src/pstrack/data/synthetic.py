@@ -50,6 +50,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from pstrack.config import save_config
+from pstrack.data.sequence import read_seqmap
 from pstrack.errors import PstrackError
 from pstrack.fsutil import atomic_save, atomic_write_text
 
@@ -596,8 +598,6 @@ def write_sequence(scene: SyntheticScene, seq_dir: str | Path) -> Path:
 def _clear_previous(out: Path) -> None:
     """Remove what an earlier ``pstrack synth`` wrote to ``out`` (the sequences its seqmap
     lists, the seqmap and config.yaml); anything else is left alone."""
-    from pstrack.data.sequence import read_seqmap
-
     seqmap = out / "seqmaps" / f"{SEQMAP_NAME}.txt"
     if seqmap.is_file():
         for name in read_seqmap(seqmap):
@@ -612,8 +612,6 @@ def write_dataset(cfg: SynthConfig, out: str | Path, overwrite: bool = False) ->
     """Write every sequence of ``cfg`` under the dataset root ``out`` (see the module
     docstring for the layout). ``out`` must be empty or absent unless ``overwrite``, which
     first removes what an earlier synth run wrote there. Returns the sequence folders."""
-    from pstrack.config import save_config
-
     cfg.validate()
     out = Path(out)
     if out.exists() and not out.is_dir():

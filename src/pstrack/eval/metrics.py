@@ -1,7 +1,7 @@
 """Scoring tracker output: HOTA, CLEAR, Identity (through TrackEval 1.3.0's metric classes)
 and track-level OSPA, per sequence and combined.
 
-MOTChallenge semantics: gt rows with conf == 0 are not evaluated (``Sequence.read_gt``
+MOTChallenge semantics: gt rows with conf == 0 are not evaluated (:func:`~pstrack.data.groundtruth.read_gt`
 drops them); there is no distractor preprocessing (the MOT15 protocol); the similarity
 between a gt and a predicted box is their box IoU; CLEAR and Identity count a match at
 IoU >= 0.5; HOTA averages over its 19 thresholds 0.05 ... 0.95.
@@ -26,9 +26,16 @@ from pathlib import Path
 import numpy as np
 
 from pstrack.boxes import iou_matrix
+from pstrack.data.groundtruth import read_gt
 from pstrack.data.motio import MotTable, read_mot
+from pstrack.data.sequence import find_sequences
 from pstrack.errors import PstrackError, warn
-from pstrack.eval.ospa import DEFAULT_CUTOFF, DEFAULT_ORDER, ospa2_from_similarity, rows_per_frame
+from pstrack.eval.ospa import (
+    DEFAULT_CUTOFF,
+    DEFAULT_ORDER,
+    ospa2_from_similarity,
+    rows_per_frame,
+)
 
 IOU_THRESHOLD = 0.5   # CLEAR / Identity match threshold (MOTChallenge)
 
@@ -103,7 +110,7 @@ def trackeval_data(gt: MotTable, pred: MotTable, frames: tuple[int, int] | None 
 
     Args:
         gt: evaluated gt rows (xywh pixels; drop conf == 0 rows before, e.g. with
-            ``Sequence.read_gt(evaluated_only=True)``).
+            ``read_gt(seq, evaluated_only=True)``).
         pred: tracker rows (xywh pixels).
         frames: ``(first, last)`` 1-based inclusive: only rows on these frames count, and
             they are the time steps. ``None``: frames ``1 .. max(num_frames, last row)``.
@@ -232,8 +239,6 @@ def evaluate(gt_root: str | Path, pred_dir: str | Path, split: str | None = None
     """
     from trackeval import __version__ as trackeval_version
 
-    from pstrack.data.sequence import find_sequences
-
     gt_root, pred_dir = Path(gt_root), Path(pred_dir)
     seqs = find_sequences(gt_root, split=split, seqmap=seqmap)
     files = _prediction_files(pred_dir)
@@ -248,7 +253,7 @@ def evaluate(gt_root: str | Path, pred_dir: str | Path, split: str | None = None
     raws: dict[str, dict] = {}
     missing: list[str] = []
     for seq in seqs:
-        gt = seq.read_gt(evaluated_only=True)
+        gt = read_gt(seq, evaluated_only=True)
         path = files.get(seq.name)
         if path is None:
             warn(f"no prediction file {pred_dir / (seq.name + '.txt')}: sequence '{seq.name}' "

@@ -21,7 +21,7 @@ Targets:
 
 - Centre heat-map: one Gaussian per point, peak 1 on **the cell holding the annotated point**
   (not the box centre; for noisy clicks TFP's corrected point, see
-  :func:`pstrack.data.clips.point_labels`), elliptical with ``sigma_x = hm_alpha * w / 6``,
+  :func:`pstrack.labels.point_targets.point_labels`), elliptical with ``sigma_x = hm_alpha * w / 6``,
   ``sigma_y = hm_alpha * h / 6`` (box size in cells, TTFNet's rule; at least
   ``hm_min_sigma`` cells) and ``hm_fallback_sigma`` cells for a failed box. Focal loss.
 - Box: the point's cell predicts the distances from its centre to the four sides
@@ -41,6 +41,7 @@ with ``strict=False``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -51,7 +52,12 @@ import torch.nn.functional as F
 
 from pstrack.errors import PstrackError
 from pstrack.model.backbone import ARCHS, LEVELS, build_backbone, load_model_weights
-from pstrack.model.decode import cell_centres, decode_detections, gather_cells, ltrb_to_xyxy
+from pstrack.model.decode import (
+    cell_centres,
+    decode_detections,
+    gather_cells,
+    ltrb_to_xyxy,
+)
 from pstrack.model.heads import DenseHeads, StrideFourNeck
 from pstrack.model.heatmap import gaussian_heatmap, pad_points, pad_rows, point_cells
 from pstrack.model.losses import BOX_LOSSES, box_loss, focal_heatmap_loss, id_loss
@@ -281,6 +287,17 @@ def _pad_targets(targets: list[dict], device: torch.device) -> dict[str, torch.T
             "boxes": pad_rows(boxes, 4, device)[0],
             "scores": pad_rows(scores, None, device)[0],
             "ids": pad_rows(ids, None, device, padding_value=-1, dtype=torch.long)[0]}
+
+
+def detector_config_from_dict(values: dict, source=None) -> DetectorConfig:
+    """:class:`DetectorConfig` from a mapping of field values; unknown keys raise
+    :class:`PstrackError` naming ``source``."""
+    names = {f.name for f in dataclasses.fields(DetectorConfig)}
+    unknown = sorted(set(values) - names)
+    if unknown:
+        raise PstrackError(f"unknown model settings: {', '.join(unknown)} "
+                           f"(known: {', '.join(sorted(names))})", source)
+    return DetectorConfig(**values)
 
 
 def load_detector(cfg: DetectorConfig, state_dict_path: str | Path | None = None) -> PointDetector:

@@ -23,7 +23,8 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from pstrack.errors import PstrackError
-from pstrack.model.heatmap import gaussian_heatmap
+from pstrack.model.backbone import STRIDES
+from pstrack.model.heatmap import gaussian_heatmap, pad_points
 from pstrack.model.wavelets import dwt2, idwt2, pad_even
 
 PEWA_MASKS = ("channel", "subband")
@@ -106,9 +107,6 @@ def modulate_levels(pewa: nn.ModuleDict, feats: dict[str, torch.Tensor],
     ``feats`` maps level names (``layer2`` ...) to ``(B, C, H, W)`` maps; ``points`` holds
     per image an ``(N_i, 2)`` tensor of input pixels (frame i's points modulate frame i).
     Levels without a PEWA module pass through unchanged."""
-    from pstrack.model.backbone import STRIDES
-    from pstrack.model.heatmap import pad_points
-
     device = next(iter(feats.values())).device
     pts, valid = pad_points(points, device=device)
     out = dict(feats)

@@ -22,24 +22,25 @@ from __future__ import annotations
 
 import numpy as np
 
-from pstrack.data.points import PointTable
+from pstrack.motion.tracks import rows_by_track
 
 
-def estimate_click_noise(points: PointTable, min_pairs: int = 20) -> float:
-    """Std of the click noise (pixels, per axis) of one sequence's points.
+def estimate_click_noise(frame, track_id, xy, min_pairs: int = 20) -> float:
+    """Std of the click noise (pixels, per axis) of one sequence's clicks.
 
-    Uses the clicks (``conf == 1``) of each track on runs of four consecutive frames
-    (see the module docstring). Returns NaN when fewer than ``min_pairs`` such runs
+    ``frame`` ``(N,)`` 1-based frames, ``track_id`` ``(N,)``, ``xy`` ``(N, 2)`` pixels: the
+    clicks (the caller leaves out propagated points). Uses each track's runs of four
+    consecutive frames (see the module docstring). Returns NaN when fewer than ``min_pairs`` such runs
     exist (e.g. clicks on keyframes only), and 0 when the estimate is negative (paths
     whose accelerations are correlated, no measurable noise).
     """
     prods = []
-    sel = points.select(points.conf >= 1.0)
-    for rows in sel.tracks().values():
+    frame, xy_all = np.asarray(frame), np.asarray(xy, np.float64).reshape(-1, 2)
+    for rows in rows_by_track(track_id, frame).values():
         if len(rows) < 4:
             continue
-        f = sel.frame[rows]
-        xy = sel.xy[rows].astype(np.float64)
+        f = frame[rows]
+        xy = xy_all[rows]
         d2 = xy[2:] - 2 * xy[1:-1] + xy[:-2]                  # at rows 1 .. n-2
         step = np.diff(f)
         ok2 = (step[1:] == 1) & (step[:-1] == 1)              # d2 over three consecutive frames
@@ -54,37 +55,38 @@ def estimate_click_noise(points: PointTable, min_pairs: int = 20) -> float:
     return float(np.sqrt(max(-prods.mean() / 4.0, 0.0)))
 
 
-def smooth_clicks(points: PointTable, noise_px: float, accel_px: float = 0.5, max_gap: int = 30,
+def smooth_clicks(frame, track_id, xy, noise_px: float, accel_px: float = 0.5, max_gap: int = 30,
                   width: float | None = None, height: float | None = None
-                  ) -> tuple[PointTable, np.ndarray]:
-    """The points with each track's positions replaced by a constant-velocity RTS smoother's.
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Each track's positions replaced by a constant-velocity RTS smoother's.
 
     Args:
-        points: one sequence's points (pixels); order is kept.
+        frame, track_id, xy: one sequence's points: ``(N,)`` 1-based frames, ``(N,)`` track
+            ids, ``(N, 2)`` pixels; order is kept.
         noise_px: measurement noise std of a click (pixels, per axis).
         accel_px: process noise: std of the acceleration (pixels / frame^2).
         max_gap: a track is smoothed in pieces split at gaps longer than this (frames).
         width, height: when given, smoothed points are clipped into the image (pixels).
 
     Returns:
-        a :class:`PointTable` with the same frames, ids, conf and lines (only ``xy``
-        changes), and ``(N,)`` the smoother's posterior variance of each position
-        (pixels^2, per axis; ``noise_px^2`` for a track of one point).
+        ``(N, 2)`` float32 smoothed positions (pixels) and ``(N,)`` the smoother's posterior
+        variance of each (pixels^2, per axis; ``noise_px^2`` for a track of one point).
     """
-    var = np.full(len(points), float(noise_px) ** 2)
-    if noise_px <= 0 or len(points) == 0:
-        return points, var
-    xy = points.xy.astype(np.float64).copy()
-    for rows in points.tracks().values():
-        f = points.frame[rows]
+    frame = np.asarray(frame)
+    var = np.full(len(frame), float(noise_px) ** 2)
+    xy = np.asarray(xy, np.float64).reshape(-1, 2).copy()
+    if noise_px <= 0 or len(frame) == 0:
+        return xy.astype(np.float32), var
+    for rows in rows_by_track(track_id, frame).values():
+        f = frame[rows]
         for piece in np.split(np.arange(len(rows)), np.flatnonzero(np.diff(f) > max_gap) + 1):
             if len(piece) > 1:
                 r = rows[piece]
-                xy[r], var[r] = _rts_constant_velocity(points.frame[r], xy[r], noise_px, accel_px)
+                xy[r], var[r] = _rts_constant_velocity(frame[r], xy[r], noise_px, accel_px)
     if width is not None and height is not None:
         np.clip(xy[:, 0], 0, width - 1, out=xy[:, 0])
         np.clip(xy[:, 1], 0, height - 1, out=xy[:, 1])
-    return PointTable(points.frame, points.id, xy.astype(np.float32), points.conf, points.line, points.path), var
+    return xy.astype(np.float32), var
 
 
 def _rts_constant_velocity(frames: np.ndarray, z: np.ndarray, r: float, q: float

@@ -1,7 +1,5 @@
 """Pseudo boxes from points: Temporal-Feedback Prompting (TFP), its segmenters, the Joint
-Quality Score and the pseudo-box file format.
+Quality Score, and the labelling of a whole dataset (:mod:`pstrack.pseudo.labelling`).
 
-The trainer reads the files with :func:`read_pseudo`.
+The pseudo-box file format lives in :mod:`pstrack.labels.pseudo_boxes`.
 """
-
-from pstrack.pseudo.io import PseudoTable, read_pseudo, write_pseudo  # noqa: F401

@@ -1,7 +1,7 @@
 """Temporal-Feedback Prompting (paper section 3.2): points -> pseudo boxes + ``S_joint``.
 
 Input: a sequence's frames and its point labels (``frame, id, x, y`` pixels); nothing
-else (no gt). Output: a :class:`~pstrack.pseudo.io.PseudoTable` with one row per point.
+else (no gt). Output: a :class:`~pstrack.labels.pseudo_boxes.PseudoTable` with one row per point.
 
 Two variants of the temporal feedback (``mode``):
 
@@ -57,10 +57,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from pstrack.boxes import iou_pairs, xyxy_to_xywh
-from pstrack.data.points import PointTable
+from pstrack.labels.points import PointTable
+from pstrack.labels.pseudo_boxes import PseudoTable
+from pstrack.motion.click_noise import estimate_click_noise, fuse_centres, smooth_clicks
 from pstrack.motion.kalman import KalmanBoxFilter, xyah_to_xyxy, xyxy_to_xyah
-from pstrack.pseudo.io import PseudoTable
-from pstrack.pseudo.quality import joint_score
+from pstrack.pseudo.scoring import joint_score
 from pstrack.pseudo.segmenters.base import Prompt, Segmenter
 
 MODES = ("offline", "causal")
@@ -207,21 +208,22 @@ class TFP:
     def _denoise(self, pts: PointTable) -> PointTable:
         """``pts`` with smoothed positions when the clicks look noisy (see the module
         docstring); sets :attr:`click_noise` and :attr:`denoised`."""
-        from pstrack.motion.click_noise import estimate_click_noise, smooth_clicks
-
         cfg = self.cfg
         self.denoised, self.click_weight = False, 1.0
         if cfg.denoise == "off":
             self.click_noise = float("nan")
             return pts
-        noise = cfg.click_noise_px if cfg.click_noise_px is not None else estimate_click_noise(pts)
+        clicks = pts.select(pts.conf >= 1.0)
+        noise = (cfg.click_noise_px if cfg.click_noise_px is not None
+                 else estimate_click_noise(clicks.frame, clicks.id, clicks.xy))
         self.click_noise = float(noise)
         if not np.isfinite(noise) or noise <= 0 or (cfg.denoise == "auto" and noise <= cfg.denoise_min_px):
             return pts
         self.denoised = True
         W, H = self._size
-        smoothed, self._smoothed_var = smooth_clicks(pts, noise, cfg.denoise_accel_px, cfg.max_gap, W, H)
-        return smoothed
+        xy, self._smoothed_var = smooth_clicks(pts.frame, pts.id, pts.xy, noise, cfg.denoise_accel_px,
+                                               cfg.max_gap, W, H)
+        return PointTable(pts.frame, pts.id, xy, pts.conf, pts.line, pts.path)
 
     # -- pieces ---------------------------------------------------------------------
     def _usable(self, box) -> bool:
@@ -294,7 +296,6 @@ class TFP:
         if self.denoised:
             # smoothed noisy clicks are still a few pixels off; the masks' centres are a
             # second, independent estimate: weigh the two by their variances
-            from pstrack.motion.click_noise import fuse_centres
 
             ok = np.all(np.isfinite(boxes), axis=1)
             centres = np.where(ok[:, None], (boxes[:, :2] + boxes[:, 2:]) / 2, pts.xy)

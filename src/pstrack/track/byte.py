@@ -38,8 +38,13 @@ from pstrack.boxes import iou_matrix
 from pstrack.errors import PstrackError
 from pstrack.motion.kalman import KalmanBoxFilter, xyah_to_xyxy, xyxy_to_xyah
 from pstrack.track.base import Detections, Tracker, Tracks
-from pstrack.track.matching import (cosine_distance, fuse_score, linear_assignment, normalise_rows,
-                                    pairs_above_iou)
+from pstrack.track.matching import (
+    cosine_distance,
+    fuse_score,
+    linear_assignment,
+    normalise_rows,
+    pairs_above_iou,
+)
 
 _NO_INDEX = np.zeros(0, dtype=np.int64)
 

@@ -20,20 +20,20 @@ Per frame (:meth:`MotipTracker.update`):
    ``history_length`` (``miss_tolerance`` = 30, capped by the relative temporal encoding)
    fall out, so a track unseen that long ends.
 
-Boxes are xyxy pixels of the network input; :func:`track_sequence_motip` maps them back to
-the frame and returns a :class:`~pstrack.track.tracker.TrackResult` (MOT tracker format).
+The tracker is an association method behind the one :class:`~pstrack.track.base.Tracker`
+interface: it is fed the detections (with their decoder embeddings) of
+:class:`~pstrack.model.inference.MotipInference`, and the one per-sequence loop
+(:func:`pstrack.track.sequence.track_sequence`) runs it like BYTE.
 """
 
 from __future__ import annotations
-
-import time
 
 import numpy as np
 import torch
 from scipy.optimize import linear_sum_assignment
 
 from pstrack.errors import PstrackError
-from pstrack.track.base import Tracks
+from pstrack.track.base import Detections, Tracker, Tracks
 
 NEWBORN = -2          # :func:`assign_ids` marker of a newborn detection
 DROPPED = -1          # ... of a detection that is neither continued nor born
@@ -91,24 +91,23 @@ def assign_ids(probs: np.ndarray, scores: np.ndarray, history_words, id_thresh: 
     return out
 
 
-class MotipTracker:
+class MotipTracker(Tracker):
     """MOTIP inference over one sequence at a time (module doc).
 
     Args:
         model: a :class:`~pstrack.model.motip.MOTIP` (put in eval mode here).
         det_thresh, newborn_thresh, id_thresh, miss_tolerance, assignment: default to the
             model config's values (the paper's 0.3 / 0.6 / 0.2 / 30 / object-max).
-        autocast: dtype for ``torch.autocast`` on the model's device (``None``: float32).
 
-    ``update(frame)`` takes one ``(3, H, W)`` float tensor in [0, 1] (the network input,
-    e.g. from :func:`pstrack.data.clips.prepare_image`) and returns the frame's
-    :class:`~pstrack.track.base.Tracks` (xyxy pixels of the input). ``reset()`` forgets
-    everything before a new sequence.
+    ``update(detections)`` takes one frame's :class:`~pstrack.track.base.Detections` with
+    their decoder embeddings (all queries: :class:`~pstrack.model.inference.MotipInference`)
+    and returns the frame's :class:`~pstrack.track.base.Tracks` (the detections' boxes, xyxy
+    pixels). ``reset()`` forgets everything before a new sequence.
     """
 
     def __init__(self, model, det_thresh: float | None = None, newborn_thresh: float | None = None,
                  id_thresh: float | None = None, miss_tolerance: int | None = None,
-                 assignment: str | None = None, autocast: torch.dtype | None = None):
+                 assignment: str | None = None):
         cfg = model.cfg
         self.model = model.eval()
         self.det_thresh = cfg.det_thresh if det_thresh is None else float(det_thresh)
@@ -119,7 +118,6 @@ class MotipTracker:
             raise PstrackError(f"miss_tolerance must be >= 1 frame, got {tolerance}")
         self.history_length = min(tolerance, cfg.rel_pe_length - 1)
         self.assignment = cfg.assignment if assignment is None else assignment
-        self.autocast = autocast
         self.num_words = cfg.num_id_vocabulary
         self.reset()
 
@@ -133,17 +131,15 @@ class MotipTracker:
 
     # ------------------------------------------------------------------ one frame
     @torch.no_grad()
-    def update(self, frame: torch.Tensor) -> Tracks:
-        """Track one frame (class doc); returns its tracks, xyxy pixels of the input."""
-        if frame.dim() == 3:
-            frame = frame[None]
+    def update(self, detections: Detections) -> Tracks:
+        """Track one frame (class doc): keep the detections above ``det_thresh`` and identify
+        them; returns the frame's tracks (xyxy pixels of the detections)."""
+        if detections.embeddings is None:
+            raise PstrackError("MOTIP tracking needs the detections' decoder embeddings")
+        keep = detections.scores > self.det_thresh
         device = next(self.model.parameters()).device
-        frame = frame.to(device)
-        with torch.autocast(device.type, dtype=self.autocast or torch.float32,
-                            enabled=self.autocast is not None):
-            det = self.model.detect(frame, score_threshold=0.0)[0]
-        keep = det["scores"] > self.det_thresh
-        return self.step(det["boxes"][keep], det["scores"][keep], det["embeddings"][keep].float())
+        return self.step(torch.from_numpy(detections.xyxy[keep]), torch.from_numpy(detections.scores[keep]),
+                         torch.from_numpy(detections.embeddings[keep]).to(device))
 
     @torch.no_grad()
     def step(self, boxes: torch.Tensor, scores: torch.Tensor, embeddings: torch.Tensor) -> Tracks:
@@ -214,44 +210,3 @@ class MotipTracker:
             self.next_track_id += 1
         words[born[len(free):]] = DROPPED
         return words
-
-
-def track_sequence_motip(model, seq, input_size, frames: tuple[int, int] | None = None,
-                         device: str = "cpu", autocast: torch.dtype | None = None, **thresholds):
-    """Track one :class:`~pstrack.data.sequence.Sequence` (optionally only frames
-    ``first..last``, 1-based inclusive) with a MOTIP model; ``thresholds`` are
-    :class:`MotipTracker` arguments. Returns a :class:`~pstrack.track.tracker.TrackResult`
-    (boxes xyxy pixels of the original frames, clipped to them; ``write()`` gives the MOT
-    tracker file)."""
-    from pstrack.data.clips import boxes_to_frame, prepare_image
-    from pstrack.track.tracker import TrackResult
-
-    model = model.to(device).eval()
-    tracker = MotipTracker(model, autocast=autocast, **thresholds)
-    numbers = seq.frame_numbers
-    if frames is not None:
-        numbers = [k for k in numbers if frames[0] <= k <= frames[1]]
-    rows_f, rows_id, rows_box, rows_s = [], [], [], []
-    t_total = 0.0
-    for k in numbers:
-        rgb = seq.frame(k)
-        tensor, scale, pad = prepare_image(rgb, input_size)
-        t0 = time.perf_counter()
-        tracks = tracker.update(tensor.to(device))
-        t_total += time.perf_counter() - t0
-        if len(tracks):
-            boxes = boxes_to_frame(tracks.xyxy, scale, pad)
-            h, w = rgb.shape[:2]
-            boxes[:, 0::2] = np.clip(boxes[:, 0::2], 0, w)
-            boxes[:, 1::2] = np.clip(boxes[:, 1::2], 0, h)
-            rows_f.append(np.full(len(tracks), k, np.int64))
-            rows_id.append(tracks.ids)
-            rows_box.append(boxes.astype(np.float32))
-            rows_s.append(tracks.scores)
-
-    def cat(xs, shape, dtype):
-        return np.concatenate(xs).astype(dtype) if xs else np.zeros(shape, dtype)
-
-    return TrackResult(cat(rows_f, (0,), np.int64), cat(rows_id, (0,), np.int64),
-                       cat(rows_box, (0, 4), np.float32), cat(rows_s, (0,), np.float32),
-                       detector_seconds=t_total, association_seconds=0.0, frames=len(numbers))

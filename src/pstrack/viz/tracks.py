@@ -25,7 +25,7 @@ def draw_tracks(rgb: np.ndarray, xyxy: np.ndarray, ids: np.ndarray,
 def render_tracks(seq, result, path: str | Path, frames: tuple[int, int] | None = None,
                   trail_length: int = 15, fps: float | None = None) -> Path:
     """Write an H.264 mp4 (see :mod:`pstrack.viz.video`) of ``result`` (a
-    :class:`~pstrack.track.tracker.TrackResult`, boxes xyxy pixels) over the frames of
+    :class:`~pstrack.track.sequence.TrackResult`, boxes xyxy pixels) over the frames of
     ``seq`` (optionally only ``first..last``), at ``fps`` (default: the sequence's)."""
     path = Path(path)
     numbers = [k for k in seq.frame_numbers if frames is None or frames[0] <= k <= frames[1]]

@@ -7,9 +7,17 @@ and ID decoder), :mod:`.matcher` (Hungarian matching), :mod:`.criterion` (losses
 training tokens), :mod:`.motip` (the whole model). Tracking: :mod:`pstrack.track.motip_tracker`.
 """
 
-from pstrack.model.motip.config import MotipConfig, load_motip_config, motip_config_from_dict
-from pstrack.model.motip.deformable_attention import (MSDeformAttn, compiled_kernel, ms_deform_attn,
-                                                      ms_deform_attn_torch)
+from pstrack.model.motip.config import (
+                                                      MotipConfig,
+                                                      load_motip_config,
+                                                      motip_config_from_dict,
+)
+from pstrack.model.motip.deformable_attention import (
+                                                      MSDeformAttn,
+                                                      compiled_kernel,
+                                                      ms_deform_attn,
+                                                      ms_deform_attn_torch,
+)
 from pstrack.model.motip.id_decoder import IDDecoder, TrajectoryAdapter
 from pstrack.model.motip.motip import MOTIP, build_motip, load_motip, motip_param_groups
 

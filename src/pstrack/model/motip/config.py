@@ -18,7 +18,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from pstrack.config import load_yaml_mapping
 from pstrack.errors import PstrackError
+from pstrack.model.detector import normalise_shared_config
 
 BACKBONE_LEVELS = ("layer2", "layer3", "layer4")   # C3, C4, C5: the last three stages
 MSDA_IMPLS = ("auto", "torch", "compiled")
@@ -125,8 +127,6 @@ class MotipConfig:
     assignment: str = "object-max"
 
     def __post_init__(self):
-        from pstrack.model.detector import normalise_shared_config
-
         p = normalise_shared_config(self, BACKBONE_LEVELS)
         if self.msda_impl not in MSDA_IMPLS:
             p.append(f"msda_impl {self.msda_impl!r} not in {MSDA_IMPLS}")
@@ -188,8 +188,6 @@ def load_motip_config(yaml_path: str | Path, overrides: dict[str, Any] | None = 
     """Read a MOTIP config YAML: fields at the top level, or under ``model:`` (a training
     config holding the schedule at the top level). ``overrides`` (``None`` values ignored)
     replace fields."""
-    from pstrack.config import load_yaml_mapping
-
     path = Path(yaml_path)
     loaded = load_yaml_mapping(path)
     values = loaded.get("model") if isinstance(loaded.get("model"), dict) else loaded

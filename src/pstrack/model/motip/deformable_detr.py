@@ -10,7 +10,7 @@ learned queries: self-attention, deformable cross-attention, FFN; each layer ref
 boxes of the one before) -> per layer a class logit (1 class, sigmoid) and a box.
 
 Boxes are **normalised cxcywh** of the input tensor (``(cx / W, cy / H, w / W, h / H)``).
-All images of a batch have the same size (the letterbox of :mod:`pstrack.data.clips`
+All images of a batch have the same size (the letterbox of :mod:`pstrack.model.transform`
 gives every frame the network's input size), so no padding mask is needed.
 """
 
@@ -25,7 +25,6 @@ import torch.nn.functional as F
 
 from pstrack.model.backbone import build_backbone
 from pstrack.model.detector import IMAGENET_MEAN, IMAGENET_STD
-
 from pstrack.model.motip.config import BACKBONE_LEVELS, MotipConfig
 from pstrack.model.motip.deformable_attention import MSDeformAttn
 from pstrack.model.pewa import build_pewa, draw_pewa, modulate_levels

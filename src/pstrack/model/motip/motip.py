@@ -32,10 +32,17 @@ import torch
 from pstrack.errors import PstrackError
 from pstrack.model.backbone import load_model_weights
 from pstrack.model.detector import check_images
-from pstrack.model.motip.config import MotipConfig
-from pstrack.model.motip.criterion import (build_id_tokens, clip_objects, detection_losses,
-                                           frame_targets, id_cross_entropy, match_costs,
-                                           match_layer, pad_problems)
+from pstrack.model.motip.config import MotipConfig, motip_config_from_dict
+from pstrack.model.motip.criterion import (
+    build_id_tokens,
+    clip_objects,
+    detection_losses,
+    frame_targets,
+    id_cross_entropy,
+    match_costs,
+    match_layer,
+    pad_problems,
+)
 from pstrack.model.motip.deformable_detr import DeformableDETR
 from pstrack.model.motip.id_decoder import IDDecoder
 
@@ -197,8 +204,6 @@ class MOTIP(DeformableDETR):
 def build_motip(cfg: MotipConfig | dict | None = None) -> MOTIP:
     """A fresh :class:`MOTIP` from a :class:`MotipConfig` (or a dict of its fields)."""
     if isinstance(cfg, dict):
-        from pstrack.model.motip.config import motip_config_from_dict
-
         cfg = motip_config_from_dict(cfg)
     return MOTIP(cfg)
 

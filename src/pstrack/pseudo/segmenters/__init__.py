@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from pstrack.errors import PstrackError
-from pstrack.pseudo.segmenters.base import Prompt, SegResult, Segmenter  # noqa: F401
+from pstrack.pseudo.segmenters.base import Prompt, Segmenter, SegResult  # noqa: F401
 
 SEGMENTERS = ("grabcut", "sam", "sam2")
 

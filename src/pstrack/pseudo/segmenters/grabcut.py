@@ -41,7 +41,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from pstrack.pseudo.segmenters.base import Prompt, SegResult, Segmenter, component_at
+from pstrack.pseudo.segmenters.base import Prompt, Segmenter, SegResult, component_at
 
 
 class GrabCutSegmenter(Segmenter):

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from pstrack.pseudo.segmenters.base import Prompt, SegResult, Segmenter
+from pstrack.pseudo.segmenters.base import Prompt, Segmenter, SegResult
 from pstrack.pseudo.segmenters.sam_common import batch_points, choose_masks
 
 

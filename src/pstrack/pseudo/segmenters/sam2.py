@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from pstrack.pseudo.segmenters.base import Prompt, SegResult, Segmenter
+from pstrack.errors import PstrackError
+from pstrack.pseudo.segmenters.base import Prompt, Segmenter, SegResult
 from pstrack.pseudo.segmenters.sam_common import batch_points, choose_masks
 
 # checkpoint file name part -> sam2 model config shipped with the package
@@ -68,8 +69,6 @@ class Sam2Segmenter(Segmenter):
         """Build SAM2 from a checkpoint; ``config`` is sam2's model config name (e.g.
         ``configs/sam2.1/sam2.1_hiera_t.yaml``), read from the file name when not given."""
         from sam2.build_sam import build_sam2
-
-        from pstrack.errors import PstrackError
 
         name = Path(checkpoint).name.lower()
         if config is None:

@@ -1,8 +1,6 @@
-"""The Joint Quality Score and the quality of pseudo boxes against ground truth.
+"""The quality of pseudo boxes against ground truth (mean IoU, shares, Spearman of score and IoU).
 
-``S_joint = S_seg * (alpha * IoU(B_pseudo, B_prior) + beta)`` (paper eq. 4). Without a
-prior (a track's first appearance, or ``--no-prior``) the IoU term is the constant
-``no_prior_iou``.
+Scoring only: nothing here is used to make pseudo boxes.
 """
 
 from __future__ import annotations
@@ -10,31 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from pstrack.boxes import iou_pairs
-
-
-def joint_score(s_seg, iou_prior, alpha: float, beta: float, has_prior=True,
-                no_prior_iou: float = 0.5) -> np.ndarray:
-    """``S_seg * (alpha * IoU + beta)`` clipped into [0, 1], element-wise.
-
-    Args:
-        s_seg: segmenter confidences in [0, 1].
-        iou_prior: IoU of each pseudo box with its prior box, in [0, 1].
-        alpha, beta: the paper's scale and offset of the temporal-consistency term.
-        has_prior: bool (per element or scalar); where false ``no_prior_iou`` replaces
-            the IoU.
-        no_prior_iou: the IoU term used without a prior.
-    """
-    s = np.asarray(s_seg, dtype=np.float64)
-    iou = np.where(np.asarray(has_prior, bool), np.asarray(iou_prior, np.float64), no_prior_iou)
-    return np.clip(s * (alpha * iou + beta), 0.0, 1.0).astype(np.float32)
-
-
-def match_by_frame_id(frame_a, id_a, frame_b, id_b) -> tuple[np.ndarray, np.ndarray]:
-    """Index pairs ``(ia, ib)`` of rows of two tables with the same (frame, id)."""
-    key_a = np.asarray(frame_a, np.int64) * (1 << 32) + np.asarray(id_a, np.int64)
-    key_b = np.asarray(frame_b, np.int64) * (1 << 32) + np.asarray(id_b, np.int64)
-    _, ia, ib = np.intersect1d(key_a, key_b, assume_unique=False, return_indices=True)
-    return ia, ib
+from pstrack.labels.matching import match_by_frame_id
 
 
 def spearman(a, b) -> float:
@@ -49,7 +23,7 @@ def spearman(a, b) -> float:
 
 
 def pseudo_quality(pseudo, gt) -> dict:
-    """Quality of a :class:`~pstrack.pseudo.io.PseudoTable` against a gt
+    """Quality of a :class:`~pstrack.labels.pseudo_boxes.PseudoTable` against a gt
     :class:`~pstrack.data.motio.MotTable` (both xywh pixels), matched by frame and id.
 
     Returns a dict: ``n_gt`` (gt boxes), ``n_matched``, ``n_failed`` (matched rows with

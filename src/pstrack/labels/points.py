@@ -19,6 +19,7 @@ import numpy as np
 from pstrack.data.motio import MotTable, read_rows
 from pstrack.errors import PstrackError
 from pstrack.fsutil import atomic_write_text
+from pstrack.motion.tracks import rows_by_track
 
 # The paper's annotation-time figures (seconds per label).
 SECONDS_PER_POINT = (0.7, 0.9)
@@ -64,16 +65,13 @@ class PointTable:
     def tracks(self) -> dict[int, np.ndarray]:
         """Track id -> row indices ordered by frame; a repeated (frame, id) is a
         :class:`~pstrack.errors.PstrackError` naming the file and line."""
-        order = np.lexsort((self.frame, self.id))
-        out: dict[int, np.ndarray] = {}
-        for tid, start, n in zip(*np.unique(self.id[order], return_index=True, return_counts=True)):
-            rows = order[start:start + n]
+        out = rows_by_track(self.id, self.frame)
+        for tid, rows in out.items():
             dup = np.flatnonzero(np.diff(self.frame[rows]) == 0)
             if len(dup):
                 r = rows[dup[0] + 1]
                 raise PstrackError(f"duplicate point: frame {int(self.frame[r])} id {int(tid)} has two points",
                                    self.path, int(self.line[r]) or None)
-            out[int(tid)] = rows
         return out
 
     @staticmethod

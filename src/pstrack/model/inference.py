@@ -1,0 +1,119 @@
+"""Trained models for tracking: frames in pixels, detections in frame pixels.
+
+Both arms hold the letterbox (:class:`~pstrack.model.transform.Letterbox`) the way
+torchvision's detection models hold their transform: :meth:`detect_frames` takes RGB uint8
+frames of any size and returns, per frame, ``{'boxes' (N, 4) float32 xyxy frame pixels
+(clipped to the frame), 'scores' (N,) float32, 'embeddings' (N, D) float32 or None}``.
+
+- :class:`DenseInference`: the dense detector; on the CPU its dense part is traced and
+  frozen (TorchScript: oneDNN fuses convolution, batch-norm and ReLU), about 1.35x the frames
+  per second of eager mode here, outputs equal to float rounding (tested).
+- :class:`MotipInference`: the query-based arm's detector; every query comes back (score
+  floor 0) with its decoder embedding, for the ID decoder
+  (:class:`~pstrack.track.motip_tracker.MotipTracker`) to threshold and identify.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import torch
+
+from pstrack.errors import warn
+from pstrack.model.transform import Letterbox
+
+
+class _DenseMaps(torch.nn.Module):
+    """The detector's dense part as a module returning a tuple (traceable)."""
+
+    def __init__(self, model):
+        super().__init__()
+        self.model = model
+
+    def forward(self, images):
+        out = self.model.forward_dense(images)
+        return out["heatmap"], out["ltrb"], out["embedding"]
+
+
+def _numpy_detections(out: dict, meta) -> dict:
+    emb = out.get("embeddings")
+    return {"boxes": Letterbox.boxes_to_frame(out["boxes"].float().cpu().numpy(), meta),
+            "scores": out["scores"].float().cpu().numpy().astype(np.float32),
+            "embeddings": None if emb is None else emb.float().cpu().numpy()}
+
+
+class DenseInference:
+    """A dense detector (eval mode) ready for tracking.
+
+    Args:
+        model: a :class:`~pstrack.model.detector.PointDetector` (or any module mapping
+            ``(B, 3, H, W)`` input images in [0, 1] to per-image ``boxes`` in input pixels,
+            ``scores`` and ``embeddings``).
+        input_size: ``(H, W)`` network input, pixels.
+        device: torch device of the model.
+        optimize: on the CPU, trace and freeze the dense part (falls back to eager mode
+            with a warning when tracing fails, and is skipped for modules without
+            ``forward_dense``).
+        batch_size: the batch the trace is made with (other batch sizes work too).
+        bf16: bf16 autocast on the CPU.
+    """
+
+    def __init__(self, model, input_size, device: str = "cpu", optimize: bool = True,
+                 batch_size: int = 8, bf16: bool = False):
+        self.model = model.eval()
+        self.letterbox = Letterbox(input_size)
+        self.device = device
+        self.bf16 = bf16 and device == "cpu"
+        self.maps = None
+        if optimize and device == "cpu" and hasattr(model, "forward_dense"):
+            try:
+                example = torch.zeros(batch_size, 3, *self.letterbox.input_size)
+                with warnings.catch_warnings(), torch.no_grad():
+                    warnings.simplefilter("ignore")
+                    traced = torch.jit.trace(_DenseMaps(self.model), example)
+                    self.maps = torch.jit.optimize_for_inference(traced)
+            except Exception as exc:          # tracing is an optimisation: fall back to eager
+                warn(f"could not optimise the detector for CPU inference ({exc}); using eager mode")
+
+    @property
+    def optimized(self) -> bool:
+        """Whether the traced, frozen dense part is used."""
+        return self.maps is not None
+
+    @torch.no_grad()
+    def __call__(self, images: torch.Tensor) -> list[dict]:
+        """Detections of input images ``(B, 3, H, W)`` in [0, 1]; boxes in input pixels."""
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
+            if self.maps is None:
+                return self.model(images)
+            heatmap, ltrb, embedding = self.maps(images)
+            out = {"heatmap": heatmap, "ltrb": ltrb, "embedding": embedding}
+            return self.model.decode(out, tuple(images.shape[-2:]))
+
+    def detect_frames(self, frames: list[np.ndarray]) -> list[dict]:
+        """Detections of RGB uint8 frames, boxes in frame pixels (module doc)."""
+        batch, metas = self.letterbox.images(frames)
+        outputs = self(batch.to(self.device))
+        return [_numpy_detections(out, meta) for out, meta in zip(outputs, metas)]
+
+
+class MotipInference:
+    """A MOTIP model's detector ready for tracking: every query with its score and decoder
+    embedding (boxes in frame pixels); ``autocast`` is the dtype of ``torch.autocast`` on the
+    model's device (``None``: float32)."""
+
+    def __init__(self, model, input_size, device: str = "cpu", autocast: torch.dtype | None = None):
+        self.model = model.to(device).eval()
+        self.letterbox = Letterbox(input_size)
+        self.device = torch.device(device)
+        self.autocast = autocast
+
+    @torch.no_grad()
+    def detect_frames(self, frames: list[np.ndarray]) -> list[dict]:
+        """Detections of RGB uint8 frames, boxes in frame pixels (module doc)."""
+        batch, metas = self.letterbox.images(frames)
+        with torch.autocast(self.device.type, dtype=self.autocast or torch.float32,
+                            enabled=self.autocast is not None):
+            outputs = self.model.detect(batch.to(self.device), score_threshold=0.0)
+        return [_numpy_detections(out, meta) for out, meta in zip(outputs, metas)]

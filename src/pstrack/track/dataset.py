@@ -1,0 +1,113 @@
+"""Tracking with a trained run: the run's detector and association method over a dataset.
+
+:func:`track_dataset` loads a run folder (:func:`pstrack.runs.load_model`), builds the
+detector (:func:`run_detector`) and, per sequence, the association method the run's arch
+calls for (:func:`run_association`: BYTE for a dense run, the ID decoder for ``arch:
+motip``), and runs the one loop (:func:`~pstrack.track.sequence.track_sequence`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from tqdm import tqdm
+
+from pstrack.data.sequence import find_sequences
+from pstrack.devices import amp_dtype, resolve_device
+from pstrack.errors import PstrackError
+from pstrack.model.inference import DenseInference, MotipInference
+from pstrack.runs import load_model, run_arch
+from pstrack.track.base import Tracker
+from pstrack.track.byte import ByteTracker
+from pstrack.track.motip_tracker import MotipTracker
+from pstrack.track.sequence import TrackResult, track_sequence
+from pstrack.viz.tracks import render_tracks
+
+# MOTIP inference settings a caller may override (MotipTracker arguments; paper appendix A:
+# 0.3 / 0.6 / 0.2 / 30 frames)
+MOTIP_THRESHOLDS = ("det_thresh", "newborn_thresh", "id_thresh", "miss_tolerance")
+
+# BYTE's score thresholds for the dense detector. ByteTrack's own (0.5 high, 0.6 new track)
+# suit YOLOX scores; a CenterNet-style heat-map peaks lower on unseen frames (on PETS09-S2L1
+# frames 398-795 only 41 % of true boxes scored >= 0.5, 58 % >= 0.4), so, as FairMOT does,
+# detections >= 0.4 go to the first pass and >= 0.5 may start a track.
+DETECTOR_BYTE_DEFAULTS = {"high_score_threshold": 0.4, "new_track_threshold": 0.5}
+
+
+def make_association(name: str = "byte", frame_rate: float = 30.0, **params) -> Tracker:
+    """An association method by name (``byte``), with its parameters; BYTE's score
+    thresholds default to :data:`DETECTOR_BYTE_DEFAULTS`."""
+    if name == "byte":
+        return ByteTracker(frame_rate=frame_rate, **{**DETECTOR_BYTE_DEFAULTS, **params})
+    raise PstrackError(f"unknown association method {name!r} (known: byte)")
+
+
+def run_detector(model, run_cfg: dict, device: str = "cpu", batch_size: int = 8):
+    """The detector of a loaded run (:func:`pstrack.runs.load_model`) for tracking:
+    :class:`~pstrack.model.inference.MotipInference` for ``arch: motip`` (AMP on CUDA),
+    else :class:`~pstrack.model.inference.DenseInference` (traced on the CPU)."""
+    input_size = tuple(run_cfg["input_size"])
+    if run_arch(run_cfg) == "motip":
+        autocast = amp_dtype("auto", device) if str(device).startswith("cuda") else None
+        return MotipInference(model, input_size, device, autocast)
+    return DenseInference(model, input_size, device, batch_size=batch_size)
+
+
+def run_association(model, run_cfg: dict, frame_rate: float, association_params: dict | None = None,
+                    use_embeddings: bool = False, motip_thresholds: dict | None = None) -> Tracker:
+    """A fresh association method for one sequence of a loaded run: BYTE at ``frame_rate``
+    with ``association_params`` (``use_embeddings``: appearance weight 0.5 unless given) for
+    a dense run; the ID decoder (:class:`~pstrack.track.motip_tracker.MotipTracker`) with
+    ``motip_thresholds`` (keys :data:`MOTIP_THRESHOLDS`; ``None`` values and missing keys
+    take the run's config) for a MOTIP run. Options that do not apply to the run's arch
+    raise :class:`PstrackError`."""
+    thresholds = {k: v for k, v in (motip_thresholds or {}).items() if v is not None}
+    unknown = sorted(set(thresholds) - set(MOTIP_THRESHOLDS))
+    if unknown:
+        raise PstrackError(f"unknown MOTIP thresholds: {', '.join(unknown)} "
+                           f"(known: {', '.join(MOTIP_THRESHOLDS)})")
+    if run_arch(run_cfg) == "motip":
+        if use_embeddings or association_params:
+            raise PstrackError("a MOTIP run identifies objects with its ID decoder: BYTE association "
+                               "options (embeddings, association parameters) do not apply")
+        return MotipTracker(model, **thresholds)
+    if thresholds:
+        raise PstrackError(f"{', '.join(sorted(thresholds))}: MOTIP settings, but the run is a "
+                           "dense-detector run (its association is BYTE)")
+    params = dict(association_params or {})
+    if use_embeddings:
+        params.setdefault("embedding_weight", 0.5)
+    return make_association("byte", frame_rate, **params)
+
+
+def track_dataset(run_dir: str | Path, data: str | Path, out: str | Path, device: str = "auto",
+                  split: str | None = None, frames: tuple[int, int] | None = None,
+                  render: bool = False, association_params: dict | None = None,
+                  use_embeddings: bool = False, batch_size: int = 8, progress: bool = True,
+                  motip_thresholds: dict | None = None, sequences=None) -> dict[str, TrackResult]:
+    """Track every sequence of ``data`` (a dataset root, a video file or an image folder),
+    or the given ``sequences`` (:class:`~pstrack.data.sequence.Sequence` objects), with the
+    model in ``run_dir``; write ``<out>/<seq>.txt`` (MOT tracker format) and, with
+    ``render``, ``<out>/<seq>.mp4``. Returns the results by sequence name.
+
+    Dense runs link detections with BYTE (``association_params``, ``use_embeddings``);
+    MOTIP runs (``arch: motip``) with their ID decoder, ``motip_thresholds`` as in
+    :func:`run_association` (one frame at a time)."""
+    device = resolve_device(device)
+    model, cfg = load_model(run_dir, device=device)
+    motip = run_arch(cfg) == "motip"
+    if motip and (association_params or use_embeddings):
+        raise PstrackError("a MOTIP run identifies objects with its ID decoder: BYTE association "
+                           "options (--embeddings, association parameters) do not apply", run_dir)
+    detector = run_detector(model, cfg, device, batch_size)
+    out = Path(out)
+    results = {}
+    seqs = list(sequences) if sequences is not None else find_sequences(data, split=split)
+    for seq in tqdm(seqs, desc="track", unit="seq", disable=not progress or len(seqs) < 2):
+        tracker = run_association(model, cfg, seq.fps, association_params, use_embeddings, motip_thresholds)
+        res = track_sequence(detector, tracker, seq, frames, batch_size=1 if motip else batch_size)
+        res.write(out / f"{seq.name}.txt")
+        if render:
+            render_tracks(seq, res, out / f"{seq.name}.mp4", frames=frames)
+        results[seq.name] = res
+    return results

@@ -1,0 +1,163 @@
+"""Augmentation of a training sample (paper appendix A; :class:`Augment`).
+
+Scale jitter and random crop are one random affine map per sample (a zoom factor ``f`` on
+the letterboxed frame, then a random placement: with ``f > 1`` the canvas is a random crop
+of the zoomed frame, with ``f < 1`` the frame lies at a random place on the canvas), then a
+horizontal flip, then colour jitter (brightness, contrast, saturation, hue). Points and boxes
+go through the same map; objects whose point leaves the canvas are dropped, boxes are
+clipped to the visible frame area and a box clipped to less than one pixel of width or
+height keeps its point but gets box score 0.
+
+All coordinates are pixels; boxes are ``xyxy``; points ``(x, y)``. Continuous coordinates
+put pixel ``i`` on ``[i, i + 1)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from pstrack.errors import PstrackError
+from pstrack.labels.targets import FrameLabels
+from pstrack.model.transform import PAD_VALUE
+
+
+@dataclass
+class Augment:
+    """Random augmentation of a training sample (paper appendix A).
+
+    Attributes:
+        hflip_p: probability of a horizontal flip.
+        scale_range: ``(lo, hi)`` zoom factor on the letterboxed frame, drawn uniformly;
+            ``hi > 1`` gives random crops. The paper's short side 480-800 around 640 is about
+            (0.75, 1.25).
+        brightness, contrast, saturation: factors drawn from ``[1 - v, 1 + v]``.
+        hue: shift drawn from ``[-v, v]`` of the hue circle (v <= 0.5).
+    """
+
+    hflip_p: float = 0.5
+    scale_range: tuple[float, float] = (0.75, 1.25)
+    brightness: float = 0.2
+    contrast: float = 0.2
+    saturation: float = 0.2
+    hue: float = 0.02
+
+    def __post_init__(self):
+        self.scale_range = tuple(float(v) for v in self.scale_range)
+        lo, hi = self.scale_range
+        if not (0 < lo <= hi):
+            raise PstrackError(f"scale_range must be 0 < lo <= hi, got {self.scale_range}")
+        if not 0 <= self.hflip_p <= 1:
+            raise PstrackError(f"hflip_p must be in [0, 1], got {self.hflip_p}")
+        if not 0 <= self.hue <= 0.5 or min(self.brightness, self.contrast, self.saturation) < 0:
+            raise PstrackError("colour jitter amounts must be >= 0 (hue <= 0.5)")
+
+
+
+@dataclass
+class Affine:
+    """``x' = a * x + bx``, ``y' = d * y + by`` (pixels); ``a < 0`` is a horizontal flip."""
+
+    a: float
+    bx: float
+    d: float
+    by: float
+
+    def cv2_matrix(self) -> np.ndarray:
+        # cv2 puts pixel centres on integers: c = u - 0.5 in continuous coordinates.
+        return np.array([[self.a, 0.0, self.bx + 0.5 * self.a - 0.5],
+                         [0.0, self.d, self.by + 0.5 * self.d - 0.5]], np.float64)
+
+    def points(self, xy: np.ndarray) -> np.ndarray:
+        return (xy * np.array([self.a, self.d], np.float32) + np.array([self.bx, self.by], np.float32)).astype(np.float32)
+
+    def boxes(self, xyxy: np.ndarray) -> np.ndarray:
+        p1 = self.points(xyxy[:, :2])
+        p2 = self.points(xyxy[:, 2:])
+        return np.concatenate([np.minimum(p1, p2), np.maximum(p1, p2)], axis=1)
+
+
+
+def sample_affine(size: tuple[int, int], pad: tuple[int, int], input_size, aug: Augment | None,
+                  rng: np.random.Generator) -> Affine:
+    """The map from the resized frame (``size = (w', h')`` pixels) to the canvas: zoom,
+    random placement (a crop when the zoomed frame is larger than the canvas), flip.
+    Without ``aug`` it is the letterbox placement at ``pad``."""
+    H, W = input_size
+    if aug is None:
+        return Affine(1.0, float(pad[0]), 1.0, float(pad[1]))
+    f = float(rng.uniform(*aug.scale_range))
+    sw, sh = size[0] * f, size[1] * f
+    tx = float(rng.uniform(min(0.0, W - sw), max(0.0, W - sw)))
+    ty = float(rng.uniform(min(0.0, H - sh), max(0.0, H - sh)))
+    if rng.random() < aug.hflip_p:
+        return Affine(-f, W - tx, f, ty)
+    return Affine(f, tx, f, ty)
+
+
+
+def color_jitter(img: np.ndarray, aug: Augment, rng: np.random.Generator) -> np.ndarray:
+    """Brightness, contrast, saturation and hue jitter of an RGB uint8 image (new array)."""
+    b = rng.uniform(1 - aug.brightness, 1 + aug.brightness)
+    c = rng.uniform(1 - aug.contrast, 1 + aug.contrast)
+    s = rng.uniform(1 - aug.saturation, 1 + aug.saturation)
+    h = rng.uniform(-aug.hue, aug.hue)
+    luma = np.array([0.299, 0.587, 0.114], np.float32)
+    x = img.astype(np.float32) * np.float32(b)
+    mean = np.float32((x @ luma).mean())
+    x = (x - mean) * np.float32(c) + mean
+    grey = (x @ luma)[..., None]
+    x = (x - grey) * np.float32(s) + grey
+    out = np.clip(x, 0, 255).astype(np.uint8)
+    shift = int(round(h * 180))
+    if shift:
+        hsv = cv2.cvtColor(out, cv2.COLOR_RGB2HSV)
+        hsv[..., 0] = ((hsv[..., 0].astype(np.int16) + shift) % 180).astype(np.uint8)
+        out = cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)
+    return out
+
+
+
+def augment_sample(img: np.ndarray, labels: FrameLabels, input_size, pad: tuple[int, int],
+                   aug: Augment | None, rng: np.random.Generator) -> tuple[np.ndarray, FrameLabels]:
+    """Build one training canvas from a resized frame.
+
+    ``img`` is the frame resized by the letterbox scale (uint8 ``(h', w', 3)``) and ``labels``
+    are in its pixels; returns the uint8 ``(H, W, 3)`` canvas and the labels in canvas pixels
+    (objects whose point left the canvas dropped, boxes clipped to the visible frame,
+    boxes clipped below one pixel of extent get box score 0).
+
+    The random draws (zoom, placement, flip, colour factors) depend only on ``rng``,
+    ``aug``, the frame size and ``pad``, never on the pixels or labels: two frames of a
+    sequence given generators in the same state get the same augmentation
+    (:class:`ClipDataset` relies on this).
+    """
+    H, W = input_size
+    h0, w0 = img.shape[:2]
+    A = sample_affine((w0, h0), pad, input_size, aug, rng)
+    if aug is not None and (A.a != 1.0 or A.bx != round(A.bx) or A.by != round(A.by)):
+        canvas = cv2.warpAffine(img, A.cv2_matrix(), (W, H), flags=cv2.INTER_LINEAR,
+                                borderMode=cv2.BORDER_CONSTANT, borderValue=(PAD_VALUE,) * 3)
+    else:
+        canvas = np.full((H, W, 3), PAD_VALUE, np.uint8)
+        x0, y0 = int(A.bx), int(A.by)
+        sx0, sy0 = max(0, -x0), max(0, -y0)
+        dx0, dy0 = max(0, x0), max(0, y0)
+        cw, ch = min(W - dx0, w0 - sx0), min(H - dy0, h0 - sy0)
+        if cw > 0 and ch > 0:
+            canvas[dy0:dy0 + ch, dx0:dx0 + cw] = img[sy0:sy0 + ch, sx0:sx0 + cw]
+    if aug is not None and (aug.brightness or aug.contrast or aug.saturation or aug.hue):
+        canvas = color_jitter(canvas, aug, rng)
+    pts = A.points(labels.points)
+    inside = (pts[:, 0] >= 0) & (pts[:, 0] < W) & (pts[:, 1] >= 0) & (pts[:, 1] < H)
+    out = FrameLabels(pts, labels.ids, A.boxes(labels.boxes), labels.box_scores.copy()).select(inside)
+    # the visible frame area on the canvas
+    vis = A.boxes(np.array([[0, 0, w0, h0]], np.float32))[0]
+    vis = np.clip(vis, [0, 0, 0, 0], [W, H, W, H]).astype(np.float32)
+    out.boxes[:, 0::2] = np.clip(out.boxes[:, 0::2], vis[0], vis[2])
+    out.boxes[:, 1::2] = np.clip(out.boxes[:, 1::2], vis[1], vis[3])
+    tiny = ((out.boxes[:, 2] - out.boxes[:, 0]) < 1) | ((out.boxes[:, 3] - out.boxes[:, 1]) < 1)
+    out.box_scores[tiny] = 0.0
+    return canvas, out
