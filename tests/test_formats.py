@@ -12,10 +12,11 @@ import numpy as np
 import pytest
 
 from pstrack.cli import main
-from pstrack.data.points import read_points
+from pstrack.data.groundtruth import read_gt
 from pstrack.data.sequence import find_sequences
 from pstrack.errors import PstrackError, PstrackWarning
-from pstrack.pseudo.io import read_pseudo
+from pstrack.labels.points import read_points
+from pstrack.labels.pseudo_boxes import read_pseudo
 
 W, H, FRAMES = 160, 128, 8
 
@@ -71,7 +72,7 @@ def world(tmp_path_factory):
     seqs = find_sequences(root / "data")
     clicks = {}
     for s in seqs:
-        gt = s.read_gt()
+        gt = read_gt(s)
         c = gt.xywh[:, :2] + gt.xywh[:, 2:] / 2
         clicks[s.name] = sorted((int(f), int(i), float(x), float(y)) for f, i, (x, y) in zip(gt.frame, gt.id, c))
     name = seqs[0].name
@@ -208,7 +209,9 @@ def test_cvat_outside_row_after_each_segment(world, tmp_path):
 
 
 def test_label_studio_export_reads_back(world, tmp_path):
-    from dagshub_annotation_converter.converters.label_studio_video import ls_video_json_to_video_ir
+    from dagshub_annotation_converter.converters.label_studio_video import (
+        ls_video_json_to_video_ir,
+    )
 
     out = export(world, "label-studio", tmp_path, "--write-video")
     tasks = json.loads((out / f"{world['name']}.json").read_text())
@@ -278,7 +281,7 @@ def test_mot_export_reads_back(world, tmp_path):
     assert all(np.allclose(got[k], want[k], atol=0.01) for k in want)
     # it is a MOTChallenge sequence pstrack itself opens, frames included
     [s] = find_sequences(out)
-    assert s.num_frames == FRAMES and len(s.read_gt()) == len(want)
+    assert s.num_frames == FRAMES and len(read_gt(s)) == len(want)
 
 
 def test_tracks_export_lists_every_frame(world, tmp_path):

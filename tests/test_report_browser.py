@@ -11,7 +11,6 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-
 from helpers import make_sequence
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
@@ -65,7 +64,7 @@ def _report(tmp_path: Path) -> tuple[Path, dict[str, tuple[float, int, int]]]:
     """A report with three clips written by the project's own code; returns the page and
     the expected (duration s, width, height) per clip file name."""
     from pstrack.commands.show import show_pseudo
-    from pstrack.pseudo.io import PseudoTable, write_pseudo
+    from pstrack.labels.pseudo_boxes import PseudoTable, write_pseudo
     from pstrack.viz.report import write_report
     from pstrack.viz.tracks import render_tracks
     from pstrack.viz.video import FrameWriter

@@ -93,9 +93,9 @@ def import_points(fmt: str, files, data, out, sequence: str | None = None, split
     and line or element.
     """
     from pstrack.config import save_config
-    from pstrack.data.points import points_path, write_points
     from pstrack.data.sequence import find_sequences
     from pstrack.formats.clicks import to_points, write_classes
+    from pstrack.labels.points import points_path, write_points
 
     cfg = ImportConfig(fmt, [str(f) for f in files], str(data), str(out), sequence, split, frame_offset,
                        keyframes_only)

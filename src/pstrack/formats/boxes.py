@@ -106,7 +106,7 @@ def load_boxes(seqs, pseudo: str | Path | None = None, tracks: str | Path | None
     row's frame must have an image.
     """
     from pstrack.data.motio import read_mot
-    from pstrack.pseudo.io import read_pseudo
+    from pstrack.labels.pseudo_boxes import read_pseudo
 
     if (pseudo is None) == (tracks is None):
         raise PstrackError("give exactly one of --pseudo and --tracks")

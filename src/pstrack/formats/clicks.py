@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from pstrack.data.points import PointTable
 from pstrack.errors import PstrackError
 from pstrack.fsutil import atomic_write_text
+from pstrack.labels.points import PointTable
 
 # Confidence of a click the annotator marked occluded (multiplies the row's confidence).
 OCCLUDED_CONF = 0.5

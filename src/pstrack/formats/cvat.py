@@ -97,7 +97,7 @@ def read_cvat_points(path: str | Path, frame_offset: int = 0, keyframes_only: bo
     for a truncated file, a missing attribute, a row that is not one point, or an export
     in another CVAT format.
     """
-    from pstrack.data.propagate import propagated_confidence
+    from pstrack.motion.fill import propagated_confidence
 
     path = Path(path)
     tree = _load(path)
