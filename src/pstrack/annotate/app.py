@@ -53,8 +53,8 @@ class Session:
                  preview: bool = True, window: int = 10, tau: float | None = None,
                  max_gap: int | None = None, clock=None):
         from pstrack.annotate.store import FolderLock, SequenceStore
-        from pstrack.data.propagate import DEFAULT_TAU
         from pstrack.data.sequence import find_sequences
+        from pstrack.motion.fill import DEFAULT_TAU
 
         self.points_dir = Path(points_dir)
         self.every = int(every)

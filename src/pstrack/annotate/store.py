@@ -48,11 +48,17 @@ from pathlib import Path
 
 import numpy as np
 
-from pstrack.data.points import PointTable, annotation_cost, format_points, points_path, read_points
-from pstrack.data.propagate import (DEFAULT_TAU, METHODS, default_max_gap, propagate_points,
-                                    propagated_confidence)
 from pstrack.errors import PstrackError, warn
 from pstrack.fsutil import atomic_write_text
+from pstrack.labels.points import (
+    PointTable,
+    annotation_cost,
+    format_points,
+    points_path,
+    read_points,
+)
+from pstrack.labels.propagate import METHODS, default_max_gap, propagate_points
+from pstrack.motion.fill import DEFAULT_TAU, propagated_confidence
 
 STATE_VERSION = 1
 IDLE_CAP_S = 60.0          # a pause longer than this between two changes is not counted as work

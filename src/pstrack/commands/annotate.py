@@ -15,8 +15,8 @@ import argparse
 import ipaddress
 import socket
 
-from pstrack.data.propagate import METHODS
 from pstrack.errors import PstrackError, warn
+from pstrack.labels.propagate import METHODS
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
