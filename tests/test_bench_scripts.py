@@ -163,7 +163,7 @@ def test_sparse_table_has_every_k(sparse, sparse_run):
     k1 = rows[0]["point_error"]
     assert k1["mean"] == 0.0 and k1["n_propagated"] == 0 and k1["missing"] == 0
     assert rows[1]["point_error"]["n_propagated"] > 0
-    assert rows[1]["point_error"]["propagated_mean"] >= 0.0
+    assert 0.0 < rows[1]["point_error"]["propagated_mean"] < 20.0       # pixels: filled, not exact
     assert "K = 5 against K = 1" in text
 
 

@@ -166,7 +166,7 @@ def test_shapes_through_the_whole_model():
     q, d = cfg.num_queries, cfg.d_model
     assert out["pred_logits"].shape == (3, q, 1) and out["pred_boxes"].shape == (3, q, 4)
     assert out["embeddings"].shape == (3, q, d) and len(out["aux"]) == cfg.dec_layers - 1
-    assert bool(((out["pred_boxes"] > 0) & (out["pred_boxes"] < 1)).all())
+    assert float(out["pred_boxes"][..., :2].std(dim=1).min()) > 1e-3   # the queries look at different places
     assert model.pewa_applied is False
     dets = model(clips[0])
     assert len(dets) == 3 and dets[0]["boxes"].shape[1] == 4

@@ -10,6 +10,7 @@ import torch
 
 from pstrack.cli import main
 from pstrack.config import save_config
+from pstrack.eval.metrics import evaluate
 from pstrack.pipeline import PipelineConfig, results_table, run_pipeline
 
 TINY = {"epochs": 1, "input_size": [96, 128], "batch_size": 4, "threads": 1,
@@ -44,7 +45,9 @@ def test_every_step_leaves_its_output(finished):
         assert (work / f"tracks_{mode}" / "synth-002.txt").is_file()
         assert (work / f"tracks_{mode}" / "synth-002.mp4").is_file()
         combined = results["scores"][mode]["combined"]
-        assert 0 <= combined["HOTA"] <= 1 and "IDF1" in combined
+        again = evaluate(work / "data" / "synth-002", work / f"tracks_{mode}")["combined"]
+        for key in ("HOTA", "DetA", "AssA", "MOTA", "IDF1"):    # the files written score as reported
+            assert combined[key] == pytest.approx(again[key], abs=1e-9), (mode, key)
     assert set(results["ratio"]) == {"HOTA", "DetA", "AssA", "MOTA", "IDF1"}
     assert 0 < results["pseudo_quality"]["tfp"]["n_gt"] == results["pseudo_quality"]["naive"]["n_gt"]
     on_disk = json.loads((work / "results.json").read_text())

@@ -123,7 +123,9 @@ def test_written_score_is_s_joint_of_s_seg_and_iou_with_prior():
     pts = PointTable.make([1, 2, 3, 4], [1, 1, 1, 1], [[100, 151], [100, 152], [100, 153], [100, 154]])
     cfg = TFPConfig(alpha=0.7, beta=0.25, recentre=False, negatives=False)
     table = TFP(seg, cfg).run(frames_by_number, pts, 300, 300)
-    assert len(table) == 4 and box
+    assert len(table) == 4
+    np.testing.assert_allclose(table.xywh[:, 2:], [[box[2] - box[0], box[3] - box[1]]] * 4, atol=1e-3)
+    assert np.all(table.iou_prior > 0.9)               # the 1 px/frame drift is what the prior foresees
     np.testing.assert_allclose(table.score, 0.6 * (0.7 * table.iou_prior + 0.25), atol=2e-4)
     np.testing.assert_allclose(table.s_seg, 0.6, atol=1e-4)
 
@@ -222,7 +224,7 @@ def test_offline_tfp_with_grabcut_beats_naive_on_drawn_figures():
     tfp = TFP(seg, TFPConfig()).run(frame, pts, 240, 160)
     q_naive, q_tfp = pseudo_quality(naive, gt_table), pseudo_quality(tfp, gt_table)
     assert q_tfp["mean_iou"] > 0.8
-    assert q_tfp["mean_iou"] >= q_naive["mean_iou"] - 1e-6
+    assert q_tfp["mean_iou"] > q_naive["mean_iou"]
     # deterministic
     again = TFP(seg, TFPConfig()).run(frame, pts, 240, 160)
     np.testing.assert_array_equal(again.xywh, tfp.xywh)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import sys
 import warnings
 
@@ -35,6 +36,20 @@ def _format_warning(message, category, filename, lineno, line=None):
     return f"warning: {message}\n"
 
 
+class _StdoutHandler(logging.Handler):
+    """Progress messages of the "pstrack" logger as plain lines on the current stdout."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        print(self.format(record), file=sys.stdout, flush=True)
+
+
+def _show_progress_messages() -> None:
+    root = logging.getLogger("pstrack")
+    if not any(isinstance(h, _StdoutHandler) for h in root.handlers):
+        root.addHandler(_StdoutHandler())
+    root.setLevel(logging.INFO)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from pstrack import __version__
 
@@ -56,6 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     from pstrack.errors import PstrackError
 
     warnings.formatwarning = _format_warning
+    _show_progress_messages()
     if argv is not None:
         sys.argv = [sys.argv[0], *argv]
     parser = build_parser()

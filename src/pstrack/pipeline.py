@@ -13,6 +13,7 @@ box-supervised reference and to score.
 from __future__ import annotations
 
 import json
+import logging
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -44,6 +45,8 @@ from pstrack.track.dataset import track_dataset
 from pstrack.train.config import load_train_config
 from pstrack.train.loop import train
 from pstrack.viz.report import write_report
+
+logger = logging.getLogger(__name__)
 
 METRIC_KEYS = ("HOTA", "DetA", "AssA", "MOTA", "IDF1")
 
@@ -91,10 +94,10 @@ class PipelineConfig:
 class Pipeline:
     """Runs the steps of a :class:`PipelineConfig` in ``cfg.work`` (see module doc)."""
 
-    def __init__(self, cfg: PipelineConfig, log=print):
+    def __init__(self, cfg: PipelineConfig, log=None):
         self.cfg = cfg
         self.work = Path(cfg.work)
-        self.log = log
+        self.log = log or logger.info          # progress lines: the "pstrack" logger by default
         self.timings: dict[str, float] = {}
 
     # -- step bookkeeping ---------------------------------------------------------------
@@ -282,7 +285,7 @@ def write_pipeline_report(pipe: Pipeline, results: dict) -> Path:
                         results.get("ratio"), notes, images, videos)
 
 
-def run_pipeline(cfg: PipelineConfig, log=print) -> dict:
+def run_pipeline(cfg: PipelineConfig, log=None) -> dict:
     """Run (or resume) the pipeline of ``cfg``; write ``results.json`` and ``report.html``
     into ``cfg.work`` and return the results (with the report's path under ``report``)."""
     pipe = Pipeline(cfg, log)

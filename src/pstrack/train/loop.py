@@ -52,6 +52,7 @@ writes the files.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import os
 import random
 import time
@@ -79,6 +80,8 @@ from pstrack.train.datasets import (
     collate_frames,
 )
 from pstrack.train.logs import LOSS_KEYS, plot_losses, write_epoch_log, write_step_log
+
+logger = logging.getLogger(__name__)
 
 # -- devices, precision, optimiser ---------------------------------------------------------
 
@@ -309,9 +312,9 @@ def train(cfg: TrainConfig, resume: bool = False,
                 write_epoch_log(run, epoch_log)
                 plot_losses(run, history, steps_per_epoch)
                 if cfg.progress:
-                    print(f"epoch {epoch + 1}/{cfg.epochs}: loss {means[0]:.4f} (cls {means[1]:.4f}, "
+                    logger.info(f"epoch {epoch + 1}/{cfg.epochs}: loss {means[0]:.4f} (cls {means[1]:.4f}, "
                           f"reg {means[2]:.4f}, id {means[3]:.4f}), "
-                          f"{record['images_per_s']:.1f} images/s", flush=True)
+                          f"{record['images_per_s']:.1f} images/s")
             ddp.barrier()
         if info.is_main:
             atomic_save(run / "model.pt", lambda tmp: torch.save(model.state_dict(), tmp))
