@@ -13,13 +13,13 @@ import pytest
 pytest.importorskip("fastapi", reason="pstrack annotate needs the 'annotate' extra (pip install -e '.[test]')")
 from fastapi.testclient import TestClient  # noqa: E402
 
-from pstrack.annotate import store as store_mod  # noqa: E402
 from pstrack.annotate.app import Session, create_app  # noqa: E402
 from pstrack.annotate.store import SequenceStore  # noqa: E402
-from pstrack.data.points import PointTable, points_path, read_points, write_points  # noqa: E402
-from pstrack.data.propagate import propagate_dataset, propagated_confidence  # noqa: E402
 from pstrack.data.synthetic import generate_dataset  # noqa: E402
 from pstrack.errors import PstrackError, PstrackWarning  # noqa: E402
+from pstrack.labels.points import PointTable, points_path, read_points, write_points  # noqa: E402
+from pstrack.labels.propagate import propagate_dataset  # noqa: E402
+from pstrack.motion.fill import propagated_confidence  # noqa: E402
 
 SEQ = "synth-001"
 N_FRAMES = 30      # enough frames for the median background of GrabCut's motion cue
@@ -212,8 +212,8 @@ def test_two_tabs_merge_per_point_and_undo_refuses_over_another_tab(data, tmp_pa
 
 
 def test_preview_boxes_are_pstrack_pseudos_and_cached(data, tmp_path):
-    from pstrack.commands.pseudo import PseudoConfig, pseudo_label
-    from pstrack.pseudo.io import pseudo_path, read_pseudo
+    from pstrack.labels.pseudo_boxes import pseudo_path, read_pseudo
+    from pstrack.pseudo.labelling import PseudoConfig, pseudo_label
 
     pts = tmp_path / "pts"
     session, c = open_client(data, pts, window=N_FRAMES)

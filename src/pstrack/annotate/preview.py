@@ -22,9 +22,9 @@ from collections import OrderedDict
 
 import numpy as np
 
+from pstrack.data.points import PointTable
 from pstrack.errors import warn
-from pstrack.labels.points import PointTable
-from pstrack.pseudo.segmenters.base import Prompt, Segmenter, SegResult
+from pstrack.pseudo.segmenters.base import Prompt, SegResult, Segmenter
 
 
 class CachingSegmenter(Segmenter):
@@ -94,7 +94,7 @@ class FramePreview:
     """
 
     def __init__(self, seq, config=None, window: int = 10, segmenter: Segmenter | None = None):
-        from pstrack.pseudo.labelling import PseudoConfig, make_segmenter, tfp_config
+        from pstrack.commands.pseudo import PseudoConfig, make_segmenter, tfp_config
 
         self.seq = seq
         self.cfg = config if config is not None else PseudoConfig()
