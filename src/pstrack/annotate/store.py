@@ -5,7 +5,7 @@ What the store holds (pixels, 1-based frames, integer track ids >= 1):
 - **anchors**, the points the user owns: *clicks* (``conf = 1``) and points *pre-placed
   from motion* on a frame the user stepped to (``conf < 1``, see :meth:`SequenceStore.preplace`);
 - **fills**: the frames between two anchors of a track filled by the propagation of
-  ``pstrack propagate`` (:func:`~pstrack.data.propagate.propagate_points`, ``conf < 1``),
+  ``pstrack propagate`` (:func:`~pstrack.labels.propagate.propagate_points`, ``conf < 1``),
   recomputed whenever an anchor of that track changes;
 - **not-visible marks** ``(frame, id)``: the object is not on that frame; a mark removes
   the point there and cuts the track: no fill and no pre-placement crosses it;
@@ -17,7 +17,7 @@ before the change is acknowledged:
 - ``<points>/annotate/<seq>.json``: the state (anchors with their kind, marks, flags,
   per-point versions, counters): the truth, from which the points file is made;
 - ``<points>/<seq>.txt``: the points file every pstrack command reads, ``frame,id,x,y[,conf]``
-  (:func:`~pstrack.data.points.write_points`): anchors and fills; a click has ``conf = 1``,
+  (:func:`~pstrack.labels.points.write_points`): anchors and fills; a click has ``conf = 1``,
   every machine-placed point ``conf < 1``, so ``pstrack pseudo`` weighs its box down;
 - ``<points>/annotate/<seq>.flags.txt``: ``frame,id,x,y,w,h,score`` of the flagged pseudo
   boxes (top-left xywh pixels, ``score`` the ``S_joint`` shown).
