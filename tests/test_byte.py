@@ -281,3 +281,57 @@ def test_pairs_above_iou_equals_brute_force():
             ref = np.argwhere(iou_matrix(a, b) > t) if n and m else np.zeros((0, 2), int)
             assert sorted(zip(p.tolist(), q.tolist())) == sorted(map(tuple, ref.tolist()))
     assert len(pairs_above_iou(np.array([[0, 0, 10, 10.0]]), np.array([[0, 0, 10, 10.0]]), 1.0)[0]) == 0
+
+
+def test_same_ids_frame_by_frame_as_roboflow_trackers_bytetrack():
+    """On a clean stream (confident boxes, well apart, one gap and one late arrival) our BYTE
+    and roboflow ``trackers``' ByteTrackTracker with matched settings link the same boxes.
+
+    Documented difference: ours confirms the tracks of the first frame at once (as the
+    original ByteTrack does); theirs waits for a second hit (``minimum_consecutive_frames=2``)
+    everywhere, so frame 1 is compared only for ours, and theirs' ids are mapped onto ours."""
+    trackers = pytest.importorskip("trackers")
+    sv = pytest.importorskip("supervision")
+    rng = np.random.default_rng(0)
+    starts = {1: (100, 200), 2: (400, 220), 3: (700, 180)}
+    frames = []
+    for k in range(1, 41):
+        objs = []
+        for i, (x, y) in starts.items():
+            if i == 2 and 15 <= k <= 17:          # missed for three frames
+                continue
+            objs.append(box(x + 3 * k + rng.normal(0, 0.5), y + 0.5 * k))
+        if k >= 10:                               # a late arrival
+            objs.append(box(1000 - 2 * k, 400))
+        frames.append(np.array(objs, np.float32))
+    ours = ByteTracker(high_score_threshold=0.5, new_track_threshold=0.6, lost_track_buffer=30,
+                       frame_rate=30.0)
+    theirs = trackers.ByteTrackTracker(lost_track_buffer=30, frame_rate=30.0, track_activation_threshold=0.6,
+                                       minimum_consecutive_frames=2, minimum_iou_threshold=0.2,
+                                       high_conf_det_threshold=0.5)
+    mapping: dict[int, int] = {}
+    compared = 0
+    for k, b in enumerate(frames, start=1):
+        scores = np.full(len(b), 0.9, np.float32)
+        a = ours.update(Detections(b, scores))
+        t = theirs.update(sv.Detections(xyxy=b, confidence=scores, class_id=np.zeros(len(b), int)))
+        if k == 1:
+            assert len(a) == 3
+            continue
+        theirs_by_box = {tuple(np.round(xy, 1)): int(i) for xy, i in zip(t.xyxy, t.tracker_id) if i >= 0}
+        for xy, i in zip(a.xyxy, a.ids):
+            # our box is the Kalman estimate; find the detection it tracks by IoU
+            j = int(np.argmax([_iou(xy, d) for d in b]))
+            key = tuple(np.round(b[j], 1))
+            if key not in theirs_by_box:          # theirs not confirmed yet (second hit rule)
+                continue
+            assert mapping.setdefault(int(i), theirs_by_box[key]) == theirs_by_box[key], (k, int(i))
+            compared += 1
+    assert compared > 100 and len(set(mapping.values())) == len(mapping) == 4
+
+
+def _iou(a, b) -> float:
+    x0, y0 = max(a[0], b[0]), max(a[1], b[1])
+    x1, y1 = min(a[2], b[2]), min(a[3], b[3])
+    inter = max(0.0, x1 - x0) * max(0.0, y1 - y0)
+    return inter / ((a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter)

@@ -106,7 +106,10 @@ def test_dataset_root_with_splits_and_seqmap(tmp_path):
 
 
 def test_video_cache_is_bounded(tmp_path, monkeypatch):
+    import pstrack.data.sequence as sequence
+
     monkeypatch.setenv("PSTRACK_FRAME_CACHE_MB", str(2 * 48 * 64 * 3 / 2 ** 20))
+    monkeypatch.setattr(sequence, "_SHARED_CACHE", None)       # a new cache under that budget
     seq = open_sequence(make_sequence(tmp_path, video=True, frames=6))
     for k in range(1, 7):
         seq.frame(k)
@@ -264,3 +267,20 @@ def test_seqlength_mismatch_is_a_warning(tmp_path):
     with pytest.warns(PstrackWarning, match=r"seqLength=10 but 3 frames were found"):
         seq = open_sequence(folder)
     assert seq.num_frames == 3
+
+
+def test_the_frame_cache_stays_bounded_across_many_sequences(tmp_path, monkeypatch):
+    import pstrack.data.sequence as sequence
+
+    monkeypatch.setenv("PSTRACK_FRAME_CACHE_MB", str(5 * 64 * 48 * 3 / 2 ** 20))   # five 64x48 frames
+    monkeypatch.setattr(sequence, "_SHARED_CACHE", None)
+    seqs = [open_sequence(make_sequence(tmp_path / f"s{i}", frames=4, width=64, height=48)) for i in range(6)]
+    for s in seqs:
+        for k, img in s:
+            assert img.shape == (48, 64, 3)
+    cache = sequence.shared_frame_cache()
+    assert all(s._cache is cache for s in seqs)
+    assert 0 < cache.nbytes <= 5 * 64 * 48 * 3                 # 24 frames read, at most 5 kept
+    first, last = seqs[0], seqs[-1]
+    assert cache.get((last._key, 4)) is not None and cache.get((first._key, 1)) is None
+    np.testing.assert_array_equal(first.frame(1), first.frame(1))   # evicted frames decode again

@@ -35,20 +35,26 @@ def _cache_budget_bytes() -> int:
 
 
 class FrameCache:
-    """LRU of decoded frames bounded by total bytes."""
+    """LRU of decoded frames bounded by total bytes; keys are any hashable (the sequences
+    share one process-wide cache keyed by ``(sequence path, frame)``, :func:`shared_frame_cache`)."""
 
     def __init__(self, max_bytes: int):
         self.max_bytes = max_bytes
-        self._items: OrderedDict[int, np.ndarray] = OrderedDict()
+        self._items: OrderedDict = OrderedDict()
         self._bytes = 0
 
-    def get(self, k: int) -> np.ndarray | None:
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the frames held now."""
+        return self._bytes
+
+    def get(self, k) -> np.ndarray | None:
         img = self._items.get(k)
         if img is not None:
             self._items.move_to_end(k)
         return img
 
-    def put(self, k: int, img: np.ndarray) -> None:
+    def put(self, k, img: np.ndarray) -> None:
         if img.nbytes > self.max_bytes or k in self._items:
             return
         self._items[k] = img
@@ -56,6 +62,18 @@ class FrameCache:
         while self._bytes > self.max_bytes:
             _, old = self._items.popitem(last=False)
             self._bytes -= old.nbytes
+
+
+_SHARED_CACHE: FrameCache | None = None
+
+
+def shared_frame_cache() -> FrameCache:
+    """The one frame cache of this process (``PSTRACK_FRAME_CACHE_MB``, default 2048 MB, for
+    all sequences together, however many are open)."""
+    global _SHARED_CACHE
+    if _SHARED_CACHE is None:
+        _SHARED_CACHE = FrameCache(_cache_budget_bytes())
+    return _SHARED_CACHE
 
 
 class ImageFolderSource:
@@ -164,8 +182,9 @@ class Sequence:
 
     def __post_init__(self):
         if self._cache is None:
-            self._cache = FrameCache(_cache_budget_bytes())
+            self._cache = shared_frame_cache()
         self._frames = set(self.source.frame_numbers())
+        self._key = str(self.path)                 # this sequence's part of the shared cache
 
     # -- frames -----------------------------------------------------------------------
     @property
@@ -183,17 +202,18 @@ class Sequence:
 
     def frame(self, k: int) -> np.ndarray:
         """Frame ``k`` (1-based) as RGB uint8 ``(height, width, 3)``."""
-        img = self._cache.get(k)
+        img = self._cache.get((self._key, k))
         if img is not None:
             return img
         if k not in self._frames:
             raise PstrackError(f"frame {k} has no image (frames found: {self.num_frames})", self.path)
         if isinstance(self.source, VideoSource):
-            img = self.source.read_sequential(k, on_skip=lambda j, im: self._cache.put(j, self._checked(im, j)))
+            img = self.source.read_sequential(
+                k, on_skip=lambda j, im: self._cache.put((self._key, j), self._checked(im, j)))
         else:
             img = self.source.read(k)
         img = self._checked(img, k)
-        self._cache.put(k, img)
+        self._cache.put((self._key, k), img)
         return img
 
     def _checked(self, img: np.ndarray, k: int) -> np.ndarray:
