@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -175,7 +174,7 @@ def test_preplace_moves_each_identity_by_its_motion(data, tmp_path):
         (p1, p2) = st["points"]
         assert (p1["x"], p1["y"], p1["kind"]) == (18.0, 28.0, "motion")
         assert (p2["x"], p2["y"]) == (100.0, 100.0)
-        assert p1["conf"] == pytest.approx(math.exp(-2 / 10))
+        assert p1["conf"] == round(math.exp(-2 / 10), 4)             # kept at the file's precision
         assert post(c, "preplace", frame=5).json()["placed"] == []      # idempotent
         # accepting makes them clicks; a pre-placed point moved by the user is a click too
         post(c, "point", frame=5, id=2, x=104, y=100)
@@ -303,48 +302,58 @@ def test_restart_loses_nothing_acknowledged(data, tmp_path):
         session.close()
 
 
-def test_writes_are_atomic_and_a_crash_between_files_is_repaired(data, tmp_path, monkeypatch):
-    pts = tmp_path / "pts"
-    st = SequenceStore(SEQ, 320, 256, range(1, 9), pts)
-    st.set_point(1, 1, 10, 10)
-    good = points_path(pts, SEQ).read_text()
-
-    # 1. the process dies inside the write of the points file: the old file stays whole
+def test_writes_are_atomic_and_a_crash_between_files_loses_nothing(data, tmp_path, monkeypatch):
     import pstrack.fsutil as fsutil
 
+    pts = tmp_path / "pts"
+    st = SequenceStore(SEQ, 320, 256, range(1, 9), pts, every=2)
+    st.set_point(1, 1, 10, 10)
+    st.set_point(3, 1, 30, 10)                                # frame 2 filled
+    good = points_path(pts, SEQ).read_text()
     real_replace = fsutil.os.replace
 
-    def die(src, dst):
-        if str(dst).endswith(f"{SEQ}.txt"):
-            raise KeyboardInterrupt("killed")
-        return real_replace(src, dst)
+    def dies_at(name):
+        def replace(src, dst):
+            if Path(dst).name == name:
+                raise KeyboardInterrupt("killed")
+            return real_replace(src, dst)
+        return replace
 
-    monkeypatch.setattr(fsutil.os, "replace", die)
+    # 1. the process dies inside the write of the points file: the old file stays whole,
+    #    and a restart is at the last acknowledged change
+    monkeypatch.setattr(fsutil.os, "replace", dies_at(f"{SEQ}.txt"))
     with pytest.raises(KeyboardInterrupt):
-        st.set_point(1, 2, 20, 20)                          # never acknowledged
+        st.set_point(1, 2, 20, 20)                            # never acknowledged
     monkeypatch.setattr(fsutil.os, "replace", real_replace)
     assert points_path(pts, SEQ).read_text() == good
-    assert not [p for p in pts.rglob("*.tmp")]               # no half files left behind
+    assert not list(pts.rglob("*.tmp"))                       # no half files left behind
+    st2 = SequenceStore(SEQ, 320, 256, range(1, 9), pts, every=2)
+    assert points_path(pts, SEQ).read_text() == good
+    assert [p["kind"] for p in st2.frame_points(2)] == ["fill"] and st2.stats()["clicks"] == 2
 
-    # 2. restart: the state file was written first, so the points file is brought up to it
-    st2 = SequenceStore(SEQ, 320, 256, range(1, 9), pts)
-    assert [(f, i) for f, i, *_ in rows(pts)] == [(1, 1), (1, 2)]
-    assert st2.stats()["clicks"] == 2
-
-    # 3. a points file edited by someone else is imported, every row kept
-    text = points_path(pts, SEQ).read_text() + "2,3,40.00,40.00,0.5000\n"
-    points_path(pts, SEQ).write_text(text)
-    with warnings.catch_warnings(record=True) as w:
-        warnings.simplefilter("always")
-        st3 = SequenceStore(SEQ, 320, 256, range(1, 9), pts)
-    assert any(issubclass(x.category, PstrackWarning) and "changed outside" in str(x.message) for x in w)
-    assert (2, 3, 40.0, 40.0, 0.5) in rows(pts)
+    # 2. it dies between the points file and the state file: every row of the new points
+    #    file is kept (the fill becomes a pre-placed point), with a warning
+    monkeypatch.setattr(fsutil.os, "replace", dies_at(f"{SEQ}.json"))
+    with pytest.raises(KeyboardInterrupt):
+        st2.set_point(1, 2, 20, 20)
+    monkeypatch.setattr(fsutil.os, "replace", real_replace)
+    with pytest.warns(PstrackWarning, match="differs from the annotation state"):
+        st3 = SequenceStore(SEQ, 320, 256, range(1, 9), pts, every=2)
+    assert [(f, i) for f, i, *_ in rows(pts)] == [(1, 1), (1, 2), (2, 1), (3, 1)]
     assert [p["kind"] for p in st3.frame_points(2)] == ["motion"]
+
+    # 3. a points file edited by someone else is imported the same way, every row kept
+    text = points_path(pts, SEQ).read_text() + "4,3,40.00,40.00,0.5000\n"
+    points_path(pts, SEQ).write_text(text)
+    with pytest.warns(PstrackWarning, match="changed outside pstrack annotate"):
+        st4 = SequenceStore(SEQ, 320, 256, range(1, 9), pts, every=2)
+    assert (4, 3, 40.0, 40.0, 0.5) in rows(pts)
+    assert [p["kind"] for p in st4.frame_points(4)] == ["motion"]
 
     # 4. a bad points file is a one-line error naming file and line
     points_path(pts, SEQ).write_text("1,1,10,10\n1,1,11,11\n")
     with pytest.raises(PstrackError, match=r"synth-001.txt:2: duplicate point"), \
-            pytest.warns(PstrackWarning, match="changed outside"):
+            pytest.warns(PstrackWarning):
         SequenceStore(SEQ, 320, 256, range(1, 9), pts)
 
 
@@ -358,7 +367,7 @@ def test_starts_from_a_pstrack_points_file(data, tmp_path):
     got = {(f, i): (x, y) for f, i, x, y, c in rows(tmp_path / "pts") if c == 1.0}
     assert got == {(f, i): (x, y) for f, i, x, y, _ in want}          # every click kept as it was
     state = json.loads((tmp_path / "pts" / "annotate" / f"{SEQ}.json").read_text())
-    assert len(state["anchors"]) == len(want)
+    assert state["motion"] == [] and st.stats()["clicks"] == 0           # imported rows are not the user's clicks
 
 
 def test_command_without_the_extra_is_one_line(data, tmp_path, monkeypatch, capsys):

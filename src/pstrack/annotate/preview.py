@@ -11,7 +11,13 @@ smoother's far tail is cut.
 Speed: segmentations are cached by their prompt (frame, point, negatives, prior box), so a
 click re-segments only the prompts it changes (the clicked object, the neighbours it is a
 negative of, and the priors the smoother moves); second-pass segmentations of frames other
-than ``k`` are not computed at all, as only frame ``k``'s rows are shown.
+than ``k`` are not computed at all, as only frame ``k``'s rows are shown. Noisy clicks make
+TFP smooth each track first, and then one click moves the smoothed points of its whole
+track by fractions of a pixel: on frames other than ``k`` a first-pass prompt whose point
+and negatives all lie within ``near_px`` (1 px) of a cached one reuses that segmentation
+(its box feeds only the prior's size median and, for noisy clicks, the mask centre).
+Frame ``k`` itself is always segmented exactly. On PETS09-S2L1 with 4 px click noise this
+took the preview from about 70 segmentations a click to (see bench/annotate_latency.py).
 """
 
 from __future__ import annotations
@@ -22,7 +28,7 @@ from collections import OrderedDict
 
 import numpy as np
 
-from pstrack.data.points import PointTable
+from pstrack.labels.points import PointTable
 from pstrack.errors import warn
 from pstrack.pseudo.segmenters.base import Prompt, SegResult, Segmenter
 
@@ -36,19 +42,34 @@ class CachingSegmenter(Segmenter):
     segmented. Only each result's box and score are kept (no masks).
     """
 
-    def __init__(self, inner: Segmenter, max_items: int = 50_000):
+    def __init__(self, inner: Segmenter, max_items: int = 50_000, near_px: float = 1.0,
+                 near_per_frame: int = 64):
         self.inner = inner
         self.name = f"cached-{inner.name}"
         self.max_items = int(max_items)
+        self.near_px = float(near_px)
+        self.near_per_frame = int(near_per_frame)
         self.frame: int | None = None
         self.target: int | None = None
         self.calls = 0          # prompts actually segmented
+        self.near_hits = 0      # prompts answered by a cached prompt within near_px
         self._cache: OrderedDict = OrderedDict()
+        self._recent: dict[int, list] = {}   # frame -> [(point, negatives, (box, score))] without box
 
     def set_background(self, background) -> None:
         if hasattr(self.inner, "set_background"):
             self.inner.set_background(background)
         self._cache.clear()
+        self._recent.clear()
+
+    def _near(self, p: Prompt):
+        """A cached first-pass result of this frame whose point and negatives lie within
+        ``near_px`` of ``p``'s (same number of negatives, same order), or ``None``."""
+        for point, neg, res in reversed(self._recent.get(self.frame, ())):
+            if (len(neg) == len(p.negatives) and np.all(np.abs(point - p.point) <= self.near_px)
+                    and (not len(neg) or np.all(np.abs(neg - p.negatives) <= self.near_px))):
+                return res
+        return None
 
     @staticmethod
     def _key(frame, p: Prompt):
@@ -64,8 +85,13 @@ class CachingSegmenter(Segmenter):
                 continue
             key = self._key(self.frame, p)
             hit = self._cache.get(key)
+            if hit is None and self.target is not None and self.frame != self.target and p.box is None \
+                    and self.near_px > 0:
+                hit = self._near(p)
+                self.near_hits += hit is not None
             if hit is not None:
-                self._cache.move_to_end(key)
+                if key in self._cache:
+                    self._cache.move_to_end(key)
                 out[n] = SegResult(hit[0], hit[1])
             else:
                 todo.append(n)
@@ -77,6 +103,11 @@ class CachingSegmenter(Segmenter):
                 box = None if res.box is None else np.asarray(res.box, np.float32).copy()
                 self._cache[key] = (box, float(res.score))
                 out[n] = SegResult(box, float(res.score))
+                p = prompts[n]
+                if p.box is None:
+                    recent = self._recent.setdefault(self.frame, [])
+                    recent.append((p.point.copy(), p.negatives.copy(), (box, float(res.score))))
+                    del recent[:-self.near_per_frame]
             while len(self._cache) > self.max_items:
                 self._cache.popitem(last=False)
         return out
@@ -87,14 +118,14 @@ class FramePreview:
 
     Args:
         seq: the :class:`~pstrack.data.sequence.Sequence`.
-        config: a :class:`~pstrack.commands.pseudo.PseudoConfig` (default: ``pstrack
+        config: a :class:`~pstrack.pseudo.labelling.PseudoConfig` (default: ``pstrack
             pseudo``'s defaults); its ``motion`` decides the motion cue.
         window: frames on each side of ``k`` whose points TFP sees.
         segmenter: the segmenter to wrap (default: the config's, GrabCut).
     """
 
     def __init__(self, seq, config=None, window: int = 10, segmenter: Segmenter | None = None):
-        from pstrack.commands.pseudo import PseudoConfig, make_segmenter, tfp_config
+        from pstrack.pseudo.labelling import PseudoConfig, make_segmenter, tfp_config
 
         self.seq = seq
         self.cfg = config if config is not None else PseudoConfig()

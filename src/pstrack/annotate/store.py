@@ -11,22 +11,24 @@ What the store holds (pixels, 1-based frames, integer track ids >= 1):
   the point there and cuts the track: no fill and no pre-placement crosses it;
 - **flags** ``(frame, id)``: a pseudo box the user found wrong (the box as shown).
 
-Files, all written atomically (temporary file, fsync, rename), state first, on every change
-before the change is acknowledged:
+Files, all written atomically (temporary file, fsync, rename) on every change, before the
+change is acknowledged:
 
-- ``<points>/annotate/<seq>.json``: the state (anchors with their kind, marks, flags,
-  per-point versions, counters): the truth, from which the points file is made;
 - ``<points>/<seq>.txt``: the points file every pstrack command reads, ``frame,id,x,y[,conf]``
-  (:func:`~pstrack.labels.points.write_points`): anchors and fills; a click has ``conf = 1``,
-  every machine-placed point ``conf < 1``, so ``pstrack pseudo`` weighs its box down;
+  (the text of :func:`~pstrack.labels.points.write_points`): anchors and fills; a click has
+  ``conf = 1``, every machine-placed point ``conf < 1``, so ``pstrack pseudo`` weighs its box
+  down. Coordinates are kept at the file's 0.01 px, confidences at its 1e-4;
+- ``<points>/annotate/<seq>.json``, written next: what the points file cannot say (which
+  ``conf < 1`` rows are pre-placed rather than filled, the not-visible marks, the flags, the
+  counters) and the hash of the points file it goes with;
 - ``<points>/annotate/<seq>.flags.txt``: ``frame,id,x,y,w,h,score`` of the flagged pseudo
   boxes (top-left xywh pixels, ``score`` the ``S_joint`` shown).
 
-On opening, the state file is checked against the points file by the hash it recorded: a
-points file left one write behind (a crash between the two renames) is rewritten from the
-state; a points file changed by someone else (or one without state file, e.g. from
+On opening, a points file whose hash is the one the state file names is read back exactly
+(fills recomputed, the same values). A points file that differs (changed by someone else, or
+the server stopped between the two renames) or has no state file (e.g. one written by
 ``pstrack points``) is imported with every row kept as an anchor (``conf = 1`` a click,
-``conf < 1`` a pre-placed point), so nothing in it is lost.
+``conf < 1`` a pre-placed point), so nothing in it is lost; a warning says so.
 
 Several tabs: every change names one ``(frame, id)`` and is applied to the server's state
 as it arrives, so tabs never overwrite each other's other points; on the *same* point the
@@ -60,7 +62,7 @@ from pstrack.labels.points import (
 from pstrack.labels.propagate import METHODS, default_max_gap, propagate_points
 from pstrack.motion.fill import DEFAULT_TAU, propagated_confidence
 
-STATE_VERSION = 1
+STATE_VERSION = 2
 IDLE_CAP_S = 60.0          # a pause longer than this between two changes is not counted as work
 KINDS = ("click", "motion", "fill")
 
@@ -239,7 +241,7 @@ class SequenceStore:
 
     def stats(self) -> dict:
         """The counters the page shows: clicks, objects, frames done, seconds spent, points
-        in the file, and :func:`~pstrack.data.points.annotation_cost` of the user's clicks
+        in the file, and :func:`~pstrack.labels.points.annotation_cost` of the user's clicks
         against one box per point."""
         with self.lock:
             n_points = len(self.anchors) + sum(len(fr) for fr in self.fills.values())
@@ -258,6 +260,7 @@ class SequenceStore:
         self._check_frame(frame)
         self._check_id(tid)
         x, y = self._check_xy(x, y)
+        x, y = round(x, 2), round(y, 2)          # what the points file holds
         with self.lock:
             before = self.clicks
             self.clicks += 1
@@ -311,9 +314,9 @@ class SequenceStore:
                     if f1 - f0 <= self.max_gap and not self._hidden_between(tid, f0, f1):
                         vx, vy = (a1.x - a0.x) / (f1 - f0), (a1.y - a0.y) / (f1 - f0)
                         x, y = a1.x + vx * (frame - f1), a1.y + vy * (frame - f1)
-                x = float(np.clip(x, 0, self.width))
-                y = float(np.clip(y, 0, self.height))
-                conf = float(propagated_confidence(frame - f1, a1.conf, self.tau))
+                x = round(float(np.clip(x, 0, self.width)), 2)
+                y = round(float(np.clip(y, 0, self.height)), 2)
+                conf = round(float(propagated_confidence(frame - f1, a1.conf, self.tau)), 4)
                 changes.append((frame, tid, Anchor(x, y, conf, "motion"), False))
             if not changes:
                 return {"rev": self.rev, "frames": [], "placed": []}
@@ -326,7 +329,7 @@ class SequenceStore:
         clicks (``conf = 1``) where they are."""
         self._check_frame(frame)
         with self.lock:
-            changes = [(frame, p["id"], Anchor(p["x"], p["y"], 1.0, "click"), False)
+            changes = [(frame, p["id"], Anchor(round(p["x"], 2), round(p["y"], 2), 1.0, "click"), False)
                        for p in self.frame_points(frame) if p["kind"] != "click"]
             if not changes:
                 return {"rev": self.rev, "frames": []}
@@ -515,17 +518,16 @@ class SequenceStore:
 
     # ------------------------------------------------------------------------------
     # files
-    def _state_dict(self, points_sha: str, prev_sha: str) -> dict:
+    def _state_dict(self, points_sha: str) -> dict:
+        """What the points file cannot say: which rows are pre-placed (the other rows with
+        ``conf < 1`` are fills), the marks, the flags, the counters."""
+        motion = [v for (f, i), a in sorted(self.anchors.items()) if a.kind == "motion" for v in (f, i)]
         return {
             "version": STATE_VERSION, "sequence": self.name, "rev": self.rev,
             "every": self.every, "method": self.method,
-            "anchors": [[f, i, a.x, a.y, a.conf, a.kind] for (f, i), a in sorted(self.anchors.items())],
-            "hidden": sorted([f, i] for f, i in self.hidden),
+            "motion": motion, "hidden": [v for f, i in sorted(self.hidden) for v in (f, i)],
             "flags": [[f, i, v["box"], v["score"], v["note"]] for (f, i), v in sorted(self.flags.items())],
-            "versions": [[w, f, i, r] for (w, f, i), r in sorted(self.versions.items())],
-            "frame_rev": sorted([f, r] for f, r in self.frame_rev.items()),
-            "clicks": self.clicks, "seconds": self.seconds,
-            "points_sha": points_sha, "prev_sha": prev_sha,
+            "clicks": self.clicks, "seconds": self.seconds, "points_sha": points_sha,
         }
 
     def _flags_text(self) -> str:
@@ -536,14 +538,15 @@ class SequenceStore:
         return "".join(lines)
 
     def _save(self) -> None:
-        """State file first (the truth), then the points file, then the flags file."""
+        """The points file (:func:`~pstrack.labels.points.format_points`, the text
+        :func:`~pstrack.labels.points.write_points` writes), then the state file naming the
+        points file's hash, then the flags file; each atomically."""
         text = format_points(self.table())
         sha = _sha(text)
-        prev = self._points_sha
-        atomic_write_text(self.state_file, json.dumps(self._state_dict(sha, prev), separators=(",", ":")))
-        if sha != prev or not self.points_file.is_file():
+        if sha != self._points_sha or not self.points_file.is_file():
             atomic_write_text(self.points_file, text)
         self._points_sha = sha
+        atomic_write_text(self.state_file, json.dumps(self._state_dict(sha), separators=(",", ":")))
         flags_text = self._flags_text()
         if flags_text or self.flags_file.is_file():
             atomic_write_text(self.flags_file, flags_text)
@@ -561,40 +564,36 @@ class SequenceStore:
         text = self.points_file.read_text() if self.points_file.is_file() else None
         if state is None:
             if text is not None:
-                self._import(text)
+                self._import(text, set())
                 self._save()
             return
-        self._restore(state)
-        sha = _sha(text) if text is not None else None
-        if sha == state["points_sha"]:
-            self._points_sha = sha
+        self.rev = int(state["rev"])
+        h = state["hidden"]
+        self.hidden = {(int(h[n]), int(h[n + 1])) for n in range(0, len(h), 2)}
+        self.flags = {(int(f), int(i)): {"box": [float(v) for v in b], "score": float(sc), "note": str(n)}
+                      for f, i, b, sc, n in state["flags"]}
+        self.clicks = int(state["clicks"])
+        self.seconds = float(state["seconds"])
+        m = state["motion"]
+        motion = {(int(m[n]), int(m[n + 1])) for n in range(0, len(m), 2)}
+        if text is None:
+            self._save()
             return
-        if text is None or sha == state["prev_sha"]:
-            self._save()          # the points file was one write behind: rewrite it from the state
+        if _sha(text) == state["points_sha"]:
+            self._import(text, motion, fills_known=True)
+            self._points_sha = _sha(text)
             return
-        warn(f"{self.points_file}: changed outside pstrack annotate; every row is kept as a label "
+        warn(f"{self.points_file}: differs from the annotation state (changed outside pstrack annotate, or "
+             "the server stopped between two writes); every row is kept as a label "
              "(conf 1: a click, conf < 1: a pre-placed point)")
-        self.anchors.clear()
-        self.fills.clear()
-        self._import(text)
+        self._import(text, None)
         self._save()
 
-    def _restore(self, s: dict) -> None:
-        self.rev = int(s["rev"])
-        self.anchors = {(int(f), int(i)): Anchor(float(x), float(y), float(c), str(k))
-                        for f, i, x, y, c, k in s["anchors"]}
-        self.hidden = {(int(f), int(i)) for f, i in s["hidden"]}
-        self.flags = {(int(f), int(i)): {"box": [float(v) for v in b], "score": float(sc), "note": str(n)}
-                      for f, i, b, sc, n in s["flags"]}
-        self.versions = {(str(w), int(f), int(i)): int(r) for w, f, i, r in s["versions"]}
-        self.frame_rev = {int(f): int(r) for f, r in s["frame_rev"]}
-        self.clicks = int(s["clicks"])
-        self.seconds = float(s["seconds"])
-        for tid in {i for _, i in self.anchors}:
-            self._refill(tid)
-
-    def _import(self, text: str) -> None:
-        """Every row of a points file as an anchor (checked like any points file)."""
+    def _import(self, text: str, motion: set | None, fills_known: bool = False) -> None:
+        """The anchors of a points file (checked like any points file): ``conf = 1`` rows are
+        clicks; with ``fills_known`` the ``conf < 1`` rows in ``motion`` are pre-placed points
+        and the others fills (recomputed here); else every ``conf < 1`` row is a pre-placed
+        point."""
         pts = read_points(self.points_file, self.width, self.height) if text.strip() else None
         if pts is None:
             return
@@ -603,7 +602,10 @@ class SequenceStore:
             raise PstrackError(f"points row labels frame {int(pts.frame[off[0]])}, which has no image",
                                self.points_file, int(pts.line[off[0]]))
         for f, i, (x, y), c in zip(pts.frame, pts.id, pts.xy, pts.conf):
-            self.anchors[(int(f), int(i))] = Anchor(float(x), float(y), float(c),
-                                                    "click" if c >= 1 else "motion")
+            key = (int(f), int(i))
+            if c >= 1:
+                self.anchors[key] = Anchor(round(float(x), 2), round(float(y), 2), 1.0, "click")
+            elif not fills_known or key in motion:
+                self.anchors[key] = Anchor(round(float(x), 2), round(float(y), 2), round(float(c), 4), "motion")
         for tid in {int(i) for i in pts.id}:
             self._refill(tid)

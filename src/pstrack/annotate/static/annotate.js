@@ -349,8 +349,8 @@ canvas.addEventListener("mousemove", (ev) => {
 window.addEventListener("mouseup", () => {
   if (A.drag) {
     const d = A.drag; A.drag = null;
-    A.sel = d.id;
-    if (d.moved) place(d.pos.x, d.pos.y, d.id); else { renderSide(); draw(); }
+    if (d.moved) { A.sel = d.id; place(d.pos.x, d.pos.y, d.id); }   // a dragged point moves
+    else { const p = toImage(d.cx, d.cy); place(p.x, p.y, A.sel === null ? newId() : A.sel); }  // a click
   }
   A.pan = null;
 });
