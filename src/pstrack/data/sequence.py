@@ -15,6 +15,7 @@ per frame.
 from __future__ import annotations
 
 import configparser
+import itertools
 import os
 from collections import OrderedDict
 from dataclasses import dataclass, field
@@ -36,7 +37,7 @@ def _cache_budget_bytes() -> int:
 
 class FrameCache:
     """LRU of decoded frames bounded by total bytes; keys are any hashable (the sequences
-    share one process-wide cache keyed by ``(sequence path, frame)``, :func:`shared_frame_cache`)."""
+    share one process-wide cache keyed by ``(opened sequence, frame)``, :func:`shared_frame_cache`)."""
 
     def __init__(self, max_bytes: int):
         self.max_bytes = max_bytes
@@ -65,6 +66,7 @@ class FrameCache:
 
 
 _SHARED_CACHE: FrameCache | None = None
+_OPENED = itertools.count()
 
 
 def shared_frame_cache() -> FrameCache:
@@ -184,7 +186,9 @@ class Sequence:
         if self._cache is None:
             self._cache = shared_frame_cache()
         self._frames = set(self.source.frame_numbers())
-        self._key = str(self.path)                 # this sequence's part of the shared cache
+        # this object's part of the shared cache: a fresh key per opened sequence, so a
+        # folder rewritten and opened again never gets the old frames
+        self._key = (str(self.path), next(_OPENED))
 
     # -- frames -----------------------------------------------------------------------
     @property
