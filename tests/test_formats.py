@@ -339,7 +339,7 @@ def test_malformed_files_give_one_line_errors(world, tmp_path, capsys, fmt, fnam
 
 
 def test_unknown_sequence_is_an_error(world, tmp_path):
-    from pstrack.commands.import_points import import_points
+    from pstrack.formats.importing import import_points
 
     path = tmp_path / "x.xml"
     path.write_text(cvat_xml("some task", points_rows()))
