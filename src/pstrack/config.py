@@ -42,6 +42,17 @@ def resolve_config(cls: type[T], yaml_path: str | Path | None = None,
         raise PstrackError(f"bad config value: {exc}", yaml_path) from None
 
 
+def dataclass_from_mapping(cls: type[T], values: dict[str, Any], source: str | Path | None = None,
+                           what: str = "settings") -> T:
+    """``cls(**values)``, where a key that is no field of ``cls`` raises :class:`PstrackError`
+    naming it, the known fields and ``source`` (``what`` says what the fields are)."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - names)
+    if unknown:
+        raise PstrackError(f"unknown {what}: {', '.join(unknown)} (known: {', '.join(sorted(names))})", source)
+    return cls(**values)
+
+
 def load_yaml_mapping(path: str | Path) -> dict[str, Any]:
     """The mapping a YAML config file holds; a missing file, bad YAML (with its line) or a
     file that is not a mapping raise :class:`PstrackError`."""

@@ -41,7 +41,6 @@ with ``strict=False``.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -50,6 +49,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from pstrack.config import dataclass_from_mapping
 from pstrack.errors import PstrackError
 from pstrack.model.backbone import ARCHS, LEVELS, build_backbone, load_model_weights
 from pstrack.model.decode import (
@@ -292,12 +292,7 @@ def _pad_targets(targets: list[dict], device: torch.device) -> dict[str, torch.T
 def detector_config_from_dict(values: dict, source=None) -> DetectorConfig:
     """:class:`DetectorConfig` from a mapping of field values; unknown keys raise
     :class:`PstrackError` naming ``source``."""
-    names = {f.name for f in dataclasses.fields(DetectorConfig)}
-    unknown = sorted(set(values) - names)
-    if unknown:
-        raise PstrackError(f"unknown model settings: {', '.join(unknown)} "
-                           f"(known: {', '.join(sorted(names))})", source)
-    return DetectorConfig(**values)
+    return dataclass_from_mapping(DetectorConfig, values, source, "model settings")
 
 
 def load_detector(cfg: DetectorConfig, state_dict_path: str | Path | None = None) -> PointDetector:

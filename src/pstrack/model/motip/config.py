@@ -13,12 +13,11 @@ A YAML file may hold the fields at its top level or under a ``model:`` key (the 
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from pstrack.config import load_yaml_mapping
+from pstrack.config import dataclass_from_mapping, load_yaml_mapping
 from pstrack.errors import PstrackError
 from pstrack.model.detector import normalise_shared_config
 
@@ -176,12 +175,7 @@ class MotipConfig:
 def motip_config_from_dict(values: dict[str, Any], source: str | Path | None = None) -> MotipConfig:
     """:class:`MotipConfig` from a mapping of field values; unknown keys raise
     :class:`PstrackError` naming ``source``."""
-    names = {f.name for f in dataclasses.fields(MotipConfig)}
-    unknown = sorted(set(values) - names)
-    if unknown:
-        raise PstrackError(f"unknown MOTIP settings: {', '.join(unknown)} "
-                           f"(known: {', '.join(sorted(names))})", source)
-    return MotipConfig(**values)
+    return dataclass_from_mapping(MotipConfig, values, source, "MOTIP settings")
 
 
 def load_motip_config(yaml_path: str | Path, overrides: dict[str, Any] | None = None) -> MotipConfig:
