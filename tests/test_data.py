@@ -284,3 +284,18 @@ def test_the_frame_cache_stays_bounded_across_many_sequences(tmp_path, monkeypat
     first, last = seqs[0], seqs[-1]
     assert cache.get((last._key, 4)) is not None and cache.get((first._key, 1)) is None
     np.testing.assert_array_equal(first.frame(1), first.frame(1))   # evicted frames decode again
+
+
+def test_atomic_writes_give_ordinary_file_permissions(tmp_path):
+    import os
+    import stat
+
+    from pstrack.fsutil import atomic_save, atomic_write_text
+
+    umask = os.umask(0o022)
+    try:
+        a = atomic_write_text(tmp_path / "a.txt", "x")
+        b = atomic_save(tmp_path / "b.bin", lambda tmp: open(tmp, "wb").close())
+    finally:
+        os.umask(umask)
+    assert stat.S_IMODE(os.stat(a).st_mode) == stat.S_IMODE(os.stat(b).st_mode) == 0o644

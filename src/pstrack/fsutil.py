@@ -7,6 +7,14 @@ import tempfile
 from pathlib import Path
 
 
+def _default_mode() -> int:
+    """The permissions an ordinary ``open(..., "w")`` would give a new file (0666 less the umask);
+    ``mkstemp`` makes its files 0600, which would leave outputs unreadable to other users."""
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
 def atomic_write_text(path: str | Path, text: str) -> Path:
     """Write ``text`` to ``path`` through a temporary file and a rename (atomic on POSIX)."""
     path = Path(path)
@@ -17,6 +25,7 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
             fh.write(text)
             fh.flush()
             os.fsync(fh.fileno())
+        os.chmod(tmp, _default_mode())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -32,6 +41,7 @@ def atomic_save(path: str | Path, write_fn) -> Path:
     os.close(fd)
     try:
         write_fn(tmp)
+        os.chmod(tmp, _default_mode())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
