@@ -207,10 +207,11 @@ def test_cli_box_baseline_and_errors(dataset, tmp_path, capsys):
 def test_config_checks(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text(yaml.safe_dump({"model": {"nonsense": 1}}))
-    with pytest.raises(PstrackError, match="unknown model settings: nonsense"):
-        load_train_config(bad).detector_config()
+    with pytest.raises(PstrackError, match="unknown config key model.nonsense") as err:
+        load_train_config(bad)
+    assert err.value.path == bad
     bad.write_text("epochz: 3\n")
-    with pytest.raises(PstrackError, match="unknown config keys: epochz") as err:
+    with pytest.raises(PstrackError, match="unknown config key epochz") as err:
         load_train_config(bad)
     assert err.value.path == bad
     with pytest.raises(PstrackError, match="multiples of 32"):

@@ -22,24 +22,113 @@ def resolve_config(cls: type[T], yaml_path: str | Path | None = None,
                    overrides: dict[str, Any] | None = None) -> T:
     """Build ``cls`` from its defaults, then the keys of ``yaml_path``, then ``overrides``
     (entries whose value is ``None`` are ignored, so unset flags keep the YAML value).
-    Unknown keys, and values the config rejects, are errors naming the file."""
+
+    Every value is checked against the field's type annotation (pydantic, lax: ``3`` is a
+    float, ``[256, 320]`` a tuple, ``"lots"`` is not a number), at every depth the class
+    declares in ``_nested_fields`` (a mapping field name -> dataclass or callable, or a
+    function ``(values) -> that``). Unknown keys, wrong types and values the config's own
+    checks reject (out of range) raise :class:`PstrackError` on one line naming the key,
+    the value and the file."""
     values: dict[str, Any] = {}
     names = {f.name for f in dataclasses.fields(cls)}
-    if yaml_path is not None:
-        path = Path(yaml_path)
-        loaded = load_yaml_mapping(path)
-        unknown = sorted(set(loaded) - names)
-        if unknown:
-            raise PstrackError(f"unknown config keys: {', '.join(unknown)} "
-                               f"(known: {', '.join(sorted(names))})", path)
-        values.update(loaded)
-    for key, val in (overrides or {}).items():
-        if val is not None and key in names:
-            values[key] = val
+    path = None if yaml_path is None else Path(yaml_path)
+    if path is not None:
+        values.update(check_fields(cls, load_yaml_mapping(path), path))
+    flags = {k: v for k, v in (overrides or {}).items() if v is not None and k in names}
+    values.update(check_fields(cls, flags, path, flags=True))
+    return build_config(cls, values, path)
+
+
+def build_config(cls: type[T], values: dict[str, Any], source: str | Path | None = None,
+                 prefix: str = "") -> T:
+    """``cls(**values)``; a value the class's own checks reject (``ValueError``,
+    ``TypeError`` or :class:`PstrackError` from ``__post_init__``) becomes a
+    :class:`PstrackError` naming ``source``."""
     try:
         return cls(**values)
-    except (ValueError, TypeError) as exc:           # a value the config's own checks reject
-        raise PstrackError(f"bad config value: {exc}", yaml_path) from None
+    except (ValueError, TypeError) as exc:            # a value the config's own checks reject
+        raise PstrackError(f"bad config value{' under ' + prefix.rstrip('.') if prefix else ''}: {exc}",
+                           source) from None
+    except PstrackError as exc:
+        if exc.path is not None:
+            raise
+        under = f"{prefix.rstrip('.')}: " if prefix else ""
+        raise PstrackError(f"{under}{exc.message}", source) from None
+
+
+_ADAPTERS: dict[Any, Any] = {}
+
+
+def _adapter(hint):
+    from pydantic import TypeAdapter
+
+    key = repr(hint)
+    if key not in _ADAPTERS:
+        _ADAPTERS[key] = TypeAdapter(hint)
+    return _ADAPTERS[key]
+
+
+def _hints(target) -> tuple[dict[str, Any], set[str]]:
+    """Type hints and accepted names of a dataclass or a callable's keyword parameters."""
+    import inspect
+    import typing
+
+    if dataclasses.is_dataclass(target):
+        hints = typing.get_type_hints(target)
+        return hints, {f.name for f in dataclasses.fields(target) if f.init}
+    fn = target.__init__ if isinstance(target, type) else target
+    hints = typing.get_type_hints(fn)
+    params = [p for p in inspect.signature(fn).parameters.values()
+              if p.name != "self" and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
+    return hints, {p.name for p in params}
+
+
+def check_fields(target, mapping: dict[str, Any], source: str | Path | None = None,
+                 prefix: str = "", flags: bool = False) -> dict[str, Any]:
+    """Check ``mapping`` against ``target`` (a dataclass, or a callable's keyword
+    parameters): every key known, every value of its annotated type (converted where lax
+    parsing allows, e.g. a list to a tuple). Nested mappings are checked against what
+    ``target._nested_fields`` names. Returns the converted mapping; the first fault raises
+    :class:`PstrackError` naming the key (``prefix`` + key), the value and ``source``.
+    ``flags``: the values come from the command line (named so in the message)."""
+    from pydantic import ValidationError
+
+    if not isinstance(mapping, dict):
+        raise PstrackError(f"{prefix.rstrip('.') or 'config'}: expected a mapping of keys to values, "
+                           f"got {mapping!r}", source)
+    hints, names = _hints(target)
+    unknown = sorted(str(k) for k in mapping if k not in names)
+    if unknown:
+        raise PstrackError(f"unknown config key {prefix}{unknown[0]} (value {mapping[unknown[0]]!r}); "
+                           f"known keys{' under ' + prefix.rstrip('.') if prefix else ''}: "
+                           f"{', '.join(sorted(names))}", source)
+    out: dict[str, Any] = {}
+    for key, value in mapping.items():
+        hint = hints.get(key, Any)
+        if isinstance(value, Path):
+            value = str(value)
+        try:
+            out[key] = value if hint is Any else _adapter(hint).validate_python(value)
+        except ValidationError as exc:
+            err = exc.errors()[0]
+            where = "".join(f"[{x}]" if isinstance(x, int) else "" for x in err.get("loc", ()))
+            origin = "flag for " if flags else ""
+            raise PstrackError(f"bad config value: {origin}{prefix}{key}{where} = {value!r}: "
+                               f"{err['msg']} (expected {_type_name(hint)})", source) from None
+    nested = getattr(target, "_nested_fields", None)
+    if callable(nested):
+        nested = nested(out)
+    for key, sub in (nested or {}).items():
+        if key in out and out[key] is not None and sub is not None:
+            out[key] = check_fields(sub, out[key], source, f"{prefix}{key}.", flags)
+            if dataclasses.is_dataclass(sub):          # its own range checks, now, not later
+                build_config(sub, out[key], source, f"{prefix}{key}.")
+    return out
+
+
+def _type_name(hint) -> str:
+    text = getattr(hint, "__name__", None) if isinstance(hint, type) else None
+    return text or str(hint).replace("typing.", "")
 
 
 def dataclass_from_mapping(cls: type[T], values: dict[str, Any], source: str | Path | None = None,

@@ -10,8 +10,8 @@ from pstrack.config import resolve_config
 from pstrack.data.ranges import parse_frame_range
 from pstrack.errors import PstrackError
 from pstrack.labels.modes import LABEL_MODES
-from pstrack.model.detector import detector_config_from_dict
-from pstrack.model.motip import motip_config_from_dict
+from pstrack.model.detector import DetectorConfig, detector_config_from_dict
+from pstrack.model.motip import MotipConfig, motip_config_from_dict
 from pstrack.model.transform import check_input_size
 from pstrack.runs import ARCHS
 from pstrack.train.augment import Augment
@@ -84,6 +84,10 @@ class TrainConfig:
     seed: int = 0
     progress: bool = True
     model: dict = field(default_factory=dict)
+
+    # config loading checks ``model`` against the arch's model config, key by key
+    _nested_fields = staticmethod(lambda values: {
+        "model": MotipConfig if values.get("arch") == "motip" else DetectorConfig})
 
     def __post_init__(self):
         self.input_size = check_input_size(self.input_size)
