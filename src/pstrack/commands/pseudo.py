@@ -35,6 +35,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="the clicks' noise std in pixels (default: estimated from the clicks)")
     p.add_argument("--device", default=None, help="auto | cpu | cuda (sam / sam2)")
     p.add_argument("--config", help="YAML file with any of the config keys")
+    p.add_argument("--overwrite", action="store_true",
+                   help="redo every sequence, also those done before from other settings or inputs")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -43,6 +45,6 @@ def run(args: argparse.Namespace) -> int:
                  ("data", "points", "out", "segmenter", "checkpoint", "workers", "mode", "negatives",
                   "prior", "tau_dist", "max_negatives", "motion", "denoise", "click_noise_px", "device")}
     cfg = resolve_config(PseudoConfig, args.config, overrides)
-    written = pseudo_label(cfg, progress=not args.quiet)
+    written = pseudo_label(cfg, progress=not args.quiet, overwrite=args.overwrite)
     print(f"pseudo boxes of {len(written)} sequence(s) in {cfg.out}")
     return 0

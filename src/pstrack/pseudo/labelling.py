@@ -8,30 +8,42 @@ Reads frames and points only (never a gt file). Writes ``<out>/<sequence>.txt``
 each atomically, and ``<out>/config.yaml`` (the resolved config). A sequence whose file
 exists is not redone, so an interrupted run resumes; ``--workers N`` splits the
 sequences across N processes.
+
+Resume and reruns: before a sequence is labelled, ``<out>/fingerprints/<sequence>.json``
+records the settings that shape its boxes and digests of its inputs (the sequence's
+points file, its frames' list and sizes; :mod:`pstrack.fingerprint`). A rerun keeps a
+sequence whose file and record are there and whose record matches; a record that differs
+(other points, frames or settings) stops the run naming what changed (``overwrite`` redoes
+the folder). ``out`` may not be the points or data folder, and one process at a time
+writes it (:func:`pstrack.locks.folder_lock`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import multiprocessing as mp
-from concurrent.futures import ProcessPoolExecutor, as_completed
+import os
+import signal
 from dataclasses import dataclass
 from pathlib import Path
 
-import yaml
 from tqdm import tqdm
 
 from pstrack.config import config_to_dict, save_config
 from pstrack.data.sequence import find_sequences, open_sequence
 from pstrack.errors import PstrackError, warn
+from pstrack.fingerprint import check_record, file_digest, frames_digest, read_record, write_record
 from pstrack.labels.points import load_sequence_points, points_path
 from pstrack.labels.pseudo_boxes import pseudo_path, write_pseudo
+from pstrack.locks import folder_lock, refuse_input_as_output
 from pstrack.pseudo.background import sequence_background
 from pstrack.pseudo.segmenters import build_segmenter
 from pstrack.pseudo.tfp import TFP, TFPConfig
 
-# keys that do not change the output (a resumed run may differ in them)
-_RUN_ONLY = ("workers", "device")
+# keys that do not change the output (a resumed run may differ in them); the input
+# folders are recorded by content, not by path
+_RUN_ONLY = ("workers", "device", "data", "points", "out")
+RECORDS = "fingerprints"
 
 
 @dataclass
@@ -74,6 +86,27 @@ class PseudoConfig(TFPConfig):
     sam_model_type: str | None = None
     sam2_config: str | None = None
 
+    def __post_init__(self):
+        super().__post_init__()
+        problems = []
+        if self.motion not in ("auto", "on", "off"):
+            problems.append(f"motion must be auto, on or off, not {self.motion!r}")
+        if self.segmenter not in ("grabcut", "sam", "sam2"):
+            problems.append(f"segmenter must be grabcut, sam or sam2, not {self.segmenter!r}")
+        if self.workers < 1:
+            problems.append(f"workers must be at least 1, not {self.workers!r}")
+        for key in ("tau_dist", "max_negatives", "size_window", "max_gap", "min_box_area",
+                    "motion_threshold", "denoise_min_px", "denoise_accel_px"):
+            if getattr(self, key) < 0:
+                problems.append(f"{key} must be >= 0, not {getattr(self, key)!r}")
+        for key in ("negative_core", "max_box_fraction", "fail_score", "no_prior_iou"):
+            if not 0 <= getattr(self, key) <= 1:
+                problems.append(f"{key} must be in [0, 1], not {getattr(self, key)!r}")
+        if self.background_samples < 1 or self.grabcut_iterations < 1 or self.grabcut_max_side < 8:
+            problems.append("background_samples and grabcut_iterations must be >= 1, grabcut_max_side >= 8")
+        if problems:
+            raise ValueError("; ".join(problems))
+
 
 def tfp_config(cfg: PseudoConfig) -> TFPConfig:
     """The TFP part of a :class:`PseudoConfig`."""
@@ -104,15 +137,23 @@ def _check(cfg: PseudoConfig) -> None:
         raise PstrackError(f"motion must be auto, on or off, not {cfg.motion!r}")
     if cfg.workers < 1:
         raise PstrackError("--workers must be at least 1")
-    try:
-        tfp_config(cfg)
-    except ValueError as exc:
-        raise PstrackError(str(exc)) from None
 
 
-def _same_run(old: dict, new: dict) -> bool:
-    drop = set(_RUN_ONLY)
-    return {k: v for k, v in old.items() if k not in drop} == {k: v for k, v in new.items() if k not in drop}
+def sequence_record(cfg: PseudoConfig, seq) -> dict:
+    """What a sequence's pseudo boxes are made from: the settings that shape them and
+    digests of the sequence's points file and frames (see :mod:`pstrack.fingerprint`)."""
+    settings = {k: v for k, v in config_to_dict(cfg).items() if k not in _RUN_ONLY}
+    if cfg.checkpoint:
+        ck = Path(cfg.checkpoint)
+        settings["checkpoint"] = [ck.name, ck.stat().st_size if ck.is_file() else None]
+    return {"settings": settings,
+            "inputs": {f"points file {seq.name}.txt": file_digest(points_path(cfg.points, seq.name)),
+                       f"frames of {seq.name}": frames_digest(seq)}}
+
+
+def record_path(out: str | Path, name: str) -> Path:
+    """Where the fingerprint record of sequence ``name`` lives in a pseudo-box folder."""
+    return Path(out) / RECORDS / f"{name}.json"
 
 
 def process_sequence(cfg: PseudoConfig, seq, segmenter=None, progress=None) -> Path:
@@ -131,6 +172,25 @@ def process_sequence(cfg: PseudoConfig, seq, segmenter=None, progress=None) -> P
     return write_pseudo(pseudo_path(cfg.out, seq.name), table)
 
 
+def _init_worker(parent: int) -> None:
+    """In each worker: end with the parent (Linux: the kernel sends SIGTERM when the parent
+    dies, SIGKILL included), and let SIGTERM unwind (temporary files are removed)."""
+    signal.signal(signal.SIGTERM, _exit_on_signal)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)       # the parent handles Ctrl-C
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)    # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent:                         # the parent died before prctl
+        os._exit(1)
+
+
+def _exit_on_signal(signum, frame):
+    raise SystemExit(128 + signum)
+
+
 def _worker(cfg_dict: dict, seq_path: str) -> str:
     cfg = PseudoConfig(**cfg_dict)
     seq = open_sequence(seq_path)
@@ -138,15 +198,18 @@ def _worker(cfg_dict: dict, seq_path: str) -> str:
     return seq.name
 
 
-def pseudo_label(cfg: PseudoConfig, progress: bool = True) -> dict[str, Path]:
+def pseudo_label(cfg: PseudoConfig, progress: bool = True, overwrite: bool = False) -> dict[str, Path]:
     """Run TFP over every sequence of ``cfg.data`` that has a points file.
 
     Returns ``{sequence name: pseudo-box file}`` for all sequences done (now or by an
-    earlier run with the same config). Raises :class:`PstrackError` when ``cfg.out``
-    holds the output of another config, or when no sequence has points.
+    earlier run from the same settings and inputs). Raises :class:`PstrackError` when
+    ``cfg.out`` holds pseudo boxes made from other settings or inputs (``overwrite``:
+    redo them instead), when it is the points or data folder, when another process
+    writes it, or when no sequence has points.
     """
     _check(cfg)
     out = Path(cfg.out)
+    refuse_input_as_output(out, {"points": cfg.points, "data": cfg.data})
     seqs = find_sequences(cfg.data)
     with_points = [s for s in seqs if points_path(cfg.points, s.name).is_file()]
     have = {s.name for s in with_points}
@@ -155,15 +218,31 @@ def pseudo_label(cfg: PseudoConfig, progress: bool = True) -> dict[str, Path]:
             warn(f"{s.name}: no points file in {cfg.points}; sequence skipped")
     if not with_points:
         raise PstrackError("no sequence of the dataset has a points file here", cfg.points)
-    cfg_file = out / "config.yaml"
-    if cfg_file.is_file():
-        old = yaml.safe_load(cfg_file.read_text()) or {}
-        if not _same_run(old, config_to_dict(cfg)):
-            raise PstrackError("this output folder holds pseudo boxes made with another config; "
-                               "use a new --out (or delete the folder)", cfg_file)
-    save_config(cfg, cfg_file)
-    done = {s.name: pseudo_path(out, s.name) for s in with_points if pseudo_path(out, s.name).is_file()}
-    todo = [s for s in with_points if s.name not in done]
+    with folder_lock(out):
+        records = {s.name: sequence_record(cfg, s) for s in with_points}
+        done, todo = {}, []
+        for s in with_points:
+            file = pseudo_path(out, s.name)
+            if overwrite or not file.is_file():
+                todo.append(s)
+                continue
+            found = read_record(record_path(out, s.name))
+            if found is None:
+                raise PstrackError(f"{file.name} is already here but was not made by pstrack pseudo "
+                                   f"(no {RECORDS}/{s.name}.json); rerun with --overwrite, or write "
+                                   "to a new --out", file)
+            check_record(found, records[s.name], file, f"{file.name}")
+            done[s.name] = file
+        save_config(cfg, out / "config.yaml")
+        for s in todo:                        # the record first: a file is never without its record
+            pseudo_path(out, s.name).unlink(missing_ok=True)
+            write_record(record_path(out, s.name), records[s.name])
+        _label(cfg, todo, done, progress)
+    return dict(sorted(done.items()))
+
+
+def _label(cfg: PseudoConfig, todo: list, done: dict, progress: bool) -> None:
+    out = Path(cfg.out)
     if cfg.workers == 1 or len(todo) <= 1:
         passes = 2 if (cfg.mode == "offline" and cfg.prior) else 1
         total = sum(len(load_sequence_points(cfg.points, s)) for s in todo) * passes
@@ -172,14 +251,23 @@ def pseudo_label(cfg: PseudoConfig, progress: bool = True) -> dict[str, Path]:
             for s in todo:
                 bar.set_postfix_str(s.name)
                 done[s.name] = process_sequence(cfg, s, seg, bar.update)
-    else:
-        cfg_dict = dataclasses.asdict(cfg)
-        with ProcessPoolExecutor(max_workers=min(cfg.workers, len(todo)),
-                                 mp_context=mp.get_context("spawn")) as pool, \
-                tqdm(total=len(todo), unit="seq", disable=not progress, desc="pseudo") as bar:
-            futures = {pool.submit(_worker, cfg_dict, str(s.path)): s for s in todo}
-            for fut in as_completed(futures):
-                name = fut.result()
+        return
+    cfg_dict = dataclasses.asdict(cfg)
+    pool = mp.get_context("spawn").Pool(min(cfg.workers, len(todo)), initializer=_init_worker,
+                                        initargs=(os.getpid(),), maxtasksperchild=1)
+    try:
+        with tqdm(total=len(todo), unit="seq", disable=not progress, desc="pseudo") as bar:
+            jobs = [(cfg_dict, str(s.path)) for s in todo]
+            for name in pool.imap_unordered(_star_worker, jobs):
                 done[name] = pseudo_path(out, name)
                 bar.update(1)
-    return dict(sorted(done.items()))
+        pool.close()
+    except BaseException:
+        pool.terminate()                      # Ctrl-C, SIGTERM or a failed sequence: stop them all
+        raise
+    finally:
+        pool.join()
+
+
+def _star_worker(job: tuple) -> str:
+    return _worker(*job)
