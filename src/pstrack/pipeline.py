@@ -26,7 +26,7 @@ from pstrack.data.groundtruth import read_gt
 from pstrack.data.motio import read_mot
 from pstrack.data.ranges import parse_frame_range
 from pstrack.data.sequence import find_sequences
-from pstrack.data.synthetic import generate_dataset
+from pstrack.data.synthetic import SynthConfig, generate_dataset
 from pstrack.errors import PstrackError, PstrackWarning
 from pstrack.eval.metrics import combine_scores, score_sequence, summarise
 from pstrack.eval.pseudo_quality import pseudo_quality
@@ -42,7 +42,8 @@ from pstrack.labels.pseudo_boxes import read_pseudo
 from pstrack.pseudo.labelling import PseudoConfig, pseudo_label
 from pstrack.pseudo.show import show_pseudo
 from pstrack.track.dataset import track_dataset
-from pstrack.train.config import load_train_config
+from pstrack.track.byte import ByteTracker
+from pstrack.train.config import TrainConfig, load_train_config
 from pstrack.train.loop import train
 from pstrack.viz.report import write_report
 
@@ -84,6 +85,10 @@ class PipelineConfig:
     render: bool = True
     device: str = "auto"
     progress: bool = True
+
+    # config loading checks these mappings key by key (pstrack.config.check_fields)
+    _nested_fields = staticmethod(lambda values: {
+        "pseudo": PseudoConfig, "train": TrainConfig, "synth": SynthConfig, "association": ByteTracker})
 
     def __post_init__(self):
         bad = [m for m in self.modes if m not in ("points", "box")]
