@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import signal
 import sys
 import warnings
 
@@ -80,15 +81,43 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 0
     module = importlib.import_module(COMMANDS[args.command][0])
+    previous = _sigterm_as_interrupt()
     try:
         return int(module.run(args) or 0)
     except PstrackError as exc:
         print(f"pstrack {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:            # an output path that cannot be written: one line naming it
+        print(f"pstrack {args.command}: error: {_os_error_line(exc)}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print(f"pstrack {args.command}: interrupted (finished work is kept; rerun to resume)",
               file=sys.stderr)
         return 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _sigterm_as_interrupt():
+    """SIGTERM (``kill``, a job scheduler) ends a command like Ctrl-C: finished work is
+    kept, temporary files are removed. Returns the previous handler (``None`` when not
+    on the main thread)."""
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+    try:
+        return signal.signal(signal.SIGTERM, handler)
+    except ValueError:
+        return None
+
+
+def _os_error_line(exc: OSError) -> str:
+    """``path: reason`` for an operating-system error (no traceback)."""
+    where = exc.filename if exc.filename is not None else ""
+    if exc.filename2 is not None:
+        where = f"{where} -> {exc.filename2}"
+    reason = exc.strerror or str(exc)
+    return f"{where}: {reason}" if where else reason
 
 
 if __name__ == "__main__":
