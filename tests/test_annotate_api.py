@@ -296,8 +296,9 @@ def test_restart_loses_nothing_acknowledged(data, tmp_path):
         assert points_path(pts, SEQ).read_text() == file_before
         assert after[5]["points"][0]["kind"] == "motion" and after[2]["points"][0]["kind"] == "fill"
         assert post(c, "undo").json()["undone"] is False   # undo history is per server run
+        kept = rows(pts)
         post(c, "point", frame=2, id=1, x=21, y=11)          # and work goes on
-        assert (2, 1, 21.0, 11.0, 1.0) in rows(pts)
+        assert rows(pts) == [(2, 1, 21.0, 11.0, 1.0) if r[:2] == (2, 1) else r for r in kept]
     finally:
         session.close()
 
@@ -355,6 +356,35 @@ def test_writes_are_atomic_and_a_crash_between_files_loses_nothing(data, tmp_pat
     with pytest.raises(PstrackError, match=r"synth-001.txt:2: duplicate point"), \
             pytest.warns(PstrackWarning):
         SequenceStore(SEQ, 320, 256, range(1, 9), pts)
+
+
+def test_points_file_is_the_library_writers_text_after_every_change(data, tmp_path):
+    from pstrack.labels.points import format_points
+
+    rng = np.random.default_rng(0)
+    st = SequenceStore(SEQ, 320, 256, range(1, N_FRAMES + 1), tmp_path / "pts", every=3)
+    for n in range(60):
+        f, i = int(rng.integers(1, 13)), int(rng.integers(1, 4))
+        op = rng.choice(["point", "point", "point", "hide", "delete", "undo", "preplace"])
+        try:
+            if op == "point":
+                st.set_point(f, i, float(rng.uniform(0, 320)), float(rng.uniform(0, 256)))
+            elif op == "hide":
+                st.set_hidden(f, i, bool(rng.integers(2)))
+            elif op == "delete":
+                st.delete_point(f, i)
+            elif op == "undo":
+                st.undo()
+            else:
+                st.preplace(f)
+        except PstrackError:
+            pass                                              # deleting a point that is not there
+        assert points_path(tmp_path / "pts", SEQ).read_text() == format_points(st.table()), (n, op)
+    st2 = SequenceStore(SEQ, 320, 256, range(1, N_FRAMES + 1), tmp_path / "pts", every=3)
+    assert format_points(st2.table()) == format_points(st.table())
+    # reopened with another keyframe step, the fills are those of the new step, and written
+    st3 = SequenceStore(SEQ, 320, 256, range(1, N_FRAMES + 1), tmp_path / "pts", every=1)
+    assert points_path(tmp_path / "pts", SEQ).read_text() == format_points(st3.table())
 
 
 def test_starts_from_a_pstrack_points_file(data, tmp_path):

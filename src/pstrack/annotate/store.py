@@ -165,6 +165,7 @@ class SequenceStore:
         self._undo: dict[str, list[dict]] = {}
         self._prev_versions: dict = {}
         self._points_sha = ""
+        self._chunks: dict[int, tuple[str, bool]] = {}    # frame -> (format_points text, any conf < 1)
         self._load()
 
     # ------------------------------------------------------------------------------
@@ -472,7 +473,7 @@ class SequenceStore:
                 frames |= {f for f in set(old) | set(new) if old.get(f) != new.get(f)}
         for f in frames:
             self.frame_rev[f] = rev
-        self._save()
+        self._save(frames)
         return sorted(frames)
 
     def _anchor_frames(self) -> dict[int, list[int]]:
@@ -537,11 +538,39 @@ class SequenceStore:
             lines.append(f"{f},{i},{x:.2f},{y:.2f},{w:.2f},{h:.2f},{v['score']:.4f}\n")
         return "".join(lines)
 
-    def _save(self) -> None:
-        """The points file (:func:`~pstrack.labels.points.format_points`, the text
-        :func:`~pstrack.labels.points.write_points` writes), then the state file naming the
-        points file's hash, then the flags file; each atomically."""
-        text = format_points(self.table())
+    def _points_text(self, changed=None) -> str:
+        """The text :func:`~pstrack.labels.points.write_points` writes for :meth:`table`,
+        made of per-frame :func:`~pstrack.labels.points.format_points` chunks of which only
+        the ``changed`` frames (all when ``None``) are formatted again."""
+        if changed is None:
+            self._chunks.clear()
+            changed = {f for f, _ in self.anchors} | {f for fr in self.fills.values() for f in fr}
+        changed = set(changed)
+        rows: dict[int, list] = {f: [] for f in changed}
+        for (f, i), a in self.anchors.items():
+            if f in rows:
+                rows[f].append((i, a.x, a.y, a.conf))
+        for i, fr in self.fills.items():
+            for f in changed.intersection(fr):
+                x, y, c = fr[f]
+                rows[f].append((i, x, y, c))
+        for f, r in rows.items():
+            if not r:
+                self._chunks.pop(f, None)
+                continue
+            arr = np.array(r, np.float64)
+            table = PointTable.make(np.full(len(r), f), arr[:, 0], arr[:, 1:3], arr[:, 3])
+            self._chunks[f] = (format_points(table), bool(np.any(table.conf < 1)))
+        with_conf = any(has for _, has in self._chunks.values())
+        # format_points writes the conf column on every row when any row has conf < 1
+        return "".join(text if has or not with_conf else text.replace("\n", ",1.0000\n")
+                       for _, (text, has) in sorted(self._chunks.items()))
+
+    def _save(self, changed=None) -> None:
+        """The points file (the text :func:`~pstrack.labels.points.write_points` writes, see
+        :meth:`_points_text`), then the state file naming the points file's hash, then the
+        flags file; each atomically."""
+        text = self._points_text(changed)
         sha = _sha(text)
         if sha != self._points_sha or not self.points_file.is_file():
             atomic_write_text(self.points_file, text)
@@ -582,6 +611,8 @@ class SequenceStore:
         if _sha(text) == state["points_sha"]:
             self._import(text, motion, fills_known=True)
             self._points_sha = _sha(text)
+            if self._points_text() != text:      # fills of another --every / --method: rewrite
+                self._save()
             return
         warn(f"{self.points_file}: differs from the annotation state (changed outside pstrack annotate, or "
              "the server stopped between two writes); every row is kept as a label "
