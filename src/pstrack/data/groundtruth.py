@@ -9,6 +9,7 @@ labelling or training reaches from importing this one.
 
 from __future__ import annotations
 
+from pstrack.data.jrdb import read_jrdb_labels
 from pstrack.data.motio import MotTable, read_mot
 from pstrack.errors import PstrackError
 
@@ -17,12 +18,17 @@ def read_gt(seq, evaluated_only: bool = True) -> MotTable:
     """Ground truth of a :class:`~pstrack.data.sequence.Sequence` as a
     :class:`~pstrack.data.motio.MotTable` (xywh pixels).
 
-    With ``evaluated_only`` the rows with conf == 0 are dropped. Every row's frame must have
+    ``gt/gt.txt`` is read as a MOT file, a JRDB ``.json`` label file with
+    :func:`pstrack.data.jrdb.read_jrdb_labels`. With ``evaluated_only`` the rows with
+    conf == 0 are dropped. Every row's frame must have
     an image, else :class:`PstrackError` names the gt line.
     """
     if seq.gt_path is None:
         raise PstrackError("sequence has no gt/gt.txt", seq.path)
-    table = read_mot(seq.gt_path, what="gt")
+    if seq.gt_path.suffix.lower() == ".json":      # a JRDB label file
+        table = read_jrdb_labels(seq.gt_path)
+    else:
+        table = read_mot(seq.gt_path, what="gt")
     seq.check_labelled_frames(table.frame, table.line, seq.gt_path, "gt")
     if evaluated_only:
         table = table.select(table.score != 0)

@@ -15,6 +15,7 @@ per frame.
 from __future__ import annotations
 
 import configparser
+import functools
 import itertools
 import os
 from collections import OrderedDict
@@ -79,16 +80,17 @@ def shared_frame_cache() -> FrameCache:
 
 
 class ImageFolderSource:
-    """Frames stored one file each; frame number = the integer in the file name."""
+    """Frames stored one file each; frame number = the integer in the file name plus
+    ``offset`` (1 for datasets that number their images from 0, e.g. JRDB)."""
 
-    def __init__(self, folder: Path, ext: str | None = None):
+    def __init__(self, folder: Path, ext: str | None = None, offset: int = 0):
         self.folder = folder
         exts = (ext.lower(),) if ext else IMAGE_EXTS
         files: dict[int, Path] = {}
         if folder.is_dir():
             for f in folder.iterdir():
                 if f.suffix.lower() in exts and f.stem.isdigit():
-                    files[int(f.stem)] = f
+                    files[int(f.stem) + offset] = f
             if not files and ext is None:
                 # A plain folder of images with arbitrary names: number them in name order.
                 names = sorted(f for f in folder.iterdir() if f.suffix.lower() in IMAGE_EXTS)
@@ -106,6 +108,22 @@ class ImageFolderSource:
         if img is None:
             raise PstrackError("unreadable frame image", path, frame=k)
         return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+class NoFrames:
+    """The frames source of a labels-only sequence (``seqinfo.ini`` and ``gt/gt.txt``, no
+    images: TrackEval's ``data/gt/mot_challenge`` layout). Its frames are numbered
+    ``1 .. seqLength`` but none can be read."""
+
+    def __init__(self, folder: Path, length: int):
+        self.folder = folder
+        self.length = length
+
+    def frame_numbers(self) -> list[int]:
+        return []
+
+    def read(self, k: int) -> np.ndarray:
+        raise PstrackError(f"labels-only sequence: frame {k} has no image", self.folder, frame=k)
 
 
 class VideoSource:
@@ -179,7 +197,7 @@ class Sequence:
     fps: float
     length: int
     gt_path: Path | None
-    source: ImageFolderSource | VideoSource = field(repr=False)
+    source: ImageFolderSource | VideoSource | NoFrames = field(repr=False)
     _cache: FrameCache = field(default=None, repr=False)
 
     def __post_init__(self):
@@ -191,6 +209,11 @@ class Sequence:
         self._key = (str(self.path), next(_OPENED))
 
     # -- frames -----------------------------------------------------------------------
+    @property
+    def labels_only(self) -> bool:
+        """True for a sequence opened without its frames (``frames_required=False``)."""
+        return isinstance(self.source, NoFrames)
+
     @property
     def frame_numbers(self) -> list[int]:
         """1-based numbers of the frames that have an image, sorted."""
@@ -233,8 +256,17 @@ class Sequence:
 
     # -- labels -----------------------------------------------------------------------
     def check_labelled_frames(self, frames: np.ndarray, lines: np.ndarray, path: Path, what: str) -> None:
-        """Raise :class:`PstrackError` at the first label row whose frame has no image."""
+        """Raise :class:`PstrackError` at the first label row whose frame has no image (for a
+        labels-only sequence: whose frame lies outside ``1 .. seqLength``, TrackEval's check)."""
         frames = np.asarray(frames)
+        if self.labels_only:
+            bad = np.flatnonzero((frames < 1) | (frames > self.length))
+            if len(bad):
+                i = bad[0]
+                raise PstrackError(f"{what} row labels frame {int(frames[i])}, outside the sequence's "
+                                   f"frames 1..{self.length} (labels-only {self.path})", path,
+                                   int(lines[i]))
+            return
         known = np.fromiter(self._frames, dtype=np.int64, count=len(self._frames))
         missing = np.flatnonzero(~np.isin(frames, known))
         if len(missing):
@@ -277,8 +309,13 @@ def _video_in(folder: Path) -> Path | None:
     return videos[0] if videos else None
 
 
-def open_sequence(path: str | Path) -> Sequence:
-    """Open one sequence: a MOTChallenge folder, a video file, or a folder of images."""
+def open_sequence(path: str | Path, frames_required: bool = True) -> Sequence:
+    """Open one sequence: a MOTChallenge folder, a video file, or a folder of images.
+
+    With ``frames_required=False`` a MOTChallenge folder whose frames are absent (only
+    ``seqinfo.ini`` and ``gt/gt.txt``, as TrackEval's gt folders and the labels-only
+    downloads hold) opens as a labels-only sequence (:attr:`Sequence.labels_only`), enough
+    for scoring; reading one of its frames is an error."""
     path = Path(path)
     if not path.exists():
         raise PstrackError("no such file or folder", path)
@@ -292,17 +329,20 @@ def open_sequence(path: str | Path) -> Sequence:
         info = read_seqinfo(seqinfo)
         width, height, length = int(info["imWidth"]), int(info["imHeight"]), int(info["seqLength"])
         img_dir = path / info["imDir"]
-        source: ImageFolderSource | VideoSource = ImageFolderSource(img_dir, info["imExt"])
+        source: ImageFolderSource | VideoSource | NoFrames = ImageFolderSource(img_dir, info["imExt"])
         if not source.files:
             video = _video_in(path)
-            if video is None:
+            if video is None and not frames_required:
+                source = NoFrames(path, length)
+            elif video is None:
                 raise PstrackError(f"no frames: {info['imDir']}/ holds no '*{info['imExt']}' "
                                    "images and the folder holds no video file", path)
-            source = VideoSource(video)
+            else:
+                source = VideoSource(video)
         gt = path / "gt" / "gt.txt"
         seq = Sequence(info["name"], path, width, height, float(info["frameRate"]), length,
                        gt if gt.is_file() else None, source)
-        if seq.num_frames != length:
+        if seq.num_frames != length and not seq.labels_only:
             warn(f"{seqinfo}: seqLength={length} but {seq.num_frames} frames were found")
         return seq
     images = ImageFolderSource(path)
@@ -329,20 +369,27 @@ def read_seqmap(path: Path) -> list[str]:
 
 
 def find_sequences(root: str | Path, split: str | None = None,
-                   seqmap: str | Path | None = None) -> list[Sequence]:
+                   seqmap: str | Path | None = None, frames_required: bool = True) -> list[Sequence]:
     """Every sequence under ``root``, sorted by name.
 
     ``root`` may be a sequence itself (folder, video file, image folder), a folder of
     sequences, or a dataset root laid out as ``<root>/<split>/<seq>/`` (DanceTrack,
-    SportsMOT, MOT17). ``split`` picks one split; ``seqmap`` (a file, or the name of one
+    SportsMOT, MOT17), or a JRDB root (:mod:`pstrack.data.jrdb`; there ``split`` names
+    the view: ``stitched``, the default, or a camera ``image_0`` ...). ``split`` picks one split; ``seqmap`` (a file, or the name of one
     in ``<root>/seqmaps/``) keeps only the sequences it lists. No sequence at all is an
-    error naming ``root``.
+    error naming ``root``. ``frames_required=False`` opens sequences without frames as
+    labels-only ones (see :func:`open_sequence`).
     """
+    opener = functools.partial(open_sequence, frames_required=frames_required)
     root = Path(root)
     if not root.exists():
         raise PstrackError("dataset root does not exist", root)
+    from pstrack.data.jrdb import is_jrdb_root, jrdb_sequences
+
     if root.is_file() or _is_sequence_dir(root):
-        seqs = [open_sequence(root)]
+        seqs = [opener(root)]
+    elif is_jrdb_root(root):
+        seqs = jrdb_sequences(root, view=split, frames_required=frames_required)
     else:
         base = root / split if split else root
         if split and not base.is_dir():
@@ -359,7 +406,7 @@ def find_sequences(root: str | Path, split: str | None = None,
             if images.files:
                 return [open_sequence(base)]
             raise PstrackError("empty dataset root: no sequence (seqinfo.ini, video or images) found", root)
-        seqs = [open_sequence(d) for d in dirs]
+        seqs = [opener(d) for d in dirs]
     if seqmap is not None:
         sm = Path(seqmap)
         if not sm.is_file():
