@@ -66,7 +66,7 @@ def test_tud_campus_reference_figures():
     direct = track_ospa(gt.frame, gt.id, gt.xyxy, pred.frame, pred.id, pred.xyxy)
     assert figs["OSPA"] == pytest.approx(direct["OSPA"])
     assert 0 < figs["OSPA"] < 1
-    assert figs["OSPA"] == pytest.approx(figs["OSPA_loc"] + figs["OSPA_card"])
+    assert figs["OSPA"] == pytest.approx(figs["OSPA_LOC"] + figs["OSPA_CARD"])
 
 
 @needs_tud
@@ -113,7 +113,7 @@ def test_empty_prediction():
     figs = evaluate_sequence(gt, MotTable.empty())
     assert figs["HOTA"] == 0 and figs["MOTA"] == 0 and figs["IDF1"] == 0
     assert (figs["FN"], figs["FP"], figs["ML"], figs["MT"]) == (30, 0, 3, 0)
-    assert figs["OSPA"] == 1.0 and figs["OSPA_card"] == 1.0
+    assert figs["OSPA"] == 1.0 and figs["OSPA_CARD"] == 1.0
     # And no gt at all: every prediction is a false positive.
     figs = evaluate_sequence(MotTable.empty(), gt)
     assert (figs["FP"], figs["FN"], figs["HOTA"], figs["OSPA"]) == (30, 0, 0.0, 1.0)

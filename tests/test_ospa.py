@@ -44,7 +44,7 @@ def test_identical_sets_are_at_distance_zero():
     x = tracks((1, A, F4), (2, B, range(2, 4)))
     y = tracks((7, B, range(2, 4)), (9, A, F4))
     r = ospa(x, y)
-    assert r == {"OSPA": 0.0, "OSPA_loc": 0.0, "OSPA_card": 0.0}
+    assert r == {"OSPA": 0.0, "OSPA_LOC": 0.0, "OSPA_CARD": 0.0}
 
 
 @pytest.mark.parametrize("c,p", [(1.0, 1.0), (0.7, 2.0)])
@@ -53,8 +53,8 @@ def test_one_empty_set_is_at_distance_c(c, p):
     x = tracks((1, A, F4), (2, B, F4))
     empty = tracks()
     for r in (ospa(x, empty, c=c, p=p), ospa(empty, x, c=c, p=p)):
-        assert r["OSPA"] == pytest.approx(c) and r["OSPA_card"] == pytest.approx(c)
-        assert r["OSPA_loc"] == 0.0
+        assert r["OSPA"] == pytest.approx(c) and r["OSPA_CARD"] == pytest.approx(c)
+        assert r["OSPA_LOC"] == 0.0
     assert ospa(empty, empty)["OSPA"] == 0.0
 
 
@@ -67,7 +67,7 @@ def test_shifted_tracks_give_one_minus_iou():
     for p in (1.0, 2.0):
         r = ospa(x, y, p=p)
         assert r["OSPA"] == pytest.approx(2 / 3)
-        assert r["OSPA_loc"] == pytest.approx(2 / 3) and r["OSPA_card"] == 0.0
+        assert r["OSPA_LOC"] == pytest.approx(2 / 3) and r["OSPA_CARD"] == 0.0
     # A cutoff below the box distance caps each frame at c: min(0.5, 2/3) = 0.5.
     assert ospa(x, y, c=0.5)["OSPA"] == pytest.approx(0.5)
 
@@ -91,7 +91,7 @@ def test_cardinality_mismatch():
     x = tracks((1, A, F4))
     y = tracks((1, A, F4), (2, C, F4))
     r = ospa(x, y)
-    assert (r["OSPA"], r["OSPA_loc"], r["OSPA_card"]) == pytest.approx((0.5, 0.0, 0.5))
+    assert (r["OSPA"], r["OSPA_LOC"], r["OSPA_CARD"]) == pytest.approx((0.5, 0.0, 0.5))
     assert ospa(y, x, p=2)["OSPA"] == pytest.approx(math.sqrt(0.5))
     # Two gt tracks (A exact: 0; B shifted: 2/3) against three predictions (+ C):
     # p = 1: (0 + 2/3 + 1) / 3 = 5/9 = loc 2/9 + card 1/3;
@@ -99,9 +99,9 @@ def test_cardinality_mismatch():
     x = tracks((1, A, F4), (2, B, F4))
     y = tracks((1, A, F4), (2, B5, F4), (3, C, F4))
     r = ospa(x, y)
-    assert (r["OSPA"], r["OSPA_loc"], r["OSPA_card"]) == pytest.approx((5 / 9, 2 / 9, 1 / 3))
+    assert (r["OSPA"], r["OSPA_LOC"], r["OSPA_CARD"]) == pytest.approx((5 / 9, 2 / 9, 1 / 3))
     r = ospa(x, y, p=2)
-    assert (r["OSPA"], r["OSPA_loc"], r["OSPA_card"]) == pytest.approx(
+    assert (r["OSPA"], r["OSPA_LOC"], r["OSPA_CARD"]) == pytest.approx(
         (math.sqrt(13 / 27), math.sqrt(4 / 27), math.sqrt(1 / 3)))
 
 

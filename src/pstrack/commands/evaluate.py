@@ -13,6 +13,7 @@ from pathlib import Path
 
 from pstrack.config import config_to_dict, resolve_config
 from pstrack.errors import PstrackError
+from pstrack.eval.benchmarks import BENCHMARKS
 from pstrack.eval.metrics import evaluate, format_table
 from pstrack.eval.ospa import DEFAULT_CUTOFF, DEFAULT_ORDER
 from pstrack.fsutil import atomic_write_text
@@ -29,6 +30,7 @@ class EvalConfig:
     seqmap: str | None = None       # seqmap file, or the name of one in <gt>/seqmaps/
     ospa_cutoff: float = DEFAULT_CUTOFF   # OSPA cutoff c (JRDB: 1)
     ospa_order: float = DEFAULT_ORDER     # OSPA order p (JRDB: 1)
+    benchmark: str = "generic"      # whose preprocessing: generic|mot17|mot20|dancetrack|sportsmot|jrdb|...
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -39,6 +41,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seqmap", help="seqmap file (or the name of one in <gt>/seqmaps/)")
     p.add_argument("--ospa-cutoff", type=float, help=f"OSPA cutoff c (default {DEFAULT_CUTOFF})")
     p.add_argument("--ospa-order", type=float, help=f"OSPA order p (default {DEFAULT_ORDER})")
+    p.add_argument("--benchmark", choices=BENCHMARKS,
+                   help="score as this benchmark's own toolkit does (default generic: gt rows with "
+                        "conf 0 dropped, nothing else)")
     p.add_argument("--config", help="YAML file with any of the settings above")
 
 
@@ -50,7 +55,8 @@ def run_eval(cfg: EvalConfig) -> dict:
         raise PstrackError(f"OSPA needs cutoff > 0 and order >= 1 (got c={cfg.ospa_cutoff}, "
                            f"p={cfg.ospa_order})")
     result = evaluate(cfg.gt, cfg.pred, split=cfg.split, seqmap=cfg.seqmap,
-                      ospa_cutoff=cfg.ospa_cutoff, ospa_order=cfg.ospa_order)
+                      ospa_cutoff=cfg.ospa_cutoff, ospa_order=cfg.ospa_order,
+                      benchmark=cfg.benchmark)
     result["config"] = config_to_dict(cfg)
     print(format_table(result), end="")
     if cfg.out:
@@ -61,6 +67,6 @@ def run_eval(cfg: EvalConfig) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     overrides = {k: getattr(args, k) for k in ("gt", "pred", "out", "split", "seqmap",
-                                               "ospa_cutoff", "ospa_order")}
+                                               "ospa_cutoff", "ospa_order", "benchmark")}
     run_eval(resolve_config(EvalConfig, args.config, overrides))
     return 0

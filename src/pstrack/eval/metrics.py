@@ -1,8 +1,10 @@
 """Scoring tracker output: HOTA, CLEAR, Identity (through TrackEval 1.3.0's metric classes)
 and track-level OSPA, per sequence and combined.
 
-MOTChallenge semantics: gt rows with conf == 0 are not evaluated (:func:`~pstrack.data.groundtruth.read_gt`
-drops them); there is no distractor preprocessing (the MOT15 protocol); the similarity
+Which gt and tracker rows count is the benchmark's own rule (:mod:`pstrack.eval.benchmarks`:
+``generic``, the default, drops gt rows with conf == 0 and nothing else, the MOT15 protocol;
+``mot17``/``mot20``/``dancetrack``/``sportsmot`` apply TrackEval's MOTChallenge
+preprocessing, ``jrdb`` the JRDB toolkit's); the similarity
 between a gt and a predicted box is their box IoU; CLEAR and Identity count a match at
 IoU >= 0.5; HOTA averages over its 19 thresholds 0.05 ... 0.95.
 
@@ -30,6 +32,7 @@ from pstrack.data.groundtruth import read_gt
 from pstrack.data.motio import MotTable, read_mot
 from pstrack.data.sequence import find_sequences
 from pstrack.errors import PstrackError, warn
+from pstrack.eval.benchmarks import check_benchmark, preprocess
 from pstrack.eval.ospa import (
     DEFAULT_CUTOFF,
     DEFAULT_ORDER,
@@ -53,7 +56,7 @@ _FIELDS: dict[str, tuple[str, str]] = {
     "MT": ("CLEAR", "MT"), "PT": ("CLEAR", "PT"), "ML": ("CLEAR", "ML"),
     "IDF1": ("Identity", "IDF1"), "IDP": ("Identity", "IDP"), "IDR": ("Identity", "IDR"),
     "IDTP": ("Identity", "IDTP"), "IDFP": ("Identity", "IDFP"), "IDFN": ("Identity", "IDFN"),
-    "OSPA": ("OSPA", "OSPA"), "OSPA_loc": ("OSPA", "OSPA_loc"), "OSPA_card": ("OSPA", "OSPA_card"),
+    "OSPA": ("OSPA", "OSPA"), "OSPA_LOC": ("OSPA", "OSPA_LOC"), "OSPA_CARD": ("OSPA", "OSPA_CARD"),
     "GT_dets": ("Count", "GT_Dets"), "Pred_dets": ("Count", "Dets"),
     "GT_ids": ("Count", "GT_IDs"), "Pred_ids": ("Count", "IDs"), "Frames": ("Count", "Frames"),
 }
@@ -151,8 +154,8 @@ def trackeval_data(gt: MotTable, pred: MotTable, frames: tuple[int, int] | None 
 def score_data(data: dict, ospa_cutoff: float = DEFAULT_CUTOFF,
                ospa_order: float = DEFAULT_ORDER) -> dict[str, dict]:
     """Raw results of one sequence: ``{"HOTA", "CLEAR", "Identity", "Count", "OSPA"}``, each
-    the metric's own result dict (TrackEval fields; OSPA: ``OSPA``, ``OSPA_loc``,
-    ``OSPA_card``). ``data`` is a :func:`trackeval_data` dict."""
+    the metric's own result dict (TrackEval fields; OSPA: ``OSPA``, ``OSPA_LOC``,
+    ``OSPA_CARD``). ``data`` is a :func:`trackeval_data` dict."""
     raw = {name: metric.eval_sequence(data) for name, metric in _metric_objects().items()}
     raw["OSPA"] = ospa2_from_similarity(data["gt_ids"], data["tracker_ids"], data["similarity_scores"],
                                         data["num_gt_ids"], data["num_tracker_ids"],
@@ -220,14 +223,18 @@ def _prediction_files(pred_dir: Path) -> dict[str, Path]:
 
 def evaluate(gt_root: str | Path, pred_dir: str | Path, split: str | None = None,
              seqmap: str | Path | None = None, ospa_cutoff: float = DEFAULT_CUTOFF,
-             ospa_order: float = DEFAULT_ORDER) -> dict:
+             ospa_order: float = DEFAULT_ORDER, benchmark: str = "generic") -> dict:
     """Score a folder of tracker output against the gt of a dataset.
 
     Args:
         gt_root: a sequence or dataset root (see ``pstrack.data.sequence.find_sequences``;
-            ``split``/``seqmap`` select sequences as there).
+            ``split``/``seqmap`` select sequences as there). Frames need not be there:
+            ``seqinfo.ini`` and ``gt/gt.txt`` per sequence are enough (TrackEval's
+            ``data/gt/mot_challenge/`` layout, the labels-only downloads).
         pred_dir: folder of ``<sequence name>.txt`` MOT files (``frame,id,x,y,w,h,...``,
             top-left xywh pixels).
+        benchmark: whose rules pick the scored rows (:data:`pstrack.eval.benchmarks.BENCHMARKS`).
+            Every mode but ``generic`` counts ``seqLength`` time steps, as TrackEval does.
 
     A ``.txt`` file naming no sequence under ``gt_root`` is an error naming that file (one
     naming a sequence left out by ``seqmap`` is skipped with a warning); a sequence with no
@@ -239,11 +246,13 @@ def evaluate(gt_root: str | Path, pred_dir: str | Path, split: str | None = None
     """
     from trackeval import __version__ as trackeval_version
 
+    benchmark = check_benchmark(benchmark)
     gt_root, pred_dir = Path(gt_root), Path(pred_dir)
-    seqs = find_sequences(gt_root, split=split, seqmap=seqmap)
+    seqs = find_sequences(gt_root, split=split, seqmap=seqmap, frames_required=False)
     files = _prediction_files(pred_dir)
     chosen = {s.name for s in seqs}
-    known = chosen if seqmap is None else {s.name for s in find_sequences(gt_root, split=split)}
+    known = chosen if seqmap is None else {s.name for s in find_sequences(gt_root, split=split,
+                                                                          frames_required=False)}
     for name, path in files.items():
         if name not in known:
             raise PstrackError(f"prediction for unknown sequence '{name}' (sequences under "
@@ -253,7 +262,7 @@ def evaluate(gt_root: str | Path, pred_dir: str | Path, split: str | None = None
     raws: dict[str, dict] = {}
     missing: list[str] = []
     for seq in seqs:
-        gt = read_gt(seq, evaluated_only=True)
+        gt = read_gt(seq, evaluated_only=False)
         path = files.get(seq.name)
         if path is None:
             warn(f"no prediction file {pred_dir / (seq.name + '.txt')}: sequence '{seq.name}' "
@@ -263,7 +272,8 @@ def evaluate(gt_root: str | Path, pred_dir: str | Path, split: str | None = None
         else:
             pred = read_mot(path, what="prediction")
             seq.check_labelled_frames(pred.frame, pred.line, path, "prediction")
-        num_frames = max(seq.frame_numbers, default=seq.length)
+        gt, pred = preprocess(benchmark, gt, pred)
+        num_frames = seq.length if benchmark != "generic" else max(seq.frame_numbers, default=seq.length)
         raws[seq.name] = score_sequence(gt, pred, num_frames=num_frames,
                                         ospa_cutoff=ospa_cutoff, ospa_order=ospa_order)
     return {
@@ -271,6 +281,7 @@ def evaluate(gt_root: str | Path, pred_dir: str | Path, split: str | None = None
         "combined": summarise(combine_scores(list(raws.values()))),
         "missing": missing,
         "settings": {"gt_root": str(gt_root), "pred_dir": str(pred_dir), "split": split,
+                     "benchmark": benchmark,
                      "seqmap": None if seqmap is None else str(seqmap),
                      "iou_threshold": IOU_THRESHOLD, "ospa_cutoff": float(ospa_cutoff),
                      "ospa_order": float(ospa_order), "trackeval": trackeval_version},

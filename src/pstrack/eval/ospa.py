@@ -66,14 +66,14 @@ def ospa2_from_similarity(gt_ids: Seq[np.ndarray], pred_ids: Seq[np.ndarray],
         c, p: cutoff and order (see the module docstring).
 
     Returns:
-        ``{"OSPA": ..., "OSPA_loc": ..., "OSPA_card": ...}``, each in ``[0, c]``.
+        ``{"OSPA": ..., "OSPA_LOC": ..., "OSPA_CARD": ...}``, each in ``[0, c]``.
     """
     _check_params(c, p)
     m, n = int(num_gt_ids), int(num_pred_ids)
     if m == 0 and n == 0:
-        return {"OSPA": 0.0, "OSPA_loc": 0.0, "OSPA_card": 0.0}
+        return {"OSPA": 0.0, "OSPA_LOC": 0.0, "OSPA_CARD": 0.0}
     if m == 0 or n == 0:
-        return {"OSPA": float(c), "OSPA_loc": 0.0, "OSPA_card": float(c)}
+        return {"OSPA": float(c), "OSPA_LOC": 0.0, "OSPA_CARD": float(c)}
     both_cost = np.zeros((m, n))       # sum of min(c, 1 - IoU) over frames with both boxes
     both = np.zeros((m, n))            # number of frames with both boxes
     gt_len = np.zeros(m)
@@ -96,8 +96,8 @@ def ospa2_from_similarity(gt_ids: Seq[np.ndarray], pred_ids: Seq[np.ndarray],
     loc_p = cost[rows, cols].sum() / big
     card_p = c ** p * abs(m - n) / big
     return {"OSPA": float((loc_p + card_p) ** (1.0 / p)),
-            "OSPA_loc": float(loc_p ** (1.0 / p)),
-            "OSPA_card": float(card_p ** (1.0 / p))}
+            "OSPA_LOC": float(loc_p ** (1.0 / p)),
+            "OSPA_CARD": float(card_p ** (1.0 / p))}
 
 
 def rows_per_frame(frame: np.ndarray, frames: np.ndarray) -> list[np.ndarray]:
@@ -119,7 +119,7 @@ def track_ospa(gt_frame, gt_id, gt_xyxy, pred_frame, pred_id, pred_xyxy,
         c, p: cutoff and order (see the module docstring; JRDB: ``c = 1, p = 1``).
 
     An id must appear at most once per frame in each set (else ``ValueError``).
-    Returns ``{"OSPA", "OSPA_loc", "OSPA_card"}`` in ``[0, c]``.
+    Returns ``{"OSPA", "OSPA_LOC", "OSPA_CARD"}`` in ``[0, c]``.
     """
     gt_frame = np.asarray(gt_frame, dtype=np.int64).reshape(-1)
     pred_frame = np.asarray(pred_frame, dtype=np.int64).reshape(-1)
