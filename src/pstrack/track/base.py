@@ -24,6 +24,8 @@ class Detections:
         scores: ``(N,)`` float32 confidences in [0, 1].
         embeddings: ``(N, D)`` float32 identity embeddings (any scale; trackers that
             use them compare directions), or ``None``.
+        frame_tokens: ``(G, D)`` float32 tokens of the whole frame (the AR-MOT arm's image
+            tokens), or ``None``.
 
     Arrays are converted on construction; wrong shapes or non-finite boxes raise
     :class:`~pstrack.errors.PstrackError`.
@@ -32,6 +34,7 @@ class Detections:
     xyxy: np.ndarray
     scores: np.ndarray
     embeddings: np.ndarray | None = None
+    frame_tokens: np.ndarray | None = None
 
     def __post_init__(self):
         self.xyxy = np.asarray(self.xyxy, dtype=np.float32)
@@ -53,6 +56,11 @@ class Detections:
                 raise PstrackError(f"detections: embeddings must be (N, D) with N = {n}, "
                                    f"got shape {e.shape}")
             self.embeddings = e
+        if self.frame_tokens is not None:
+            f = np.asarray(self.frame_tokens, dtype=np.float32)
+            if f.ndim != 2:
+                raise PstrackError(f"detections: frame tokens must be (G, D), got shape {f.shape}")
+            self.frame_tokens = f
 
     def __len__(self) -> int:
         return len(self.xyxy)
