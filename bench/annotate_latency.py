@@ -125,7 +125,7 @@ def main(argv=None) -> int:
 
     c = Client(port)
     base = f"/api/seqs/{seq.name}"
-    click_ms, compute_ms, segmented, first_on_frame = [], [], [], []
+    click_ms, compute_ms, segmented, first_on_frame, parts = [], [], [], [], []
     try:
         c.call("GET", f"{base}/preview/{frames[0]}")          # the page's first preview (nothing yet)
         for k in frames:
@@ -137,9 +137,13 @@ def main(argv=None) -> int:
                 t = time.perf_counter()
                 c.call("POST", f"{base}/point", {"frame": k, "id": int(tid), "x": float(x), "y": float(y),
                                                  "client": "bench"})
+                t1 = time.perf_counter()
                 c.call("GET", f"{base}/frame/{k}")
+                t2 = time.perf_counter()
                 p = c.call("GET", f"{base}/preview/{k}")
-                ms = (time.perf_counter() - t) * 1000
+                t3 = time.perf_counter()
+                ms = (t3 - t) * 1000
+                parts.append(((t1 - t) * 1000, (t2 - t1) * 1000, (t3 - t2) * 1000))
                 assert any(b["id"] == int(tid) for b in p["boxes"]), "the clicked object has no preview box"
                 click_ms.append(ms)
                 compute_ms.append(p["ms"])
@@ -164,6 +168,9 @@ def main(argv=None) -> int:
           f"{'met' if s['p95'] <= TARGET_P95_MS else 'NOT met'})")
     print(f"  first click on a frame: median {np.median(first_on_frame):.0f} ms, "
           f"p95 {np.percentile(first_on_frame, 95):.0f} ms")
+    med = np.median(np.asarray(parts), axis=0)
+    print(f"  medians of the three requests: POST point (saved) {med[0]:.0f} ms, GET frame {med[1]:.0f} ms, "
+          f"GET preview {med[2]:.0f} ms")
     print(f"  preview compute on the server: median {comp['median']:.0f} ms, p95 {comp['p95']:.0f} ms; "
           f"prompts segmented per preview: median {np.median(segmented):.0f}, max {max(segmented)}")
     if args.out:

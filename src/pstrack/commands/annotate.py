@@ -74,8 +74,8 @@ def serve(data, points, every: int = 1, method: str = "linear", split: str | Non
         warn(f"listening on {host}: anyone who can reach this machine can read the frames and edit the labels")
     session = Session(data, points, every=every, method=method, split=split, preview=preview, window=window)
     try:
-        for p in session.previews.values():
-            p.warm()
+        if session.previews:          # the first sequence's motion cue now, the others' on first use
+            next(iter(session.previews.values())).warm()
         shown = f"[{host}]" if ":" in host else host
         print(f"pstrack annotate: http://{shown}:{port}/  ({len(session.seqs)} sequence(s); points -> "
               f"{session.points_dir}; Ctrl-C stops)", flush=True)
