@@ -14,10 +14,11 @@ import yaml
 
 from pstrack.devices import resolve_device
 from pstrack.errors import PstrackError, warn
+from pstrack.model.armot import armot_config_from_dict, load_armot
 from pstrack.model.detector import detector_config_from_dict, load_detector
 from pstrack.model.motip import load_motip, motip_config_from_dict
 
-ARCHS = ("dense", "motip")
+ARCHS = ("dense", "motip", "armot")
 
 
 def run_arch(cfg: dict) -> str:
@@ -41,7 +42,8 @@ def read_run_config(run_dir: str | Path) -> dict:
 def load_model(run_dir: str | Path, device: str = "cpu") -> tuple[torch.nn.Module, dict]:
     """The trained model of a run folder, in eval mode on ``device``, and the run's
     config as a plain dict (``arch``, ``input_size`` ``[H, W]``, ``labels``, ``model`` = the
-    DetectorConfig or, for ``arch: motip``, the MotipConfig fields, ...). Uses ``model.pt``,
+    DetectorConfig or, for ``arch: motip`` / ``armot``, the MotipConfig / ArmotConfig
+    fields, ...). Uses ``model.pt``,
     or the last ``checkpoint.pt`` of a run that has not finished (with a warning)."""
     run = Path(run_dir)
     cfg_path = run / "config.yaml"
@@ -61,6 +63,8 @@ def load_model(run_dir: str | Path, device: str = "cpu") -> tuple[torch.nn.Modul
         raise PstrackError(f"unknown arch {arch!r} (known: {', '.join(ARCHS)})", cfg_path)
     if arch == "motip":
         model = load_motip(motip_config_from_dict(model_cfg, cfg_path), weights)
+    elif arch == "armot":
+        model = load_armot(armot_config_from_dict(model_cfg, cfg_path), weights)
     else:
         model = load_detector(detector_config_from_dict(model_cfg, cfg_path), weights)
     return model.to(resolve_device(device)).eval(), cfg
