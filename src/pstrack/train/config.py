@@ -10,6 +10,7 @@ from pstrack.config import resolve_config
 from pstrack.data.ranges import parse_frame_range
 from pstrack.errors import PstrackError
 from pstrack.labels.modes import LABEL_MODES
+from pstrack.model.armot import armot_config_from_dict
 from pstrack.model.detector import DetectorConfig, detector_config_from_dict
 from pstrack.model.motip import MotipConfig, motip_config_from_dict
 from pstrack.model.transform import check_input_size
@@ -46,7 +47,8 @@ class TrainConfig:
     default), ``seed``, ``progress``.
     Model: ``model``, :class:`~pstrack.model.detector.DetectorConfig` fields (``num_ids`` is
     set from the data), or :class:`~pstrack.model.motip.MotipConfig` fields for
-    ``arch: motip`` (clip length and interval, inference thresholds included).
+    ``arch: motip`` (clip length and interval, inference thresholds included), or
+    :class:`~pstrack.model.armot.ArmotConfig` fields for ``arch: armot``.
     """
 
     arch: str = "dense"
@@ -142,7 +144,10 @@ class TrainConfig:
         """The model config of ``arch`` with what the model resolves written down
         (``frozen_bn``: frozen exactly when pretrained, unless set); ``num_ids`` (dense only)
         as in :meth:`detector_config`."""
-        mcfg = self.motip_config() if self.arch == "motip" else self.detector_config(num_ids)
+        if self.arch == "armot":
+            mcfg = armot_config_from_dict(dict(self.model))
+        else:
+            mcfg = self.motip_config() if self.arch == "motip" else self.detector_config(num_ids)
         if mcfg.frozen_bn is None:
             mcfg = dataclasses.replace(mcfg, frozen_bn=mcfg.pretrained is not None)
         return mcfg
