@@ -68,6 +68,7 @@ from pstrack.data.sequence import find_sequences
 from pstrack.devices import amp_dtype, resolve_device
 from pstrack.errors import PstrackError, warn
 from pstrack.fsutil import atomic_save
+from pstrack.model.armot import armot_param_groups, build_armot
 from pstrack.model.detector import PointDetector
 from pstrack.model.motip import build_motip, motip_param_groups
 from pstrack.train import ddp
@@ -160,10 +161,10 @@ def train_step(model, optimizer, scaler, images: torch.Tensor, targets: list, de
 
 def build_samples(cfg: TrainConfig, seqs, model_cfg, progress: bool):
     """The training samples of ``cfg`` and their collate function: frames for the dense
-    arch, clips of ``model_cfg.clip_length`` frames for ``motip``."""
+    arch, clips of ``model_cfg.clip_length`` frames for ``motip`` and ``armot``."""
     common = (seqs, cfg.labels, cfg.input_size, cfg.points, cfg.pseudo, cfg.train_frames,
               cfg.augmentation(), cfg.seed)
-    if cfg.arch == "motip":
+    if cfg.arch in ("motip", "armot"):
         dataset = build_clip_dataset(*common, clip_length=model_cfg.clip_length,
                                      max_interval=model_cfg.clip_max_interval,
                                      include_empty=cfg.include_empty, progress=progress,
@@ -179,6 +180,9 @@ def build_samples(cfg: TrainConfig, seqs, model_cfg, progress: bool):
 
 def build_model(cfg: TrainConfig, model_cfg) -> tuple[torch.nn.Module, list[dict]]:
     """A fresh model of ``cfg.arch`` from its resolved ``model_cfg`` and its AdamW groups."""
+    if cfg.arch == "armot":
+        model = build_armot(model_cfg)
+        return model, armot_param_groups(model, cfg.lr, cfg.backbone_lr_mult, cfg.weight_decay)
     if cfg.arch == "motip":
         model = build_motip(model_cfg)
         return model, motip_param_groups(model, cfg.lr, cfg.backbone_lr_mult, cfg.weight_decay)
@@ -227,7 +231,7 @@ def train(cfg: TrainConfig, resume: bool = False,
             model_cfg = cfg.model_config(num_ids=dataset.num_ids)
         cfg = dataclasses.replace(cfg, model=config_to_dict(model_cfg))
         cfg_dict = config_to_dict(cfg)
-        frames_per_sample = model_cfg.clip_length if cfg.arch == "motip" else 1
+        frames_per_sample = model_cfg.clip_length if cfg.arch in ("motip", "armot") else 1
 
         torch.manual_seed(cfg.seed)
         np.random.seed(cfg.seed % 2 ** 32)
@@ -269,7 +273,7 @@ def train(cfg: TrainConfig, resume: bool = False,
                 # PEWA skipped in some steps (pewa_p < 1) leaves its parameters without gradient;
                 # so do empty frames, and MOTIP's earlier decoder-layer heads without aux_loss
                 find_unused_parameters=bool(model_cfg.use_pewa and model_cfg.pewa_p < 1)
-                or cfg.include_empty or (cfg.arch == "motip" and not model_cfg.aux_loss))
+                or cfg.include_empty or (cfg.arch in ("motip", "armot") and not model_cfg.aux_loss))
 
         for epoch in range(start_epoch, cfg.epochs):
             sampler.set_epoch(epoch)
