@@ -3,7 +3,8 @@
 :func:`track_dataset` loads a run folder (:func:`pstrack.runs.load_model`), builds the
 detector (:func:`run_detector`) and, per sequence, the association method the run's arch
 calls for (:func:`run_association`: BYTE for a dense run, the ID decoder for ``arch:
-motip``), and runs the one loop (:func:`~pstrack.track.sequence.track_sequence`).
+motip``, the LM's constrained decoding for ``arch: armot``), and runs the one loop
+(:func:`~pstrack.track.sequence.track_sequence`).
 """
 
 from __future__ import annotations
@@ -15,8 +16,10 @@ from tqdm import tqdm
 from pstrack.data.sequence import find_sequences
 from pstrack.devices import amp_dtype, resolve_device
 from pstrack.errors import PstrackError
+from pstrack.model.armot.inference import ArmotInference
 from pstrack.model.inference import DenseInference, MotipInference
 from pstrack.runs import load_model, run_arch
+from pstrack.track.armot_tracker import ArmotTracker
 from pstrack.track.base import Tracker
 from pstrack.track.byte import ByteTracker
 from pstrack.track.motip_tracker import MotipTracker
@@ -44,12 +47,14 @@ def make_association(name: str = "byte", frame_rate: float = 30.0, **params) -> 
 
 def run_detector(model, run_cfg: dict, device: str = "cpu", batch_size: int = 8):
     """The detector of a loaded run (:func:`pstrack.runs.load_model`) for tracking:
-    :class:`~pstrack.model.inference.MotipInference` for ``arch: motip`` (AMP on CUDA),
+    :class:`~pstrack.model.inference.MotipInference` for ``arch: motip`` and
+    :class:`~pstrack.model.armot.inference.ArmotInference` for ``armot`` (AMP on CUDA),
     else :class:`~pstrack.model.inference.DenseInference` (traced on the CPU)."""
     input_size = tuple(run_cfg["input_size"])
-    if run_arch(run_cfg) == "motip":
+    if run_arch(run_cfg) in ("motip", "armot"):
         autocast = amp_dtype("auto", device) if str(device).startswith("cuda") else None
-        return MotipInference(model, input_size, device, autocast)
+        wrapper = ArmotInference if run_arch(run_cfg) == "armot" else MotipInference
+        return wrapper(model, input_size, device, autocast)
     return DenseInference(model, input_size, device, batch_size=batch_size)
 
 
@@ -57,7 +62,8 @@ def run_association(model, run_cfg: dict, frame_rate: float, association_params:
                     use_embeddings: bool = False, motip_thresholds: dict | None = None) -> Tracker:
     """A fresh association method for one sequence of a loaded run: BYTE at ``frame_rate``
     with ``association_params`` (``use_embeddings``: appearance weight 0.5 unless given) for
-    a dense run; the ID decoder (:class:`~pstrack.track.motip_tracker.MotipTracker`) with
+    a dense run; the ID decoder (:class:`~pstrack.track.motip_tracker.MotipTracker`), or for
+    ``arch: armot`` the LM's decoding (:class:`~pstrack.track.armot_tracker.ArmotTracker`), with
     ``motip_thresholds`` (keys :data:`MOTIP_THRESHOLDS`; ``None`` values and missing keys
     take the run's config) for a MOTIP run. Options that do not apply to the run's arch
     raise :class:`PstrackError`."""
@@ -66,11 +72,12 @@ def run_association(model, run_cfg: dict, frame_rate: float, association_params:
     if unknown:
         raise PstrackError(f"unknown MOTIP thresholds: {', '.join(unknown)} "
                            f"(known: {', '.join(MOTIP_THRESHOLDS)})")
-    if run_arch(run_cfg) == "motip":
+    if run_arch(run_cfg) in ("motip", "armot"):
         if use_embeddings or association_params:
-            raise PstrackError("a MOTIP run identifies objects with its ID decoder: BYTE association "
-                               "options (embeddings, association parameters) do not apply")
-        return MotipTracker(model, **thresholds)
+            raise PstrackError("a MOTIP or AR-MOT run identifies objects with its ID decoder (or LM): "
+                               "BYTE association options (embeddings, association parameters) do not apply")
+        tracker = ArmotTracker if run_arch(run_cfg) == "armot" else MotipTracker
+        return tracker(model, **thresholds)
     if thresholds:
         raise PstrackError(f"{', '.join(sorted(thresholds))}: MOTIP settings, but the run is a "
                            "dense-detector run (its association is BYTE)")
@@ -91,11 +98,12 @@ def track_dataset(run_dir: str | Path, data: str | Path, out: str | Path, device
     ``render``, ``<out>/<seq>.mp4``. Returns the results by sequence name.
 
     Dense runs link detections with BYTE (``association_params``, ``use_embeddings``);
-    MOTIP runs (``arch: motip``) with their ID decoder, ``motip_thresholds`` as in
-    :func:`run_association` (one frame at a time)."""
+    MOTIP runs (``arch: motip``) with their ID decoder and AR-MOT runs (``arch: armot``)
+    with constrained decoding (:class:`~pstrack.track.armot_tracker.ArmotTracker`),
+    ``motip_thresholds`` as in :func:`run_association` (one frame at a time)."""
     device = resolve_device(device)
     model, cfg = load_model(run_dir, device=device)
-    motip = run_arch(cfg) == "motip"
+    motip = run_arch(cfg) in ("motip", "armot")
     if motip and (association_params or use_embeddings):
         raise PstrackError("a MOTIP run identifies objects with its ID decoder: BYTE association "
                            "options (--embeddings, association parameters) do not apply", run_dir)
