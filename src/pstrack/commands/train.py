@@ -1,6 +1,6 @@
 """``pstrack train``: train the point-supervised detector (``--arch dense``, default) or the
 query-based MOTIP arm (``--arch motip``, e.g. with ``--config configs/motip_tiny.yaml``)
-into a run folder.
+or the autoregressive AR-MOT arm (``--arch armot``, ``configs/armot_tiny.yaml``) into a run folder.
 
 The work is done by :func:`pstrack.train.train` with a :class:`pstrack.train.TrainConfig`
 (defaults, then ``--config`` YAML, then flags); see :mod:`pstrack.train.loop` for the run
@@ -38,7 +38,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     d = TrainConfig()
     parser.add_argument("--arch", choices=ARCHS,
                         help="'dense': the point detector + BYTE (default); 'motip': Deformable DETR + "
-                             "ID decoder trained on clips (model settings: MotipConfig)")
+                             "ID decoder trained on clips (model settings: MotipConfig); 'armot': "
+                             "Deformable DETR + an autoregressive LM emitting ID tokens (ArmotConfig)")
     parser.add_argument("--data", help="dataset root, sequence folder or video (see find_sequences)")
     parser.add_argument("--split", help="split folder under the dataset root (e.g. train)")
     parser.add_argument("--seqmap", help="seqmap file (or name under ROOT/seqmaps/) of the sequences to use")
