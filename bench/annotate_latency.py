@@ -63,7 +63,7 @@ class Client:
 
 def summary(ms: list[float]) -> dict:
     a = np.asarray(ms, float)
-    return {"n": int(len(a)), "median": float(np.median(a)), "p95": float(np.percentile(a, 95)),
+    return {"n": len(a), "median": float(np.median(a)), "p95": float(np.percentile(a, 95)),
             "max": float(a.max()), "mean": float(a.mean())}
 
 
@@ -94,8 +94,8 @@ def main(argv=None) -> int:
 
     from pstrack.annotate.app import Session, create_app
     from pstrack.data.groundtruth import read_gt
-    from pstrack.labels.points import synthesize_points
     from pstrack.data.sequence import open_sequence
+    from pstrack.labels.points import synthesize_points
 
     cv2.setNumThreads(1)
     seq = open_sequence(args.data)

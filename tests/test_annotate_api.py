@@ -10,15 +10,15 @@ import numpy as np
 import pytest
 
 pytest.importorskip("fastapi", reason="pstrack annotate needs the 'annotate' extra (pip install -e '.[test]')")
-from fastapi.testclient import TestClient  # noqa: E402
+from fastapi.testclient import TestClient
 
-from pstrack.annotate.app import Session, create_app  # noqa: E402
-from pstrack.annotate.store import SequenceStore  # noqa: E402
-from pstrack.data.synthetic import generate_dataset  # noqa: E402
-from pstrack.errors import PstrackError, PstrackWarning  # noqa: E402
-from pstrack.labels.points import PointTable, points_path, read_points, write_points  # noqa: E402
-from pstrack.labels.propagate import propagate_dataset  # noqa: E402
-from pstrack.motion.fill import propagated_confidence  # noqa: E402
+from pstrack.annotate.app import Session, create_app
+from pstrack.annotate.store import SequenceStore
+from pstrack.data.synthetic import generate_dataset
+from pstrack.errors import PstrackError, PstrackWarning
+from pstrack.labels.points import PointTable, points_path, read_points, write_points
+from pstrack.labels.propagate import propagate_dataset
+from pstrack.motion.fill import propagated_confidence
 
 SEQ = "synth-001"
 N_FRAMES = 30      # enough frames for the median background of GrabCut's motion cue
@@ -94,11 +94,11 @@ def test_add_move_delete_undo(data, tmp_path):
 def test_bad_requests_name_the_problem(data, tmp_path):
     session, c = open_client(data, tmp_path / "pts", preview=False)
     try:
-        cases = [(dict(frame=1, id=1, x=999, y=5), "outside the 320x256 image"),
-                 (dict(frame=99, id=1, x=5, y=5), "frame 99 has no image"),
-                 (dict(frame=1, id=0, x=5, y=5), "integers >= 1"),
-                 (dict(frame=1.5, id=1, x=5, y=5), "frame must be an integer"),
-                 (dict(frame=1, id=1, x=5), "lacks y")]
+        cases = [({"frame": 1, "id": 1, "x": 999, "y": 5}, "outside the 320x256 image"),
+                 ({"frame": 99, "id": 1, "x": 5, "y": 5}, "frame 99 has no image"),
+                 ({"frame": 1, "id": 0, "x": 5, "y": 5}, "integers >= 1"),
+                 ({"frame": 1.5, "id": 1, "x": 5, "y": 5}, "frame must be an integer"),
+                 ({"frame": 1, "id": 1, "x": 5}, "lacks y")]
         for body, msg in cases:
             r = post(c, "point", **body)
             assert r.status_code == 400 and msg in r.json()["detail"], (body, r.json())
@@ -304,7 +304,7 @@ def test_restart_loses_nothing_acknowledged(data, tmp_path):
 
 
 def test_writes_are_atomic_and_a_crash_between_files_loses_nothing(data, tmp_path, monkeypatch):
-    import pstrack.fsutil as fsutil
+    from pstrack import fsutil
 
     pts = tmp_path / "pts"
     st = SequenceStore(SEQ, 320, 256, range(1, 9), pts, every=2)

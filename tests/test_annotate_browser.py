@@ -20,10 +20,10 @@ if not Path(CHROMIUM).is_file():
 pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install -e '.[test]')")
 pytest.importorskip("uvicorn", reason="pstrack annotate needs the 'annotate' extra")
 
-from playwright.sync_api import sync_playwright  # noqa: E402
+from playwright.sync_api import sync_playwright
 
-from pstrack.labels.points import points_path, read_points  # noqa: E402
-from pstrack.data.synthetic import generate_dataset  # noqa: E402
+from pstrack.data.synthetic import generate_dataset
+from pstrack.labels.points import points_path, read_points
 
 SEQ = "synth-001"
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",

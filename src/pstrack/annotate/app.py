@@ -15,12 +15,12 @@ a sequence name, frames 1-based, coordinates pixels):
   ``/flag`` ``{frame, id, flagged, box, score, note}``, ``/undo`` ``{}``; each body may carry
   ``client`` (the tab's id, for its own undo history).
 
-Bad input answers 400 with ``{"detail": message}``; a refused undo 409.
+Bad input answers 400 with ``{"detail": message}``; a refused undo 409. (No ``from __future__ import annotations`` here: FastAPI reads the
+routes' ``Annotated[..., Body()]`` parameters, whose names exist only inside :func:`create_app`.)
 """
 
-from __future__ import annotations
-
 from pathlib import Path
+from typing import Annotated
 
 from pstrack.errors import PstrackError
 
@@ -144,7 +144,7 @@ def create_app(session: Session):
         import cv2
 
         store = session.store(name)
-        store._check_frame(k)
+        store.check_frame(k)
         rgb = session.seqs[name].frame(k)
         ok, buf = cv2.imencode(".jpg", rgb[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, 90])
         if not ok:
@@ -158,7 +158,7 @@ def create_app(session: Session):
     @app.get("/api/seqs/{name}/preview/{k}")
     def preview(name: str, k: int):
         store = session.store(name)
-        store._check_frame(k)
+        store.check_frame(k)
         if name not in session.previews:
             return {"frame": k, "boxes": [], "ms": 0.0, "segmented": 0, "off": True}
         out = session.previews[name].boxes(store.table(), k)
@@ -177,40 +177,40 @@ def create_app(session: Session):
         return session.store(name).stats()
 
     @app.post("/api/seqs/{name}/point")
-    def point(name: str, body: dict = Body(...)):
+    def point(name: str, body: Annotated[dict, Body()]):
         f, i, x, y = need(body, "frame", "id", "x", "y")
         return session.store(name).set_point(as_int(f, "frame"), as_int(i, "id"), x, y, str(body.get("client", "")))
 
     @app.post("/api/seqs/{name}/delete")
-    def delete(name: str, body: dict = Body(...)):
+    def delete(name: str, body: Annotated[dict, Body()]):
         f, i = need(body, "frame", "id")
         return session.store(name).delete_point(as_int(f, "frame"), as_int(i, "id"), str(body.get("client", "")))
 
     @app.post("/api/seqs/{name}/hidden")
-    def hidden(name: str, body: dict = Body(...)):
+    def hidden(name: str, body: Annotated[dict, Body()]):
         f, i = need(body, "frame", "id")
         return session.store(name).set_hidden(as_int(f, "frame"), as_int(i, "id"), bool(body.get("hidden", True)),
                                               str(body.get("client", "")))
 
     @app.post("/api/seqs/{name}/preplace")
-    def preplace(name: str, body: dict = Body(...)):
+    def preplace(name: str, body: Annotated[dict, Body()]):
         (f,) = need(body, "frame")
         return session.store(name).preplace(as_int(f, "frame"), str(body.get("client", "")))
 
     @app.post("/api/seqs/{name}/accept")
-    def accept(name: str, body: dict = Body(...)):
+    def accept(name: str, body: Annotated[dict, Body()]):
         (f,) = need(body, "frame")
         return session.store(name).accept(as_int(f, "frame"), str(body.get("client", "")))
 
     @app.post("/api/seqs/{name}/flag")
-    def flag(name: str, body: dict = Body(...)):
+    def flag(name: str, body: Annotated[dict, Body()]):
         f, i = need(body, "frame", "id")
         return session.store(name).set_flag(as_int(f, "frame"), as_int(i, "id"), bool(body.get("flagged", True)),
                                             body.get("box"), body.get("score"), str(body.get("note", "")),
                                             str(body.get("client", "")))
 
     @app.post("/api/seqs/{name}/undo")
-    def undo(name: str, body: dict = Body(default={})):
+    def undo(name: str, body: Annotated[dict | None, Body()] = None):
         return session.store(name).undo(str((body or {}).get("client", "")))
 
     return app

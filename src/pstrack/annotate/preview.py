@@ -16,8 +16,9 @@ TFP smooth each track first, and then one click moves the smoothed points of its
 track by fractions of a pixel: on frames other than ``k`` a first-pass prompt whose point
 and negatives all lie within ``near_px`` (1 px) of a cached one reuses that segmentation
 (its box feeds only the prior's size median and, for noisy clicks, the mask centre).
-Frame ``k`` itself is always segmented exactly. On PETS09-S2L1 with 4 px click noise this
-took the preview from about 70 segmentations a click to (see bench/annotate_latency.py).
+Frame ``k`` itself is always segmented exactly. On PETS09-S2L1 (frames 300-339, 4 px click
+noise, a loaded 2-core machine) this took a preview from a median of 71 segmentations and
+236 ms to 16 and 63 ms (``bench/annotate_latency.py --start 300 --frames 40 --noise 4``).
 """
 
 from __future__ import annotations
@@ -28,9 +29,9 @@ from collections import OrderedDict
 
 import numpy as np
 
-from pstrack.labels.points import PointTable
 from pstrack.errors import warn
-from pstrack.pseudo.segmenters.base import Prompt, SegResult, Segmenter
+from pstrack.labels.points import PointTable
+from pstrack.pseudo.segmenters.base import Prompt, Segmenter, SegResult
 
 
 class CachingSegmenter(Segmenter):

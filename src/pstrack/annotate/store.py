@@ -107,7 +107,7 @@ class FolderLock:
 
         path = state_dir(points_dir) / ".lock"
         path.parent.mkdir(parents=True, exist_ok=True)
-        self._fh = open(path, "a+")
+        self._fh = open(path, "a+")  # noqa: SIM115 -- held open: the flock lives as long as the file
         try:
             fcntl.flock(self._fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
@@ -227,7 +227,7 @@ class SequenceStore:
 
     def frame_state(self, k: int, trail: int = 5) -> dict:
         """Everything the page draws for frame ``k`` (JSON-ready)."""
-        self._check_frame(k)
+        self.check_frame(k)
         with self.lock:
             return {"frame": k, "rev": self.rev, "points": self.frame_points(k),
                     "hidden": sorted(i for f, i in self.hidden if f == k),
@@ -258,7 +258,7 @@ class SequenceStore:
     def set_point(self, frame: int, tid: int, x: float, y: float, client: str = "") -> dict:
         """A click: the point of ``tid`` on ``frame`` is ``(x, y)`` pixels (added, moved, or a
         pre-placed / filled point corrected: it becomes a click). Clears a not-visible mark."""
-        self._check_frame(frame)
+        self.check_frame(frame)
         self._check_id(tid)
         x, y = self._check_xy(x, y)
         x, y = round(x, 2), round(y, 2)          # what the points file holds
@@ -270,7 +270,7 @@ class SequenceStore:
     def delete_point(self, frame: int, tid: int, client: str = "") -> dict:
         """Remove the point of ``tid`` on ``frame``: an anchor is deleted; a filled point,
         which would come back from its keyframes, becomes a not-visible mark."""
-        self._check_frame(frame)
+        self.check_frame(frame)
         with self.lock:
             if (frame, tid) in self.anchors:
                 return self._apply(client, [(frame, tid, None, False)])
@@ -280,7 +280,7 @@ class SequenceStore:
 
     def set_hidden(self, frame: int, tid: int, hidden: bool = True, client: str = "") -> dict:
         """Mark ``tid`` as not visible on ``frame`` (its point there is removed) or unmark it."""
-        self._check_frame(frame)
+        self.check_frame(frame)
         self._check_id(tid)
         with self.lock:
             if hidden:
@@ -295,7 +295,7 @@ class SequenceStore:
         velocity from its last two anchors (one anchor: the same position), clipped into
         the image, ``conf = c_last * exp(-d / tau)`` with ``d`` frames from its last anchor.
         Returns the change (``placed``: the ids placed)."""
-        self._check_frame(frame)
+        self.check_frame(frame)
         with self.lock:
             changes = []
             for tid, rows in self._anchor_frames().items():
@@ -328,7 +328,7 @@ class SequenceStore:
     def accept(self, frame: int, client: str = "") -> dict:
         """The user confirms the pre-placed and filled points of ``frame``: they become
         clicks (``conf = 1``) where they are."""
-        self._check_frame(frame)
+        self.check_frame(frame)
         with self.lock:
             changes = [(frame, p["id"], Anchor(round(p["x"], 2), round(p["y"], 2), 1.0, "click"), False)
                        for p in self.frame_points(frame) if p["kind"] != "click"]
@@ -340,7 +340,7 @@ class SequenceStore:
                  note: str = "", client: str = "") -> dict:
         """Flag (or unflag) the pseudo box of ``tid`` on ``frame``; ``box`` is the box as shown,
         top-left xywh pixels, ``score`` its ``S_joint``."""
-        self._check_frame(frame)
+        self.check_frame(frame)
         self._check_id(tid)
         value = None
         if flagged:
@@ -395,7 +395,8 @@ class SequenceStore:
 
     # ------------------------------------------------------------------------------
     # internals
-    def _check_frame(self, k: int) -> None:
+    def check_frame(self, k: int) -> None:
+        """Raise :class:`PstrackError` unless frame ``k`` has an image."""
         if int(k) not in self._frame_set:
             raise PstrackError(f"frame {k} has no image (frames {self.frames[0]}-{self.frames[-1]})"
                                if self.frames else "the sequence has no frames", frame=int(k))
