@@ -13,6 +13,8 @@ from __future__ import annotations
 import argparse
 
 from pstrack.data.ranges import parse_frame_range
+from pstrack.data.sequence import find_sequences
+from pstrack.data.shards import parse_shard, select_shard
 from pstrack.runs import read_run_config, run_arch
 from pstrack.track.dataset import MOTIP_THRESHOLDS, track_dataset
 
@@ -25,6 +27,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--frames", default=None, help="only frames A-B (1-based, inclusive)")
     p.add_argument("--split", default=None, help="dataset split (e.g. val)")
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    p.add_argument("--shard", default=None,
+                   help="I/N (0 <= I < N) or auto (Slurm array / torchrun env): track only this "
+                        "shard's sequences (whole sequences, balanced by length) into --out")
     p.add_argument("--embeddings", action="store_true",
                    help="dense runs: fuse the detector's identity embeddings into association "
                         "(re-find lost tracks)")
@@ -42,8 +47,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     frames = parse_frame_range(args.frames)
     thresholds = {k: getattr(args, k) for k in MOTIP_THRESHOLDS}
+    shard = parse_shard(getattr(args, "shard", None))
+    seqs = None if shard is None else select_shard(find_sequences(args.data, split=args.split), shard)
+    if seqs == []:
+        print(f"shard {shard[0]}/{shard[1]} has no sequence to track")
+        return 0
     results = track_dataset(args.model, args.data, args.out, args.device, args.split, frames,
-                            args.render, use_embeddings=args.embeddings, motip_thresholds=thresholds)
+                            args.render, use_embeddings=args.embeddings, motip_thresholds=thresholds,
+                            sequences=seqs)
     association = "ID decoder" if run_arch(read_run_config(args.model)) == "motip" else "association"
     for name, r in results.items():
         speed = (f"detector {r.detector_fps:.1f} fps, {association} {r.association_fps:.0f} fps, "
