@@ -6,9 +6,14 @@ Flags only; the work is :func:`pstrack.pseudo.labelling.pseudo_label`.
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import functools
 
 from pstrack.config import resolve_config
+from pstrack.data.shards import parse_shard, select_shard
+from pstrack.errors import PstrackError
 from pstrack.pseudo.labelling import PseudoConfig, pseudo_label
+from pstrack.pseudo.shards import merge_shards, sequence_work, shard_folder
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -38,6 +43,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--overwrite", action="store_true",
                    help="redo every sequence, also those done before from other settings or inputs")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--shard", default=None,
+                   help="I/N (0 <= I < N) or auto (Slurm array / torchrun env): label only this "
+                        "shard's sequences, into <out>/shards/I-of-N/")
+    p.add_argument("--merge", action="store_true",
+                   help="merge <out>/shards/*-of-N/ into <out> (the bytes of one unsharded run)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -45,6 +55,21 @@ def run(args: argparse.Namespace) -> int:
                  ("data", "points", "out", "segmenter", "checkpoint", "workers", "mode", "negatives",
                   "prior", "tau_dist", "max_negatives", "motion", "denoise", "click_noise_px", "device")}
     cfg = resolve_config(PseudoConfig, args.config, overrides)
-    written = pseudo_label(cfg, progress=not args.quiet, overwrite=args.overwrite)
+    shard = parse_shard(getattr(args, "shard", None))
+    if getattr(args, "merge", False):
+        if not cfg.out:
+            raise PstrackError("pstrack pseudo --merge needs --out (the folder the shards wrote under)")
+        if shard is not None:
+            raise PstrackError("--merge merges every shard: drop --shard")
+        written = merge_shards(cfg.out, overwrite=args.overwrite)
+        print(f"pseudo boxes of {len(written)} sequence(s) merged into {cfg.out}")
+        return 0
+    select = None
+    if shard is not None:
+        if not cfg.out:
+            raise PstrackError("pstrack pseudo needs --out")
+        select = functools.partial(select_shard, shard=shard, weight=functools.partial(sequence_work, cfg))
+        cfg = dataclasses.replace(cfg, out=str(shard_folder(cfg.out, shard)))
+    written = pseudo_label(cfg, progress=not args.quiet, overwrite=args.overwrite, select=select)
     print(f"pseudo boxes of {len(written)} sequence(s) in {cfg.out}")
     return 0

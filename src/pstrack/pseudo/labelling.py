@@ -198,8 +198,11 @@ def _worker(cfg_dict: dict, seq_path: str) -> str:
     return seq.name
 
 
-def pseudo_label(cfg: PseudoConfig, progress: bool = True, overwrite: bool = False) -> dict[str, Path]:
-    """Run TFP over every sequence of ``cfg.data`` that has a points file.
+def pseudo_label(cfg: PseudoConfig, progress: bool = True, overwrite: bool = False,
+                 select=None) -> dict[str, Path]:
+    """Run TFP over every sequence of ``cfg.data`` that has a points file (``select``, if
+    given, picks some of them: a function of that list returning a sub-list, e.g. one shard,
+    :mod:`pstrack.pseudo.shards`).
 
     Returns ``{sequence name: pseudo-box file}`` for all sequences done (now or by an
     earlier run from the same settings and inputs). Raises :class:`PstrackError` when
@@ -218,6 +221,8 @@ def pseudo_label(cfg: PseudoConfig, progress: bool = True, overwrite: bool = Fal
             warn(f"{s.name}: no points file in {cfg.points}; sequence skipped")
     if not with_points:
         raise PstrackError("no sequence of the dataset has a points file here", cfg.points)
+    if select is not None:
+        with_points = select(with_points)
     with folder_lock(out):
         records = {s.name: sequence_record(cfg, s) for s in with_points}
         done, todo = {}, []
