@@ -10,7 +10,7 @@ from pstrack.config import resolve_config
 from pstrack.data.ranges import parse_frame_range
 from pstrack.errors import PstrackError
 from pstrack.labels.modes import LABEL_MODES
-from pstrack.model.armot import armot_config_from_dict
+from pstrack.model.armot import ArmotConfig, armot_config_from_dict
 from pstrack.model.detector import DetectorConfig, detector_config_from_dict
 from pstrack.model.motip import MotipConfig, motip_config_from_dict
 from pstrack.model.transform import check_input_size
@@ -89,7 +89,7 @@ class TrainConfig:
 
     # config loading checks ``model`` against the arch's model config, key by key
     _nested_fields = staticmethod(lambda values: {
-        "model": MotipConfig if values.get("arch") == "motip" else DetectorConfig})
+        "model": {"motip": MotipConfig, "armot": ArmotConfig}.get(values.get("arch"), DetectorConfig)})
 
     def __post_init__(self):
         self.input_size = check_input_size(self.input_size)
