@@ -46,15 +46,20 @@ def test_exact_clicks_on_smooth_paths_estimate_almost_no_noise():
     assert estimate(walkers()) < 0.5
 
 
-def test_keyframe_clicks_and_propagated_points_give_no_estimate():
+def test_keyframe_clicks_and_propagated_points_give_no_dense_estimate():
     truth = walkers()
     keys = truth.select((truth.frame - 1) % 5 == 0)
     assert np.isnan(estimate(keys))
-    # propagated points (conf < 1) between the keyframes are not clicks: TFP leaves them out
+    # propagated points (conf < 1) between the keyframes are not clicks: TFP leaves them out;
+    # the keyframe estimate (tests/test_keyframe_noise.py) finds exact clicks exact
     conf = np.where((truth.frame - 1) % 5 == 0, 1.0, 0.8)
+    pts = PointTable.make(truth.frame, truth.id, truth.xy, conf)
     tfp = TFP(EchoSegmenter(), TFPConfig(negatives=False))
-    tfp.run(lambda k: np.zeros((600, 700, 3), np.uint8), PointTable.make(truth.frame, truth.id, truth.xy, conf), 700, 600)
-    assert np.isnan(tfp.click_noise) and not tfp.denoised
+    tfp.run(lambda k: np.zeros((600, 700, 3), np.uint8), pts, 700, 600)
+    assert tfp.click_spacing == 5 and tfp.click_noise < 1.0 and not tfp.denoised
+    off = TFP(EchoSegmenter(), TFPConfig(negatives=False, keyframe_denoise=False))
+    off.run(lambda k: np.zeros((600, 700, 3), np.uint8), pts, 700, 600)
+    assert np.isnan(off.click_noise) and not off.denoised
 
 
 def test_smoothing_brings_noisy_clicks_near_the_true_centres_and_keeps_the_rows():
@@ -80,7 +85,7 @@ def test_fusion_weighs_two_centre_estimates_by_their_variances():
     fused, w = fuse_centres(smoothed, np.full(len(truth), 36.0), other, ok)
     assert w == pytest.approx(9 / (9 + 36), abs=0.05)
     np.testing.assert_array_equal(fused[:10], smoothed[:10].astype(np.float32))
-    err = lambda a: np.linalg.norm(a[10:] - truth[10:], axis=1).mean()     # noqa: E731
+    err = lambda a: np.linalg.norm(a[10:] - truth[10:], axis=1).mean()
     assert err(fused) < err(other) < err(smoothed)
     assert fuse_centres(smoothed, np.full(len(truth), 36.0), other, np.zeros(len(truth), bool))[1] == 1.0
 
@@ -125,7 +130,7 @@ def _centre_error(table, truth):
 
 def test_tfp_smooths_noisy_clicks_and_leaves_exact_ones_alone():
     truth = walkers(n_tracks=3, n_frames=60).sorted()      # TFP returns rows by frame, id
-    frame = lambda k: np.zeros((600, 700, 3), np.uint8)              # noqa: E731
+    frame = lambda k: np.zeros((600, 700, 3), np.uint8)
     exact = TFP(EchoSegmenter(), TFPConfig(negatives=False))
     exact_table = exact.run(frame, truth, 700, 600)
     assert not exact.denoised and exact.click_noise < 0.5

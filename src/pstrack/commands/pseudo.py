@@ -38,6 +38,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "estimated from the clicks is over 3 px)")
     p.add_argument("--click-noise", dest="click_noise_px", type=float, default=None,
                    help="the clicks' noise std in pixels (default: estimated from the clicks)")
+    p.add_argument("--scene-prior", dest="scene_prior", choices=("auto", "on", "off"), default=None,
+                   help="box height against image row pooled across tracks (auto: where the fit holds)")
     p.add_argument("--device", default=None, help="auto | cpu | cuda (sam / sam2)")
     p.add_argument("--config", help="YAML file with any of the config keys")
     p.add_argument("--overwrite", action="store_true",
@@ -53,7 +55,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     overrides = {k: getattr(args, k, None) for k in
                  ("data", "points", "out", "segmenter", "checkpoint", "workers", "mode", "negatives",
-                  "prior", "tau_dist", "max_negatives", "motion", "denoise", "click_noise_px", "device")}
+                  "prior", "tau_dist", "max_negatives", "motion", "denoise", "click_noise_px", "scene_prior",
+                  "device")}
     cfg = resolve_config(PseudoConfig, args.config, overrides)
     shard = parse_shard(getattr(args, "shard", None))
     if getattr(args, "merge", False):

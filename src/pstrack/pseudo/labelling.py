@@ -7,7 +7,10 @@ Reads frames and points only (never a gt file). Writes ``<out>/<sequence>.txt``
 (``frame,id,x,y,w,h,score,s_seg,iou_prior``, see :mod:`pstrack.labels.pseudo_boxes`) per sequence,
 each atomically, and ``<out>/config.yaml`` (the resolved config). A sequence whose file
 exists is not redone, so an interrupted run resumes; ``--workers N`` splits the
-sequences across N processes.
+sequences across N processes. What TFP decided per sequence from the data (the click
+noise it estimated and whether it smoothed the clicks, the scene prior's fit and whether it
+was used, whether GrabCut had a background) goes to ``<out>/summary/<sequence>.yaml``,
+gathered in ``<out>/summary.yaml`` at the end.
 
 Resume and reruns: before a sequence is labelled, ``<out>/fingerprints/<sequence>.json``
 records the settings that shape its boxes and digests of its inputs (the sequence's
@@ -21,17 +24,20 @@ writes it (:func:`pstrack.locks.folder_lock`).
 from __future__ import annotations
 
 import dataclasses
+import math
 import multiprocessing as mp
 import os
 import signal
 from dataclasses import dataclass
 from pathlib import Path
 
+import yaml
 from tqdm import tqdm
 
 from pstrack.config import config_to_dict, save_config
 from pstrack.data.sequence import find_sequences, open_sequence
 from pstrack.errors import PstrackError, warn
+from pstrack.fsutil import atomic_write_text
 from pstrack.fingerprint import check_record, file_digest, frames_digest, read_record, write_record
 from pstrack.labels.points import load_sequence_points, points_path
 from pstrack.labels.pseudo_boxes import pseudo_path, write_pseudo
@@ -83,6 +89,7 @@ class PseudoConfig(TFPConfig):
     grabcut_default_height: float = 0.45
     grabcut_default_aspect: float = 0.4
     grabcut_box_mode: str = "soft"
+    grabcut_motion_gate: float = 0.0
     sam_model_type: str | None = None
     sam2_config: str | None = None
 
@@ -120,7 +127,7 @@ def make_segmenter(cfg: PseudoConfig):
                                motion_iterations=cfg.grabcut_motion_iterations,
                                max_side=cfg.grabcut_max_side, default_height=cfg.grabcut_default_height,
                                default_aspect=cfg.grabcut_default_aspect, box_mode=cfg.grabcut_box_mode,
-                               motion_threshold=cfg.motion_threshold)
+                               motion_threshold=cfg.motion_threshold, motion_gate=cfg.grabcut_motion_gate)
     options = {}
     if cfg.segmenter == "sam" and cfg.sam_model_type:
         options["model_type"] = cfg.sam_model_type
@@ -168,8 +175,29 @@ def process_sequence(cfg: PseudoConfig, seq, segmenter=None, progress=None) -> P
             if bg is None and cfg.motion == "on":
                 warn(f"{seq.name}: the camera does not look static; GrabCut runs without motion cue")
         seg.set_background(bg)
-    table = TFP(seg, tfp_config(cfg)).run(seq.frame, points, seq.width, seq.height, progress)
-    return write_pseudo(pseudo_path(cfg.out, seq.name), table)
+    tfp = TFP(seg, tfp_config(cfg))
+    table = tfp.run(seq.frame, points, seq.width, seq.height, progress)
+    path = write_pseudo(pseudo_path(cfg.out, seq.name), table)
+    background = bg if hasattr(seg, "set_background") else None
+    atomic_write_text(summary_path(cfg.out, seq.name), yaml.safe_dump(tfp_summary(tfp, background), sort_keys=False))
+    return path
+
+
+def summary_path(out: str | Path, sequence_name: str) -> Path:
+    """Where :func:`process_sequence` writes what TFP decided for one sequence."""
+    return Path(out) / "summary" / f"{sequence_name}.yaml"
+
+
+def tfp_summary(tfp: TFP, background=None) -> dict:
+    """What a :class:`~pstrack.pseudo.tfp.TFP` run decided from the data (plain types)."""
+    def num(v):
+        v = float(v)
+        return None if math.isnan(v) else round(v, 4)
+
+    return {"click_spacing": int(getattr(tfp, "click_spacing", 1)), "click_noise_px": num(tfp.click_noise),
+            "clicks_smoothed": bool(tfp.denoised), "background": background is not None,
+            "scene_prior_used": bool(tfp.scene_used),
+            "scene_prior": tfp.scene.to_dict() if tfp.scene is not None else None}
 
 
 def _init_worker(parent: int) -> None:
@@ -243,13 +271,18 @@ def pseudo_label(cfg: PseudoConfig, progress: bool = True, overwrite: bool = Fal
             pseudo_path(out, s.name).unlink(missing_ok=True)
             write_record(record_path(out, s.name), records[s.name])
         _label(cfg, todo, done, progress)
+        summary = {}
+        for name in sorted(done):
+            p = summary_path(out, name)
+            summary[name] = yaml.safe_load(p.read_text()) if p.is_file() else None
+        atomic_write_text(out / "summary.yaml", yaml.safe_dump(summary, sort_keys=False))
     return dict(sorted(done.items()))
 
 
 def _label(cfg: PseudoConfig, todo: list, done: dict, progress: bool) -> None:
     out = Path(cfg.out)
     if cfg.workers == 1 or len(todo) <= 1:
-        passes = 2 if (cfg.mode == "offline" and cfg.prior) else 1
+        passes = (2 + int(cfg.resegment)) if (cfg.mode == "offline" and cfg.prior) else 1
         total = sum(len(load_sequence_points(cfg.points, s)) for s in todo) * passes
         seg = make_segmenter(cfg) if todo else None
         with tqdm(total=total, unit="obj", disable=not progress, desc="pseudo") as bar:

@@ -39,7 +39,23 @@ track's points are first replaced by a constant-velocity smoother's
 sit near the object's centre rather than on the click; after the first segmentation pass
 the smoothed clicks are averaged with the masks' centres, weighted by their variances
 (:func:`~pstrack.motion.click_noise.fuse_centres`). ``click_noise_px`` gives the noise
-instead of estimating it.
+instead of estimating it. Keyframe clicks (on every K-th frame, K > 1, the frames between
+filled by ``propagate``: points with ``conf < 1``): the noise is estimated from the clicks
+K frames apart (:func:`~pstrack.motion.click_noise.estimate_keyframe_noise`) and only the
+clicks are the smoother's measurements, the propagated points taking the smoothed track at
+their frame (``keyframe_denoise``). ``centre_fusion="smooth"`` (with ``resegment`` and
+``second_fusion``) instead smooths clicks and mask centres together, segments again at the
+corrected centres and repeats with the second pass's masks; better on PETS09-S2L1 with
+K = 10, worse on TUD-Campus with K = 5, so not the default.
+
+Scene prior (offline mode, ``scene_prior``): the first pass's mask heights, pooled across
+all tracks, are fitted against the clicks' image rows
+(:func:`~pstrack.pseudo.scene_prior.fit_scene_prior`); where the fit says the relation
+holds (``auto``) each track's running-median height is fused, in log space and by their
+variances, with the line's height at the click's row before the smoother (an occluded
+person's clipped masks are pulled back towards the height of people at that row), and
+``scene_score`` multiplies ``S_joint`` by the agreement of the second pass's mask height
+with the line. The fit is kept in :attr:`TFP.scene` (reported by ``pstrack pseudo``).
 
 Score: ``S_joint = S_seg * (alpha * IoU(B_seg, B_prior) + beta)``; without prior the
 IoU term is ``no_prior_iou``. Failures (no mask, a box under ``min_box_area`` pixels^2
@@ -59,12 +75,21 @@ import numpy as np
 from pstrack.boxes import iou_pairs, xyxy_to_xywh
 from pstrack.labels.points import PointTable
 from pstrack.labels.pseudo_boxes import PseudoTable
-from pstrack.motion.click_noise import estimate_click_noise, fuse_centres, smooth_clicks
+from pstrack.motion.click_noise import (
+    click_spacing,
+    estimate_click_noise,
+    estimate_keyframe_noise,
+    fuse_centres,
+    smooth_clicks,
+    smooth_with_centres,
+)
 from pstrack.motion.kalman import KalmanBoxFilter, xyah_to_xyxy, xyxy_to_xyah
+from pstrack.pseudo.scene_prior import fit_scene_prior, fuse_log_sizes
 from pstrack.pseudo.scoring import joint_score
 from pstrack.pseudo.segmenters.base import Prompt, Segmenter
 
 MODES = ("offline", "causal")
+SCENE = ("auto", "on", "off")
 FUSE = ("prior", "segment", "mean")
 DENOISE = ("auto", "on", "off")
 
@@ -94,6 +119,24 @@ class TFPConfig:
             is over ``denoise_min_px``, default 3 px), ``on`` or ``off``.
         click_noise_px: the clicks' noise std (pixels per axis); ``None``: estimated.
         denoise_accel_px: the smoother's acceleration std (pixels / frame^2).
+        keyframe_denoise: estimate the click noise of keyframe clicks (every K-th frame,
+            K > 1) too (:func:`~pstrack.motion.click_noise.estimate_keyframe_noise`) and
+            smooth them, the propagated points taking the smoothed track.
+        centre_fusion: how denoised clicks meet the first pass's mask centres: ``mean``
+            (smoothed clicks and mask centres averaged per row by their variances) or
+            ``smooth`` (one smoother per track over both kinds of measurement,
+            :func:`~pstrack.motion.click_noise.smooth_with_centres`).
+        resegment: after denoising, run the first (prior-free) pass again at the corrected
+            centres before the priors are made (one more pass of the segmenter).
+        second_fusion: with ``centre_fusion="smooth"``, smooth the clicks once more with
+            the second pass's mask centres and centre the written boxes there.
+        scene_prior: the height-against-row prior pooled across tracks
+            (:mod:`pstrack.pseudo.scene_prior`, offline mode): ``auto`` (where its fit
+            says the relation holds), ``on`` (whenever a line could be fitted) or ``off``.
+        scene_min_explained: least share of the log-height spread the line must explain.
+        scene_score: weight of the scene term in ``S_joint``: the score is multiplied by
+            ``1 - scene_score + scene_score * exp(-z^2 / 2)``, ``z`` the log ratio of the
+            second-pass mask height to the scene height over the fit's residual spread.
     """
 
     mode: str = "offline"
@@ -103,7 +146,7 @@ class TFPConfig:
     negative_core: float = 0.5
     prior: bool = True
     recentre: bool = True
-    size_window: int = 10
+    size_window: int = 20
     fuse: str = "prior"
     alpha: float = 0.8
     beta: float = 0.2
@@ -118,8 +161,21 @@ class TFPConfig:
     click_noise_px: float | None = None
     denoise_min_px: float = 3.0
     denoise_accel_px: float = 0.5
+    keyframe_denoise: bool = True
+    centre_fusion: str = "mean"
+    resegment: bool = False
+    second_fusion: bool = False
+    scene_prior: str = "auto"
+    scene_min_explained: float = 0.3
+    scene_score: float = 0.0
 
     def __post_init__(self):
+        if self.centre_fusion not in ("mean", "smooth"):
+            raise ValueError(f"centre_fusion must be mean or smooth, not {self.centre_fusion!r}")
+        if self.scene_prior not in SCENE:
+            raise ValueError(f"scene_prior must be one of {SCENE}, not {self.scene_prior!r}")
+        if not 0.0 <= self.scene_score <= 1.0:
+            raise ValueError(f"scene_score must be in [0, 1], not {self.scene_score!r}")
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, not {self.mode!r}")
         if self.denoise not in DENOISE:
@@ -181,7 +237,10 @@ class TFP:
                                   std_velocity=self.cfg.kalman_std_velocity)
         self.click_noise: float = float("nan")   # of the last run: estimated (or given) px
         self.denoised: bool = False              # of the last run: were the points smoothed
+        self.click_spacing: int = 1              # of the last run: frames between a track's clicks
         self.click_weight: float = 1.0           # of the last run: smoothed clicks' weight against masks
+        self.scene = None                        # of the last run: the fitted ScenePrior (or None)
+        self.scene_used: bool = False            # of the last run: was the scene prior applied
 
     # -- public ---------------------------------------------------------------------
     def run(self, frame: Callable[[int], np.ndarray], points: PointTable, width: int, height: int,
@@ -199,6 +258,7 @@ class TFP:
         """
         pts = points.sorted()
         self._size = (width, height)
+        self.scene, self.scene_used = None, False
         if len(pts) == 0:
             return PseudoTable.make([], [], np.zeros((0, 4)), [], [], [])
         if self.cfg.mode == "causal":
@@ -210,19 +270,28 @@ class TFP:
         docstring); sets :attr:`click_noise` and :attr:`denoised`."""
         cfg = self.cfg
         self.denoised, self.click_weight = False, 1.0
+        clicks = pts.select(pts.conf >= 1.0)
+        self.click_spacing = click_spacing(clicks.frame, clicks.id)
         if cfg.denoise == "off":
             self.click_noise = float("nan")
             return pts
-        clicks = pts.select(pts.conf >= 1.0)
-        noise = (cfg.click_noise_px if cfg.click_noise_px is not None
-                 else estimate_click_noise(clicks.frame, clicks.id, clicks.xy))
+        if cfg.click_noise_px is not None:
+            noise = cfg.click_noise_px
+        elif self.click_spacing > 1 and cfg.keyframe_denoise:
+            noise = estimate_keyframe_noise(clicks.frame, clicks.id, clicks.xy, self.click_spacing)
+        else:
+            noise = estimate_click_noise(clicks.frame, clicks.id, clicks.xy)
         self.click_noise = float(noise)
         if not np.isfinite(noise) or noise <= 0 or (cfg.denoise == "auto" and noise <= cfg.denoise_min_px):
             return pts
         self.denoised = True
+        self._raw = pts
         W, H = self._size
+        # keyframe clicks: only the clicks are measurements; propagated points (conf < 1)
+        # get the smoothed track at their frame
+        observed = pts.conf >= 1.0 if self.click_spacing > 1 else None
         xy, self._smoothed_var = smooth_clicks(pts.frame, pts.id, pts.xy, noise, cfg.denoise_accel_px,
-                                               cfg.max_gap, W, H)
+                                               cfg.max_gap, W, H, observed=observed)
         return PointTable(pts.frame, pts.id, xy, pts.conf, pts.line, pts.path)
 
     # -- pieces ---------------------------------------------------------------------
@@ -296,16 +365,72 @@ class TFP:
         if self.denoised:
             # smoothed noisy clicks are still a few pixels off; the masks' centres are a
             # second, independent estimate: weigh the two by their variances
-
             ok = np.all(np.isfinite(boxes), axis=1)
             centres = np.where(ok[:, None], (boxes[:, :2] + boxes[:, 2:]) / 2, pts.xy)
-            xy, self.click_weight = fuse_centres(pts.xy, self._smoothed_var, centres, ok)
+            if self.cfg.centre_fusion == "smooth":
+                raw = self._raw
+                observed = raw.conf >= 1.0 if self.click_spacing > 1 else None
+                xy, self.centre_std = smooth_with_centres(raw.frame, raw.id, raw.xy, self.click_noise, centres, ok,
+                                                          self.cfg.denoise_accel_px, self.cfg.max_gap, observed)
+                W, H = self._size
+                np.clip(xy[:, 0], 0, W - 1, out=xy[:, 0])
+                np.clip(xy[:, 1], 0, H - 1, out=xy[:, 1])
+            else:
+                xy, self.click_weight = fuse_centres(pts.xy, self._smoothed_var, centres, ok,
+                                                     per_row=self.click_spacing > 1)
             pts = PointTable(pts.frame, pts.id, xy, pts.conf, pts.line, pts.path)
+            if self.cfg.resegment:
+                # the first pass was prompted at the noisy clicks: segment again at the
+                # corrected centres, so that the sizes the priors are made of fit them
+                boxes, s_seg = self._segment_all(frame, pts, groups, None, progress)
         if not self.cfg.prior:
             return self._finish(pts, boxes, s_seg, np.full_like(boxes, np.nan), "segment")
+        self._fit_scene(pts, boxes)
         priors = self.track_priors(pts, boxes)
         boxes2, s_seg2 = self._segment_all(frame, pts, groups, priors, progress)
-        return self._finish(pts, boxes2, s_seg2, priors, self.cfg.fuse)
+        if self.denoised and self.cfg.centre_fusion == "smooth" and self.cfg.second_fusion:
+            # the second pass's masks (prompted with the prior) are a better measurement of
+            # the centres than the first's: smooth the clicks with them once more
+            raw = self._raw
+            ok2 = np.all(np.isfinite(boxes2), axis=1)
+            c2 = np.where(ok2[:, None], (boxes2[:, :2] + boxes2[:, 2:]) / 2, pts.xy)
+            observed = raw.conf >= 1.0 if self.click_spacing > 1 else None
+            xy2, self.centre_std = smooth_with_centres(raw.frame, raw.id, raw.xy, self.click_noise, c2, ok2,
+                                                       self.cfg.denoise_accel_px, self.cfg.max_gap, observed)
+            W, H = self._size
+            np.clip(xy2[:, 0], 0, W - 1, out=xy2[:, 0])
+            np.clip(xy2[:, 1], 0, H - 1, out=xy2[:, 1])
+            pts = PointTable(pts.frame, pts.id, xy2, pts.conf, pts.line, pts.path)
+            if self.cfg.recentre:
+                has = np.all(np.isfinite(priors), axis=1)
+                priors[has] = np.stack([centre_on(b, p) for b, p in zip(priors[has], xy2[has])]) \
+                    if has.any() else priors[has]
+        table = self._finish(pts, boxes2, s_seg2, priors, self.cfg.fuse)
+        if self.scene_used and self.cfg.scene_score > 0:
+            table.score[:] = table.score * self.scene_agreement(pts, boxes2)
+        return table
+
+    def _fit_scene(self, pts: PointTable, boxes: np.ndarray) -> None:
+        """Fit the scene prior to the first-pass mask heights at the clicks' rows; sets
+        :attr:`scene` and :attr:`scene_used`."""
+        cfg = self.cfg
+        if cfg.scene_prior == "off":
+            return
+        ok = np.all(np.isfinite(boxes), axis=1)
+        self.scene = fit_scene_prior(pts.xy[ok, 1], boxes[ok, 3] - boxes[ok, 1], pts.id[ok], pts.frame[ok],
+                                     min_explained=cfg.scene_min_explained)
+        self.scene_used = bool(self.scene.holds or (cfg.scene_prior == "on" and np.isfinite(self.scene.slope)
+                                                     and self.scene.slope > 0))
+
+    def scene_agreement(self, pts: PointTable, boxes: np.ndarray) -> np.ndarray:
+        """``(N,)`` factor in [1 - scene_score, 1]: how well each mask box's height (xyxy
+        pixels; NaN rows: failed, factor 1 - scene_score) agrees with the scene prior at its
+        point's row, ``1 - w + w * exp(-z^2 / 2)`` with ``z = log(h / h_scene) / sigma``."""
+        w = self.cfg.scene_score
+        h = boxes[:, 3] - boxes[:, 1]
+        z = np.log(np.maximum(h, 1e-6) / self.scene.height(pts.xy[:, 1])) / max(self.scene.sigma, 1e-3)
+        g = np.where(np.isfinite(z), np.exp(-0.5 * np.nan_to_num(z, nan=0.0) ** 2), 0.0)
+        return (1.0 - w + w * g).astype(np.float32)
 
     def track_priors(self, pts: PointTable, boxes: np.ndarray) -> np.ndarray:
         """Per-row prior boxes (xyxy pixels; NaN rows where the track has no usable mask
@@ -315,6 +440,8 @@ class TFP:
         cfg = self.cfg
         priors = np.full((len(pts), 4), np.nan, np.float32)
         ok = np.all(np.isfinite(boxes), axis=1)
+        scene = self.scene if self.scene_used else None
+        mask_var = self._mask_log_var(pts, boxes) if scene is not None else None
         for rows in pts.tracks().values():
             if not ok[rows].any():
                 continue
@@ -323,12 +450,18 @@ class TFP:
             good = ok[rows]
             a_med = np.full(len(rows), np.nan)
             h_med = np.full(len(rows), np.nan)
+            n_med = np.zeros(len(rows))
             gf, gwh = fr[good], wh[good]
             for n, f in enumerate(fr):
                 near = np.abs(gf - f) <= cfg.size_window
                 if near.any():
                     w, h = np.median(gwh[near], axis=0)
-                    a_med[n], h_med[n] = w / max(h, 1e-6), h
+                    a_med[n], h_med[n], n_med[n] = w / max(h, 1e-6), h, near.sum()
+            if scene is not None:
+                # a median of n masks has variance ~ (pi / 2) s^2 / n (log units)
+                have = np.isfinite(h_med)
+                h_med[have] = fuse_log_sizes(h_med[have], np.pi / 2 * mask_var / n_med[have],
+                                             scene.height(pts.xy[rows[have], 1]), scene.sigma ** 2)
             have = np.isfinite(h_med)
             if not have.any():
                 continue
@@ -349,6 +482,21 @@ class TFP:
                 box = np.stack([centre_on(b, p) for b, p in zip(box, pts.xy[rows])])
             priors[rows] = box
         return priors
+
+    def _mask_log_var(self, pts: PointTable, boxes: np.ndarray) -> float:
+        """Variance (log units^2) of one mask's height about its track's median: the
+        robust spread of ``log(h / median of the track's h)`` pooled over tracks."""
+        ok = np.all(np.isfinite(boxes), axis=1)
+        res = []
+        for rows in pts.tracks().values():
+            r = rows[ok[rows]]
+            if len(r) >= 3:
+                lh = np.log(np.maximum(boxes[r, 3] - boxes[r, 1], 1e-6))
+                res.append(lh - np.median(lh))
+        if not res:
+            return 1.0
+        res = np.concatenate(res)
+        return float(max((1.4826 * np.median(np.abs(res))) ** 2, 1e-4))
 
     # -- causal: the paper's loop ---------------------------------------------------------
     def _causal(self, frame, pts, progress) -> PseudoTable:

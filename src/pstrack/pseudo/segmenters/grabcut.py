@@ -66,6 +66,10 @@ class GrabCutSegmenter(Segmenter):
         split: whether negatives cut the crop along the bisector to the positive point.
         motion_threshold: grey-level difference (0-255) to the background that counts
             as moving.
+        motion_gate: the motion path is taken only for a prompt whose seed disc has at
+            least this fraction of moving pixels (0: always, when a background is set);
+            a click on static pixels (a person standing still, merged into the median
+            background, or a background made of too few frames) takes the colour path.
     """
 
     name = "grabcut"
@@ -74,7 +78,7 @@ class GrabCutSegmenter(Segmenter):
                  context: float = 0.2, default_height: float = 0.45, default_aspect: float = 0.4,
                  point_radius: float = 0.12, negative_radius: float = 0.12,
                  box_mode: str = "soft", seed: str = "disc", split: bool = True,
-                 motion_threshold: float = 30.0):
+                 motion_threshold: float = 30.0, motion_gate: float = 0.0):
         if box_mode not in ("soft", "hard"):
             raise ValueError(f"box_mode must be 'soft' or 'hard', not {box_mode!r}")
         if seed not in ("disc", "ellipse"):
@@ -91,6 +95,7 @@ class GrabCutSegmenter(Segmenter):
         self.seed = seed
         self.split = bool(split)
         self.motion_threshold = float(motion_threshold)
+        self.motion_gate = float(motion_gate)
         self.background: np.ndarray | None = None
 
     def set_background(self, background: np.ndarray | None) -> None:
@@ -138,12 +143,17 @@ class GrabCutSegmenter(Segmenter):
         inside[max(0, int(round((region[1] - cy0) * sy))):max(0, int(round((region[3] - cy0) * sy))),
                max(0, int(round((region[0] - cx0) * sx))):max(0, int(round((region[2] - cx0) * sx)))] = True
 
+        short = min(rw * sx, rh * sy)
+        r_pos = max(1, int(round(self.point_radius * short)))
         diff = None
         if self.background is not None:
             bgc = self.background[cy0:cy1, cx0:cx1]
             if scale < 1.0:
                 bgc = cv2.resize(bgc, (cw, ch), interpolation=cv2.INTER_AREA)
             diff = np.abs(crop.astype(np.float32) - bgc).max(axis=2)
+            if self.motion_gate > 0 and _disc_mean(_clean(diff > self.motion_threshold), px, py, r_pos) < self.motion_gate:
+                diff = None
+        if diff is not None:
             init = np.where(_clean(diff > self.motion_threshold), cv2.GC_PR_FGD, cv2.GC_PR_BGD).astype(np.uint8)
             if hard:
                 init[~inside] = cv2.GC_BGD
@@ -156,8 +166,6 @@ class GrabCutSegmenter(Segmenter):
         init[:ring, :] = init[-ring:, :] = cv2.GC_BGD
         init[:, :ring] = init[:, -ring:] = cv2.GC_BGD
 
-        short = min(rw * sx, rh * sy)
-        r_pos = max(1, int(round(self.point_radius * short)))
         cut = self._negative_cut(prompt, (ch, cw), (cx0, cy0), (sx, sy), (px, py))
         init[cut] = cv2.GC_BGD
         for nx, ny in prompt.negatives:
@@ -212,6 +220,14 @@ class GrabCutSegmenter(Segmenter):
             mx, my = (qx + px) / 2, (qy + py) / 2
             cut |= ((xx - mx) * (qx - px) + (yy - my) * (qy - py)) > 0
         return cut
+
+
+def _disc_mean(mask: np.ndarray, x: float, y: float, r: int) -> float:
+    """Mean of a boolean mask over the disc of radius ``r`` (pixels) at ``(x, y)``."""
+    disc = np.zeros(mask.shape, np.uint8)
+    cv2.circle(disc, (int(round(x)), int(round(y))), int(r), 1, -1)
+    inside = disc.astype(bool)
+    return float(mask[inside].mean()) if inside.any() else 0.0
 
 
 def _clean(mask: np.ndarray) -> np.ndarray:
