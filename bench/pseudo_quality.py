@@ -10,6 +10,23 @@ fractions >= 0.5 / >= 0.7, Spearman(score, IoU), ms per object and total seconds
 the issue's targets for the default. "default, clicks not smoothed" is the default without
 its click-noise smoothing (``denoise="off"``; the same boxes as the default on exact
 clicks). gt is used only to make points and to score.
+
+Leave one out (``--loo``, issue 13): every setting of :data:`CANDIDATES` is run on the three
+groups PETS09-S2L1, TUD-Campus and MOT17-mini (its seven sequences as one group); for each
+rotation the setting with the best mean IoU averaged over the two other groups is chosen and
+measured on the left-out one (mean IoU, share >= 0.7, Spearman). Results per (setting,
+sequence) are cached in ``--work`` so a rerun resumes.
+
+    .venv/bin/python bench/pseudo_quality.py --loo [--noise SIGMA] [--work DIR] [--candidates 'A;B']
+
+Keyframes (``--keyframes 1,5,10 --noise 8 [--sequence NAME] [--config 'A;B']``): clicks on
+every K-th frame of one sequence (default PETS09-S2L1; gt centres + noise), ``propagate``
+(kalman) fills the frames between, then TFP with the defaults or the named candidates; the
+table gives mean IoU, share >= 0.7, Spearman per K (gt used only to make clicks and to score).
+
+Self-training rounds (``--rounds R0,R1,... [--data ROOT]``, or ``--rounds WORK`` for a pipeline
+work folder with ``pseudo/`` and ``pseudo_round<N>/``): each round's pseudo boxes (round 0:
+TFP's, then each ``pstrack refine`` output) scored against gt on the frames they cover.
 """
 
 from __future__ import annotations
@@ -40,15 +57,242 @@ VARIANTS = {
 }
 TARGET_IOU = {"PETS09-S2L1": 0.70, "TUD-Campus": 0.55}
 
+# leave-one-out: groups of sequence folders (dataset roots under DATA) and candidate settings
+GROUPS = ("PETS09-S2L1", "TUD-Campus", "MOT17-mini")
+# the defaults before issue 13 (every addition of issue 13 off)
+OLD_DEFAULT = {"scene_prior": "off", "scene_score": 0.0, "grabcut_motion_gate": 0.0, "size_window": 10,
+               "keyframe_denoise": False, "centre_fusion": "mean", "resegment": False, "second_fusion": False}
+CENTRES = {"keyframe_denoise": True, "centre_fusion": "smooth", "resegment": True, "second_fusion": True}
+CANDIDATES = {
+    "before issue 13": OLD_DEFAULT,
+    "scene prior": dict(OLD_DEFAULT, scene_prior="auto", scene_score=0.5),
+    "scene prior, no score term": dict(OLD_DEFAULT, scene_prior="auto"),
+    "motion gate 0.2": dict(OLD_DEFAULT, grabcut_motion_gate=0.2),
+    "motion gate 0.2 + scene": dict(OLD_DEFAULT, grabcut_motion_gate=0.2, scene_prior="auto", scene_score=0.5),
+    "default region 0.3 H": dict(OLD_DEFAULT, grabcut_default_height=0.3),
+    "default region 0.3 H + scene": dict(OLD_DEFAULT, grabcut_default_height=0.3, scene_prior="auto",
+                                         scene_score=0.5),
+    "size window 5": dict(OLD_DEFAULT, size_window=5),
+    "size window 20": dict(OLD_DEFAULT, size_window=20),
+    "size window 20 + scene, no score term": dict(OLD_DEFAULT, size_window=20, scene_prior="auto"),
+    "centres smoothed with masks": dict(OLD_DEFAULT, keyframe_denoise=True, centre_fusion="smooth"),
+    "centres smoothed with masks, resegment, 2nd fusion": dict(OLD_DEFAULT, **CENTRES),
+    "size window 20 + scene + centres": dict(OLD_DEFAULT, size_window=20, scene_prior="auto", **CENTRES),
+    "keyframe denoise, mean fusion": dict(OLD_DEFAULT, keyframe_denoise=True),
+    "new defaults": dict(OLD_DEFAULT, size_window=20, scene_prior="auto", keyframe_denoise=True),
+    "new defaults + centres smoothed, resegment, 2nd fusion": dict(OLD_DEFAULT, size_window=20,
+                                                                    scene_prior="auto", **CENTRES),
+}
+
+
+_BACKGROUNDS: dict = {}
+
+
+def run_tfp(seq, pts, over: dict):
+    """TFP of one sequence with the config ``PseudoConfig(**over)`` (the background, when the
+    config uses one, cached per sequence). Returns the pseudo table and the TFP object."""
+    cfg = PseudoConfig(**over)
+    key = (str(seq.path), cfg.background_samples, cfg.motion_threshold)
+    if cfg.motion == "off":
+        bg = None
+    else:
+        if key not in _BACKGROUNDS:
+            _BACKGROUNDS[key] = sequence_background(seq, cfg.background_samples, cfg.motion_threshold)
+        bg = _BACKGROUNDS[key]
+    seg = make_segmenter(cfg)
+    seg.set_background(bg)
+    tfp = TFP(seg, tfp_config(cfg))
+    return tfp.run(seq.frame, pts, seq.width, seq.height), tfp
+
+
+def group_sequences(group: str):
+    from pstrack.data.sequence import find_sequences
+
+    return find_sequences(DATA / group)
+
+
+def _figures(q: dict) -> dict:
+    return {k: q[k] for k in ("n_gt", "mean_iou", "frac_iou50", "frac_iou70", "spearman")}
+
+
+def score_group(group: str, label: str, over: dict, noise: float, cache: dict, cache_file: Path) -> dict:
+    """Pooled quality of one candidate on one group (cached per sequence in ``cache_file``)."""
+    import json
+
+    from pstrack.eval.pseudo_quality import summarise
+
+    per = {}
+    for seq in group_sequences(group):
+        key = json.dumps([label, over, noise, seq.name], sort_keys=True)
+        if key not in cache:
+            gt = read_gt(seq)
+            pts = synthesize_points(gt, seq.width, seq.height, noise, np.random.default_rng(0))
+            t0 = time.perf_counter()
+            table, tfp = run_tfp(seq, pts, over)
+            q = pseudo_quality(table, gt)
+            cache[key] = {**_figures(q), "iou": q["iou"].tolist(), "score": q["score"].tolist(),
+                          "seconds": time.perf_counter() - t0,
+                          "scene_used": tfp.scene_used,
+                          "scene": tfp.scene.to_dict() if tfp.scene is not None else None}
+            cache_file.write_text(json.dumps(cache))
+        c = cache[key]
+        per[seq.name] = {**c, "n_matched": len(c["iou"]), "n_failed": 0,
+                         "iou": np.asarray(c["iou"]), "score": np.asarray(c["score"])}
+    return summarise(per)
+
+
+def leave_one_out(table: dict[tuple[str, str], dict], groups=GROUPS, candidates=None) -> list[dict]:
+    """Rotations of the leave-one-out protocol from ``{(candidate, group): figures}``: for each
+    left-out group the candidate with the best mean IoU averaged over the other groups (equal
+    weight per group; ties: the first candidate), its figures there and on the left-out group,
+    and those of the first candidate (the baseline) on the left-out group."""
+    candidates = list(candidates or dict.fromkeys(c for c, _ in table))
+    rows = []
+    for held in groups:
+        train = [g for g in groups if g != held]
+        sel = {c: float(np.mean([table[(c, g)]["mean_iou"] for g in train])) for c in candidates}
+        best = max(candidates, key=lambda c: (sel[c], -candidates.index(c)))
+        rows.append({"left_out": held, "chosen_on": train, "chosen": best, "train_mean_iou": sel[best],
+                     "held": table[(best, held)], "baseline": table[(candidates[0], held)]})
+    return rows
+
+
+def main_loo(args) -> int:
+    import json
+
+    work = Path(args.work)
+    work.mkdir(parents=True, exist_ok=True)
+    cache_file = work / f"loo-noise{args.noise:g}.json"
+    cache = json.loads(cache_file.read_text()) if cache_file.is_file() else {}
+    names = [c for c in CANDIDATES if not args.candidates or c in args.candidates.split(";")]
+    table = {}
+    for c in names:
+        for g in GROUPS:
+            q = score_group(g, c, CANDIDATES[c], args.noise, cache, cache_file)
+            table[(c, g)] = q
+            print(f"{c:<30} {g:<12} meanIoU {q['mean_iou']:.3f}  >=0.7 {q['frac_iou70']:.3f}  "
+                  f"Spearman {q['spearman']:.3f}", flush=True)
+    print("\n| candidate | " + " | ".join(f"{g} mean IoU / >=0.7 / Spearman" for g in GROUPS) + " |")
+    print("|---|" + "---|" * len(GROUPS))
+    for c in names:
+        print(f"| {c} | " + " | ".join(f"{table[(c, g)]['mean_iou']:.3f} / {table[(c, g)]['frac_iou70']:.3f} / "
+                                       f"{table[(c, g)]['spearman']:.3f}" for g in GROUPS) + " |")
+    rows = leave_one_out(table, GROUPS, names)
+    print(f"\nLeave one out (clicks at gt centres + {args.noise:g} px; chosen by mean IoU averaged over "
+          "the two other groups):\n")
+    print("| left out | chosen on | chosen setting | its mean IoU there | left-out mean IoU | >= 0.7 | "
+          f"Spearman | {names[0]}: mean IoU / >= 0.7 / Spearman |")
+    print("|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        h, b = r["held"], r["baseline"]
+        print(f"| {r['left_out']} | {' + '.join(r['chosen_on'])} | {r['chosen']} | {r['train_mean_iou']:.3f} | "
+              f"{h['mean_iou']:.3f} | {h['frac_iou70']:.3f} | {h['spearman']:.3f} | "
+              f"{b['mean_iou']:.3f} / {b['frac_iou70']:.3f} / {b['spearman']:.3f} |")
+    for r in rows:
+        ok = r["held"]["mean_iou"] >= 0.65
+        print(f"target {r['left_out']} (left out): mean IoU >= 0.65: {'met' if ok else 'NOT MET'}")
+    return 0
+
+
+def main_keyframes(args) -> int:
+    """Keyframe clicks on one sequence (all frames), propagated, TFP (see the docstring)."""
+    from pstrack.labels.propagate import default_max_gap, propagate_points
+
+    seq = open_sequence(DATA / args.sequence)
+    gt = read_gt(seq)
+    pts = synthesize_points(gt, seq.width, seq.height, args.noise, np.random.default_rng(0))
+    configs = [c for c in args.config.split(";") if c] or [""]
+    rows = []
+    for name in configs:
+        over = dict(CANDIDATES[name]) if name else {}
+        for k in [int(v) for v in args.keyframes.split(",")]:
+            keys = pts.select((pts.frame - 1) % k == 0)
+            prop = propagate_points(keys, "kalman", max_gap=default_max_gap(k),
+                                    image_size=(seq.width, seq.height)) if k > 1 else keys
+            t0 = time.perf_counter()
+            table, tfp = run_tfp(seq, prop, over)
+            q = pseudo_quality(table, gt)
+            rows.append((name or "defaults", k, len(keys), q, tfp))
+            print(f"{name or 'defaults'}: K={k:<3} clicks {len(keys):5d}  meanIoU {q['mean_iou']:.3f}  "
+                  f">=0.7 {q['frac_iou70']:.3f}  Spearman {q['spearman']:.3f}  click noise estimated "
+                  f"{tfp.click_noise:.1f} px (smoothed: {tfp.denoised})  {time.perf_counter() - t0:.0f} s", flush=True)
+    print(f"\n{args.sequence}, all frames, clicks on frames 1, 1+K, ... (gt centres + {args.noise:g} px), "
+          "propagate kalman, TFP (a lost point, outside its track's keyframe span, counts IoU 0):\n")
+    print("| setting | K | clicks | mean IoU | >= 0.7 | Spearman | click noise estimated (px) |")
+    print("|---|---|---|---|---|---|---|")
+    for name, k, n, q, tfp in rows:
+        print(f"| {name} | {k} | {n} | {q['mean_iou']:.3f} | {q['frac_iou70']:.3f} | {q['spearman']:.3f} | "
+              f"{tfp.click_noise:.1f} |")
+    return 0
+
+
+def round_folders(spec: str) -> list[Path]:
+    """Pseudo-box folders of the self-training rounds, round 0 first: a comma-separated
+    list, or a pipeline work folder (``pseudo/`` then ``pseudo_round1/``, ...)."""
+    parts = [Path(p) for p in spec.split(",") if p]
+    if len(parts) == 1 and (parts[0] / "pseudo").is_dir():
+        work = parts[0]
+        rounds = sorted((p for p in work.glob("pseudo_round*") if p.name[12:].isdigit()),
+                        key=lambda p: int(p.name[12:]))
+        return [work / "pseudo", *rounds]
+    return parts
+
+
+def main_rounds(args) -> int:
+    """Quality of each self-training round's pseudo boxes against gt (see the docstring)."""
+    from pstrack.data.sequence import find_sequences
+    from pstrack.eval.pseudo_quality import summarise
+    from pstrack.labels.pseudo_boxes import pseudo_path, read_pseudo
+
+    folders = round_folders(args.rounds)
+    missing = [str(p) for p in folders if not p.is_dir()]
+    if missing:
+        print(f"no such folder: {', '.join(missing)}", file=sys.stderr)
+        return 2
+    seqs = find_sequences(Path(args.data) if args.data else DATA)
+    print("| round | folder | sequences | gt boxes | mean IoU | >= 0.7 | Spearman |")
+    print("|---|---|---|---|---|---|---|")
+    for r, folder in enumerate(folders):
+        per = {}
+        for seq in seqs:
+            p = pseudo_path(folder, seq.name)
+            if not p.is_file():
+                continue
+            table = read_pseudo(p)
+            gt = read_gt(seq)
+            per[seq.name] = pseudo_quality(table, gt.select(np.isin(gt.frame, np.unique(table.frame))))
+        if not per:
+            print(f"| {r} | {folder} | 0 | - | - | - | - |")
+            continue
+        q = summarise(per)
+        print(f"| {r} | {folder} | {len(per)} | {q['n_gt']} | {q['mean_iou']:.3f} | {q['frac_iou70']:.3f} | "
+              f"{q['spearman']:.3f} |")
+    return 0
+
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--noise", type=float, default=0.0, help="point noise sigma (pixels)")
     ap.add_argument("--frames", type=int, default=0, help="only the first N frames (0: all)")
+    ap.add_argument("--loo", action="store_true", help="the leave-one-out table (issue 13)")
+    ap.add_argument("--candidates", default="", help="--loo: only these candidates (';'-separated names)")
+    ap.add_argument("--work", default="runs/pseudo-quality", help="--loo: cache folder (resumable)")
+    ap.add_argument("--keyframes", default="", help="keyframe spacings K, e.g. 1,5,10 (PETS09-S2L1)")
+    ap.add_argument("--config", default="", help="--keyframes: candidate names, ';'-separated (default: the defaults)")
+    ap.add_argument("--sequence", default="PETS09-S2L1", help="--keyframes: the sequence folder under the data")
+    ap.add_argument("--rounds", default="", help="self-training rounds: pseudo folders 'R0,R1,...' (round 0 = "
+                                                  "TFP's) or a pipeline work folder")
+    ap.add_argument("--data", default="", help="--rounds: dataset root of the sequences (default: the shared data)")
     args = ap.parse_args(argv)
-    if not DATA.is_dir():
+    if not DATA.is_dir() and not (args.rounds and args.data):
         print(f"no data at {DATA}", file=sys.stderr)
         return 1
+    if args.loo:
+        return main_loo(args)
+    if args.keyframes:
+        return main_keyframes(args)
+    if args.rounds:
+        return main_rounds(args)
     results = {}
     for name in SEQUENCES:
         seq = open_sequence(DATA / name)
@@ -78,7 +322,7 @@ def main(argv=None) -> int:
                   + (f"  (click noise estimated {tfp.click_noise:.1f} px, smoothed: {tfp.denoised})"
                      if label == "default TFP (offline)" else ""), flush=True)
     print()
-    print(f"| sequence | variant | mean IoU | >=0.5 | >=0.7 | Spearman | ms/object | total s |")
+    print("| sequence | variant | mean IoU | >=0.5 | >=0.7 | Spearman | ms/object | total s |")
     print("|---|---|---|---|---|---|---|---|")
     for (name, label), q in results.items():
         print(f"| {name} | {label} | {q['mean_iou']:.3f} | {q['frac_iou50']:.3f} | {q['frac_iou70']:.3f} | "
