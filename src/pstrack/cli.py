@@ -27,6 +27,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "pseudo-eval": ("pstrack.commands.pseudo_eval", "score pseudo boxes against gt boxes"),
     "show": ("pstrack.commands.show", "draw labels on frames (show pseudo: pseudo boxes, Fig. 4)"),
     "train": ("pstrack.commands.train", "train a point-supervised detector"),
+    "refine": ("pstrack.commands.refine", "self-training: fuse a trained detector's boxes with the pseudo boxes"),
     "import": ("pstrack.commands.import_points", "clicks from CVAT, Label Studio or CSV -> a points folder"),
     "export": ("pstrack.commands.export", "pseudo boxes or tracks -> CVAT, Label Studio, COCO, YOLO or MOT"),
     "annotate": ("pstrack.commands.annotate", "label sequences with clicks in a local web page (live pseudo boxes)"),
