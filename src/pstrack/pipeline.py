@@ -45,6 +45,7 @@ from pstrack.track.dataset import track_dataset
 from pstrack.track.byte import ByteTracker
 from pstrack.train.config import TrainConfig, load_train_config
 from pstrack.train.loop import train
+from pstrack.train.refine import RefineConfig, refine
 from pstrack.viz.report import write_report
 
 logger = logging.getLogger(__name__)
@@ -65,6 +66,10 @@ class PipelineConfig:
     Steps: ``pseudo`` (TFP settings), ``train`` (:class:`~pstrack.train.config.TrainConfig`
     fields shared by both label modes), ``modes`` (which label modes to train: ``points``,
     ``box``), ``association`` (BYTE parameters), ``render`` (mp4 of the eval tracks).
+    Self-training: ``rounds`` (points mode: after the first training on TFP's boxes, this
+    many rounds of ``refine`` -> ``pseudo_round<N>/`` and training again from scratch ->
+    ``run_points_round<N>/``; the last run is the one tracked), ``refine``
+    (:class:`~pstrack.train.refine.RefineConfig` settings).
     """
 
     work: str = "pstrack-demo"
@@ -82,6 +87,8 @@ class PipelineConfig:
     train: dict = field(default_factory=dict)
     modes: list[str] = field(default_factory=lambda: ["points", "box"])
     association: dict = field(default_factory=dict)
+    rounds: int = 0
+    refine: dict = field(default_factory=dict)
     render: bool = True
     device: str = "auto"
     progress: bool = True
@@ -94,6 +101,8 @@ class PipelineConfig:
         bad = [m for m in self.modes if m not in ("points", "box")]
         if bad or not self.modes:
             raise PstrackError(f"modes must be a non-empty list of 'points' and 'box', got {self.modes}")
+        if not isinstance(self.rounds, int) or self.rounds < 0:
+            raise PstrackError(f"rounds must be an integer >= 0, got {self.rounds!r}")
 
 
 class Pipeline:
@@ -195,24 +204,45 @@ class Pipeline:
                             compare=self.work / "pseudo_naive", points=points_dir, step=10, max_frames=2)
         return {"naive": naive, "pictures": [str(f) for f in files]}
 
-    def train_mode(self, mode: str, points_dir: Path):
+    def train_mode(self, mode: str, points_dir: Path, pseudo: str = "pseudo", run_name: str | None = None):
         overrides = {k: v for k, v in self.cfg.train.items() if k != "model"}
         overrides.update(data=str(self.data_root), split=self.cfg.split, labels=mode,
-                         out=str(self.work / f"run_{mode}"), train_frames=self.cfg.train_frames,
+                         out=str(self.work / (run_name or f"run_{mode}")), train_frames=self.cfg.train_frames,
                          seqmap=self._seqmap(self.cfg.train_sequences), seed=self.cfg.seed,
                          device=self.cfg.device, progress=self.cfg.progress)
         if mode == "points":
-            overrides.update(points=str(points_dir), pseudo=str(self.work / "pseudo"))
+            overrides.update(points=str(points_dir), pseudo=str(self.work / pseudo))
         cfg = load_train_config(None, overrides, self.cfg.train.get("model"))
         run = Path(cfg.out)
         train(cfg, resume=(run / "checkpoint.pt").is_file())
         return str(run)
 
-    def track_and_score(self, mode: str):
+    def refine_round(self, r: int, points_dir: Path) -> dict:
+        """Self-training round ``r``: the points run of round ``r - 1`` refines that round's
+        pseudo boxes into ``pseudo_round<r>/``; returns their quality against gt on the
+        training frames (a diagnostic, read after the boxes are written, as for TFP's)."""
+        prev_pseudo = "pseudo" if r == 1 else f"pseudo_round{r - 1}"
+        prev_run = "run_points" if r == 1 else f"run_points_round{r - 1}"
+        settings = {**self.cfg.refine, "run": str(self.work / prev_run), "data": str(self.data_root),
+                    "split": self.cfg.split, "points": str(points_dir), "pseudo": str(self.work / prev_pseudo),
+                    "out": str(self.work / f"pseudo_round{r}"), "device": self.cfg.device}
+        files = refine(resolve_config(RefineConfig, None, settings))
+        frames = parse_frame_range(self.cfg.train_frames)
+        per_seq = {}
+        for seq in self.sequences(self.cfg.train_sequences):
+            if seq.name not in files:
+                continue
+            gt = read_gt(seq)
+            if frames is not None:
+                gt = gt.select((gt.frame >= frames[0]) & (gt.frame <= frames[1]))
+            per_seq[seq.name] = pseudo_quality(read_pseudo(files[seq.name]), gt)
+        return summarise_pseudo(per_seq)
+
+    def track_and_score(self, mode: str, run_name: str | None = None):
         frames = parse_frame_range(self.cfg.eval_frames)
         out = self.work / f"tracks_{mode}"
         seqs = self.sequences(self.cfg.eval_sequences)
-        results = track_dataset(self.work / f"run_{mode}", self.data_root, out, self.cfg.device,
+        results = track_dataset(self.work / (run_name or f"run_{mode}"), self.data_root, out, self.cfg.device,
                                 frames=frames, render=self.cfg.render,
                                 association_params=self.cfg.association or None,
                                 progress=False, sequences=seqs)
@@ -250,7 +280,14 @@ class Pipeline:
         scores = {}
         for mode in self.cfg.modes:
             self.step(f"train_{mode}", lambda m=mode: self.train_mode(m, points_dir))
-            scores[mode] = self.step(f"track_{mode}", lambda m=mode: self.track_and_score(m))
+            run_name = None
+            if mode == "points":
+                for r in range(1, self.cfg.rounds + 1):
+                    pseudo[f"round{r}"] = self.step(f"refine_round{r}", lambda r=r: self.refine_round(r, points_dir))
+                    run_name = f"run_points_round{r}"
+                    self.step(f"train_points_round{r}",
+                              lambda r=r, n=run_name: self.train_mode("points", points_dir, f"pseudo_round{r}", n))
+            scores[mode] = self.step(f"track_{mode}", lambda m=mode, n=run_name: self.track_and_score(m, n))
         results = {"scores": scores, "pseudo_quality": pseudo, "timings": dict(self.timings)}
         if len(scores) == 2:
             results["ratio"] = {k: scores["points"]["combined"][k] / max(scores["box"]["combined"][k], 1e-9)
