@@ -37,8 +37,14 @@ from tqdm import tqdm
 from pstrack.config import config_to_dict, save_config
 from pstrack.data.sequence import find_sequences, open_sequence
 from pstrack.errors import PstrackError, warn
+from pstrack.fingerprint import (
+    check_record,
+    file_digest,
+    frames_digest,
+    read_record,
+    write_record,
+)
 from pstrack.fsutil import atomic_write_text
-from pstrack.fingerprint import check_record, file_digest, frames_digest, read_record, write_record
 from pstrack.labels.points import load_sequence_points, points_path
 from pstrack.labels.pseudo_boxes import pseudo_path, write_pseudo
 from pstrack.locks import folder_lock, refuse_input_as_output
