@@ -129,24 +129,32 @@ def test_score_term_lowers_the_score_of_boxes_off_the_line():
         TFPConfig(scene_score=2.0)
 
 
-def test_pseudo_reports_what_tfp_decided_per_sequence(tmp_path):
-    import yaml
+def test_pseudo_reports_what_tfp_decided_per_sequence(tmp_path, caplog):
+    import logging
 
     from pstrack.data.groundtruth import read_gt
     from pstrack.data.sequence import find_sequences
     from pstrack.data.synthetic import generate_dataset
     from pstrack.labels.points import points_path, synthesize_points, write_points
-    from pstrack.pseudo.labelling import PseudoConfig, pseudo_label
+    from pstrack.pseudo.labelling import (
+        PseudoConfig,
+        pseudo_label,
+        summary_line,
+        tfp_summary,
+    )
 
     generate_dataset(tmp_path / "data", num_seqs=1, num_frames=6, num_objects=3, width=128, height=96, seed=1)
     for seq in find_sequences(tmp_path / "data"):
         write_points(points_path(tmp_path / "points", seq.name), synthesize_points(read_gt(seq), seq.width, seq.height))
-    pseudo_label(PseudoConfig(data=str(tmp_path / "data"), points=str(tmp_path / "points"), out=str(tmp_path / "out"),
-                              scene_prior="on"), progress=False)
-    summary = yaml.safe_load((tmp_path / "out" / "summary.yaml").read_text())
-    (name, s), = summary.items()
-    assert set(s) >= {"click_spacing", "click_noise_px", "clicks_smoothed", "background", "scene_prior_used",
-                      "scene_prior"}
-    assert s["click_spacing"] == 1 and isinstance(s["scene_prior_used"], bool)
-    assert s["scene_prior"]["n_tracks"] == 3 and "holds" in s["scene_prior"]
-    assert (tmp_path / "out" / "summary" / f"{name}.yaml").is_file()
+    with caplog.at_level(logging.INFO, logger="pstrack"):
+        pseudo_label(PseudoConfig(data=str(tmp_path / "data"), points=str(tmp_path / "points"),
+                                  out=str(tmp_path / "out"), scene_prior="on"), progress=False)
+    lines = [r.getMessage() for r in caplog.records if r.getMessage().startswith("pseudo synth-001:")]
+    assert len(lines) == 1 and "scene prior" in lines[0] and "noise" in lines[0]
+    # the summary of a run: plain types
+    tfp = TFP(RowSizedSegmenter(), TFPConfig(negatives=False, scene_prior="auto"))
+    tfp.run(lambda k: np.zeros((600, 800, 3), np.uint8), _people(), 800, 600)
+    s = tfp_summary(tfp)
+    assert s["click_spacing"] == 1 and s["scene_prior_used"] is True and s["background"] is False
+    assert s["scene_prior"]["holds"] is True and s["scene_prior"]["n_tracks"] == 8
+    assert "used (h = " in summary_line(s)

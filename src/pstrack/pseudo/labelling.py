@@ -9,8 +9,8 @@ each atomically, and ``<out>/config.yaml`` (the resolved config). A sequence who
 exists is not redone, so an interrupted run resumes; ``--workers N`` splits the
 sequences across N processes. What TFP decided per sequence from the data (the click
 noise it estimated and whether it smoothed the clicks, the scene prior's fit and whether it
-was used, whether GrabCut had a background) goes to ``<out>/summary/<sequence>.yaml``,
-gathered in ``<out>/summary.yaml`` at the end.
+was used, whether GrabCut had a background; :func:`tfp_summary`) is reported on the
+"pstrack" logger, one line per sequence (the CLI prints it).
 
 Resume and reruns: before a sequence is labelled, ``<out>/fingerprints/<sequence>.json``
 records the settings that shape its boxes and digests of its inputs (the sequence's
@@ -24,6 +24,7 @@ writes it (:func:`pstrack.locks.folder_lock`).
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 import multiprocessing as mp
 import os
@@ -31,7 +32,6 @@ import signal
 from dataclasses import dataclass
 from pathlib import Path
 
-import yaml
 from tqdm import tqdm
 
 from pstrack.config import config_to_dict, save_config
@@ -44,13 +44,14 @@ from pstrack.fingerprint import (
     read_record,
     write_record,
 )
-from pstrack.fsutil import atomic_write_text
 from pstrack.labels.points import load_sequence_points, points_path
 from pstrack.labels.pseudo_boxes import pseudo_path, write_pseudo
 from pstrack.locks import folder_lock, refuse_input_as_output
 from pstrack.pseudo.background import sequence_background
 from pstrack.pseudo.segmenters import build_segmenter
 from pstrack.pseudo.tfp import TFP, TFPConfig
+
+logger = logging.getLogger("pstrack")
 
 # keys that do not change the output (a resumed run may differ in them); the input
 # folders are recorded by content, not by path
@@ -184,14 +185,21 @@ def process_sequence(cfg: PseudoConfig, seq, segmenter=None, progress=None) -> P
     tfp = TFP(seg, tfp_config(cfg))
     table = tfp.run(seq.frame, points, seq.width, seq.height, progress)
     path = write_pseudo(pseudo_path(cfg.out, seq.name), table)
-    background = bg if hasattr(seg, "set_background") else None
-    atomic_write_text(summary_path(cfg.out, seq.name), yaml.safe_dump(tfp_summary(tfp, background), sort_keys=False))
+    logger.info(f"pseudo {seq.name}: " + summary_line(tfp_summary(tfp, bg if hasattr(seg, "set_background") else None)))
     return path
 
 
-def summary_path(out: str | Path, sequence_name: str) -> Path:
-    """Where :func:`process_sequence` writes what TFP decided for one sequence."""
-    return Path(out) / "summary" / f"{sequence_name}.yaml"
+def summary_line(summary: dict) -> str:
+    """One line of a :func:`tfp_summary` for the log."""
+    sp = summary["scene_prior"]
+    scene = ("off" if sp is None else
+             f"{'used' if summary['scene_prior_used'] else 'not used'} (h = {sp['intercept']:.1f} + "
+             f"{sp['slope']:.3f} row px, spread {sp['sigma']:.3f}, explains {sp['explained']:.2f}"
+             + (f"; {sp['reason']}" if sp["reason"] else "") + ")")
+    noise = summary["click_noise_px"]
+    return (f"clicks every {summary['click_spacing']} frame(s), noise "
+            f"{'not estimated' if noise is None else f'{noise:.1f} px'}, smoothed: {summary['clicks_smoothed']}; "
+            f"background: {summary['background']}; scene prior {scene}")
 
 
 def tfp_summary(tfp: TFP, background=None) -> dict:
@@ -277,11 +285,6 @@ def pseudo_label(cfg: PseudoConfig, progress: bool = True, overwrite: bool = Fal
             pseudo_path(out, s.name).unlink(missing_ok=True)
             write_record(record_path(out, s.name), records[s.name])
         _label(cfg, todo, done, progress)
-        summary = {}
-        for name in sorted(done):
-            p = summary_path(out, name)
-            summary[name] = yaml.safe_load(p.read_text()) if p.is_file() else None
-        atomic_write_text(out / "summary.yaml", yaml.safe_dump(summary, sort_keys=False))
     return dict(sorted(done.items()))
 
 
