@@ -2,9 +2,10 @@
 
 - ``grabcut``: OpenCV GrabCut, offline, no weights (the default);
 - ``sam``: segment-anything (SAM v1) with a user's checkpoint;
-- ``sam2``: sam2's image predictor with a user's checkpoint.
+- ``sam2``: sam2's image predictor with a user's checkpoint;
+- ``sam3``: SAM3's point/box-prompt image model with a user's ``sam3.pt``.
 
-The last two need ``pip install pstrack[sam]``.
+``sam`` and ``sam2`` need ``pip install pstrack[sam]``, ``sam3`` ``pip install pstrack[sam3]``.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from pathlib import Path
 from pstrack.errors import PstrackError
 from pstrack.pseudo.segmenters.base import Prompt, Segmenter, SegResult  # noqa: F401
 
-SEGMENTERS = ("grabcut", "sam", "sam2")
+SEGMENTERS = ("grabcut", "sam", "sam2", "sam3")
 
 
 def build_segmenter(name: str, checkpoint: str | Path | None = None, device: str = "auto",
@@ -22,9 +23,9 @@ def build_segmenter(name: str, checkpoint: str | Path | None = None, device: str
     """The segmenter called ``name`` (one of :data:`SEGMENTERS`).
 
     Args:
-        name: ``grabcut``, ``sam`` or ``sam2``.
-        checkpoint: weights file (required for ``sam`` / ``sam2``).
-        device: ``auto``, ``cpu`` or ``cuda`` (``sam`` / ``sam2``).
+        name: ``grabcut``, ``sam``, ``sam2`` or ``sam3``.
+        checkpoint: weights file (required for ``sam`` / ``sam2`` / ``sam3``).
+        device: ``auto``, ``cpu`` or ``cuda`` (``sam`` / ``sam2`` / ``sam3``).
         options: keyword arguments of the segmenter's class (e.g. GrabCut's
             ``max_side``; SAM's ``model_type``; SAM2's ``config``).
     """
@@ -32,7 +33,7 @@ def build_segmenter(name: str, checkpoint: str | Path | None = None, device: str
         from pstrack.pseudo.segmenters.grabcut import GrabCutSegmenter
 
         return GrabCutSegmenter(**options)
-    if name in ("sam", "sam2"):
+    if name in ("sam", "sam2", "sam3"):
         if checkpoint is None:
             raise PstrackError(f"segmenter '{name}' needs --checkpoint PATH (its weights file)")
         if not Path(checkpoint).is_file():
@@ -40,11 +41,16 @@ def build_segmenter(name: str, checkpoint: str | Path | None = None, device: str
         try:
             if name == "sam":
                 from pstrack.pseudo.segmenters.sam import SamSegmenter as cls
-            else:
+            elif name == "sam2":
                 from pstrack.pseudo.segmenters.sam2 import Sam2Segmenter as cls
+            else:
+                import sam3.model_builder  # noqa: F401  (fail here, not mid-run)
+
+                from pstrack.pseudo.segmenters.sam3 import Sam3Segmenter as cls
         except ImportError as exc:
+            extra = "sam3" if name == "sam3" else "sam"
             raise PstrackError(f"segmenter '{name}' needs the optional packages: "
-                               f"pip install 'pstrack[sam]' ({exc})") from None
+                               f"pip install 'pstrack[{extra}]' ({exc})") from None
         from pstrack.devices import resolve_device
 
         return cls.from_checkpoint(checkpoint, device=resolve_device(device), **options)
