@@ -13,6 +13,7 @@ from pstrack.config import resolve_config
 from pstrack.data.shards import parse_shard, select_shard
 from pstrack.errors import PstrackError
 from pstrack.pseudo.labelling import PseudoConfig, pseudo_label
+from pstrack.pseudo.segmenters import SEGMENTERS
 from pstrack.pseudo.shards import merge_shards, sequence_work, shard_folder
 
 
@@ -20,9 +21,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", help="dataset root (MOTChallenge layout, video files or image folders)")
     p.add_argument("--points", help="points folder (<sequence>.txt per sequence)")
     p.add_argument("--out", help="output folder for the pseudo-box files")
-    p.add_argument("--segmenter", choices=("grabcut", "sam", "sam2"), default=None,
+    p.add_argument("--segmenter", choices=SEGMENTERS, default=None,
                    help="promptable segmenter (default grabcut: offline, no weights)")
-    p.add_argument("--checkpoint", help="weights file for sam / sam2")
+    p.add_argument("--checkpoint", help="weights file for sam / sam2 / sam3 (sam3.pt)")
     p.add_argument("--workers", type=int, default=None, help="processes (sequences are split across them)")
     p.add_argument("--mode", choices=("offline", "causal"), default=None,
                    help="offline: Kalman smoother, two passes (default); causal: the paper's loop")

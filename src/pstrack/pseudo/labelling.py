@@ -48,7 +48,7 @@ from pstrack.labels.points import load_sequence_points, points_path
 from pstrack.labels.pseudo_boxes import pseudo_path, write_pseudo
 from pstrack.locks import folder_lock, refuse_input_as_output
 from pstrack.pseudo.background import sequence_background
-from pstrack.pseudo.segmenters import build_segmenter
+from pstrack.pseudo.segmenters import SEGMENTERS, build_segmenter
 from pstrack.pseudo.tfp import TFP, TFPConfig
 
 logger = logging.getLogger("pstrack")
@@ -67,8 +67,8 @@ class PseudoConfig(TFPConfig):
         data: dataset root (any layout :func:`~pstrack.data.sequence.find_sequences` reads).
         points: points folder (``<seq>.txt`` per sequence).
         out: output folder.
-        segmenter: ``grabcut`` | ``sam`` | ``sam2``.
-        checkpoint: weights file for ``sam`` / ``sam2``.
+        segmenter: ``grabcut`` | ``sam`` | ``sam2`` | ``sam3``.
+        checkpoint: weights file for ``sam`` / ``sam2`` / ``sam3``.
         device: ``auto`` | ``cpu`` | ``cuda``.
         workers: processes (sequences are split across them).
         motion: GrabCut's motion cue from a median background: ``auto`` (when the camera
@@ -105,8 +105,8 @@ class PseudoConfig(TFPConfig):
         problems = []
         if self.motion not in ("auto", "on", "off"):
             problems.append(f"motion must be auto, on or off, not {self.motion!r}")
-        if self.segmenter not in ("grabcut", "sam", "sam2"):
-            problems.append(f"segmenter must be grabcut, sam or sam2, not {self.segmenter!r}")
+        if self.segmenter not in SEGMENTERS:
+            problems.append(f"segmenter must be one of {', '.join(SEGMENTERS)}, not {self.segmenter!r}")
         if self.workers < 1:
             problems.append(f"workers must be at least 1, not {self.workers!r}")
         for key in ("tau_dist", "max_negatives", "size_window", "max_gap", "min_box_area",
