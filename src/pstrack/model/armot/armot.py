@@ -87,8 +87,8 @@ class ARMOT(DeformableDETR):
         self.gap_embed = nn.Embedding(cfg.miss_tolerance + 1, d)
         self.type_embed = nn.Embedding(NUM_KINDS, d)
         self.id_head = nn.Linear(d, k + 1)
-        for emb in (self.id_embed, self.gap_embed, self.type_embed):
-            nn.init.normal_(emb.weight, std=0.02)
+        # embeddings at unit scale (torch's default N(0, 1)), as the layer-normed object and
+        # image tokens they are added to: a slot must not drown in the token it tags
         self.costs = match_costs(cfg)
 
     @property
@@ -142,7 +142,7 @@ class ARMOT(DeformableDETR):
         dev = self.id_head.weight.device
         dtype = problems[0].objects.dtype if problems else torch.float32
         batch = assemble(problems, self.cfg.lm_dim, dev, dtype)
-        hidden = self.lm(self.embed(batch), attention_mask(batch.times, batch.ranks, batch.valid))
+        hidden = self.lm(self.embed(batch), attention_mask(batch.times, batch.ranks, batch.valid), batch.ranks)
         pos = batch.object_pos.clamp(min=0)
         picked = torch.gather(hidden, 1, pos[..., None].expand(-1, -1, hidden.shape[-1]))
         return self.id_head(picked), batch.targets

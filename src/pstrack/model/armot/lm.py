@@ -1,10 +1,14 @@
 """The language model of the AR-MOT arm: a causal decoder-only transformer over token
 embeddings, swappable.
 
-Interface (both kinds): ``lm(inputs (B, L, dim), allowed (B, L, L) bool) -> (B, L, dim)``
-hidden states, where ``allowed[b, q, k]`` says that position ``q`` may attend to position
-``k`` (the sequence's causal-and-time mask, :mod:`pstrack.model.armot.sequence`); positions
-are ``0..L-1`` (RoPE / the LM's own position encoding).
+Interface (both kinds): ``lm(inputs (B, L, dim), allowed (B, L, L) bool, positions (B, L)
+long) -> (B, L, dim)`` hidden states, where ``allowed[b, q, k]`` says that position ``q``
+may attend to position ``k`` (the sequence's causal-and-time mask,
+:mod:`pstrack.model.armot.sequence`) and ``positions`` are the position ids of RoPE / the
+LM's own position encoding. The arm passes the sequence's ranks: 0 for every memory and
+image token (sets, told apart by their gap and type embeddings), ``1, 2, ...`` along the
+current frame's objects and IDs, so that a memory token's rotary phase relative to ``E_j``
+does not depend on where the set happened to put it.
 
 - :class:`ScratchLM` (default): pre-norm transformer blocks with rotary position embedding
   (RoPE) on queries and keys, GELU FFN, trained from scratch.
@@ -26,11 +30,11 @@ from torch import nn
 from pstrack.errors import PstrackError
 
 
-def rope_tables(length: int, head_dim: int, base: float, device, dtype) -> tuple[torch.Tensor, torch.Tensor]:
-    """``(cos, sin)`` tables ``(length, head_dim)`` of rotary position embedding."""
-    inv = 1.0 / (base ** (torch.arange(0, head_dim, 2, device=device, dtype=torch.float32) / head_dim))
-    ang = torch.arange(length, device=device, dtype=torch.float32)[:, None] * inv[None]
-    ang = torch.cat([ang, ang], -1)
+def rope_tables(positions: torch.Tensor, head_dim: int, base: float, dtype) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(cos, sin)`` ``(B, 1, L, head_dim)`` rotary tables of ``(B, L)`` position ids."""
+    inv = 1.0 / (base ** (torch.arange(0, head_dim, 2, device=positions.device, dtype=torch.float32) / head_dim))
+    ang = positions.float()[..., None] * inv
+    ang = torch.cat([ang, ang], -1)[:, None]
     return ang.cos().to(dtype), ang.sin().to(dtype)
 
 
@@ -72,9 +76,8 @@ class ScratchLM(nn.Module):
         self.blocks = nn.ModuleList(Block(dim, heads, ffn_ratio, dropout) for _ in range(layers))
         self.norm = nn.LayerNorm(dim)
 
-    def forward(self, inputs: torch.Tensor, allowed: torch.Tensor) -> torch.Tensor:
-        length, d = inputs.shape[1:]
-        cos, sin = rope_tables(length, d // self.heads, self.rope_base, inputs.device, inputs.dtype)
+    def forward(self, inputs: torch.Tensor, allowed: torch.Tensor, positions: torch.Tensor) -> torch.Tensor:
+        cos, sin = rope_tables(positions, inputs.shape[-1] // self.heads, self.rope_base, inputs.dtype)
         x = inputs
         for block in self.blocks:
             x = block(x, allowed, cos, sin)
@@ -113,11 +116,10 @@ class HuggingFaceLM(nn.Module):
         self.bridge_in = nn.Identity() if hidden == dim else nn.Linear(dim, hidden)
         self.bridge_out = nn.Identity() if hidden == dim else nn.Linear(hidden, dim)
 
-    def forward(self, inputs: torch.Tensor, allowed: torch.Tensor) -> torch.Tensor:
+    def forward(self, inputs: torch.Tensor, allowed: torch.Tensor, positions: torch.Tensor) -> torch.Tensor:
         x = self.bridge_in(inputs)
         mask = torch.zeros(allowed.shape, dtype=x.dtype, device=x.device)
         mask = mask.masked_fill(~allowed, torch.finfo(x.dtype).min)[:, None]
-        positions = torch.arange(x.shape[1], device=x.device)[None].expand(x.shape[0], -1)
         out = self.model(inputs_embeds=x, attention_mask=mask, position_ids=positions,
                          output_hidden_states=True, use_cache=False)
         return self.bridge_out(out.hidden_states[-1])
