@@ -13,8 +13,8 @@ of the noise table and p = 1 of the PEWA table) share one run. Tables:
 4. ``pewa_p`` (Table S1): PEWA activation probability p in {0, 0.5, 1} (p = 0: no PEWA);
 5. ``pseudo``: pseudo-box quality against gt on frames 1-397 (mean IoU, ...) of the rows
    of tables 1-2;
-S3. ``segmenter``: GrabCut beside SAM / SAM2, only for the weights given
-   (``--sam-checkpoint``, ``--sam2-checkpoint``).
+S3. ``segmenter``: GrabCut beside SAM / SAM2 / SAM3, only for the weights given
+   (``--sam-checkpoint``, ``--sam2-checkpoint``, ``--sam3-checkpoint``; SAM3 needs CUDA).
 
 Prints the tables in markdown, writes ``<work>/ablations.md`` and ``<work>/ablations.json``
 (every figure comes from a run made here). Rerunning with the same ``--work`` resumes: a
@@ -291,6 +291,8 @@ def table_rows(args) -> dict[str, list[tuple[str, Setting]]]:
         seg.append(("sam", Setting(segmenter="sam", checkpoint=str(args.sam_checkpoint))))
     if args.sam2_checkpoint:
         seg.append(("sam2", Setting(segmenter="sam2", checkpoint=str(args.sam2_checkpoint))))
+    if args.sam3_checkpoint:
+        seg.append(("sam3", Setting(segmenter="sam3", checkpoint=str(args.sam3_checkpoint))))
     return {
         "components": list(COMPONENTS),
         "noise": [(f"{s:g}", Setting(noise_sigma=s)) for s in sigmas],
@@ -432,6 +434,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "default is always a row)")
     ap.add_argument("--sam-checkpoint", help="SAM v1 weights: adds the segmenter table (Table S3)")
     ap.add_argument("--sam2-checkpoint", help="SAM2 weights: adds the segmenter table (Table S3)")
+    ap.add_argument("--sam3-checkpoint", help="SAM3 weights (sam3.pt; CUDA): adds the segmenter table (Table S3)")
     add_schedule_arguments(ap, "row")
     return ap
 
@@ -467,7 +470,8 @@ def main(argv=None) -> int:
     wanted = args.only or list(TABLES)
     all_rows = table_rows(args)
     if "segmenter" in wanted and not all_rows["segmenter"] and args.only:
-        print("the segmenter table needs --sam-checkpoint and/or --sam2-checkpoint", file=sys.stderr)
+        print("the segmenter table needs --sam-checkpoint, --sam2-checkpoint and/or --sam3-checkpoint",
+              file=sys.stderr)
         return 2
     tables = {t: all_rows[t] for t in TABLES if t in wanted and all_rows[t]}
     runs: dict[str, Setting] = {}
@@ -510,7 +514,8 @@ def main(argv=None) -> int:
     if notes:
         parts.append("Checks against the paper's expectations:\n" + "\n".join(f"- {n}" for n in notes))
     if "segmenter" not in records:
-        parts.append("Table S3 (segmenters) skipped: no --sam-checkpoint / --sam2-checkpoint given.")
+        parts.append("Table S3 (segmenters) skipped: no --sam-checkpoint / --sam2-checkpoint / "
+                     "--sam3-checkpoint given.")
     parts.append(f"This invocation: {total:.0f} s for {len(cfgs)} runs (finished steps of earlier "
                  f"invocations are not counted again).")
     write_report(work, "ablations", "\n\n".join(parts),

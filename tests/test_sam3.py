@@ -4,16 +4,17 @@ checkpoint layout mapped onto it."""
 
 from __future__ import annotations
 
+import importlib.util
+
 import numpy as np
 import pytest
-
-pytest.importorskip("sam3.model_builder")
-
 import torch
 
 from pstrack.errors import PstrackError
 from pstrack.pseudo.segmenters import Prompt, build_segmenter
 
+needs_sam3 = pytest.mark.skipif(importlib.util.find_spec("sam3") is None,
+                                reason="the sam3 package is not installed (pip install 'pstrack[sam3]')")
 D, SIZE, PATCH = 32, 56, 14          # 4 x 4 tokens; feature maps 16, 8, 4
 
 
@@ -85,12 +86,15 @@ PROMPTS = [Prompt([10, 12], [[20, 20]], [2, 4, 30, 40]), Prompt([50, 30]), Promp
 
 @pytest.fixture(scope="module")
 def model():
+    if importlib.util.find_spec("sam3") is None:
+        pytest.skip("the sam3 package is not installed")
     n = torch.get_num_threads()
     torch.set_num_threads(1)
     yield tiny_sam3()
     torch.set_num_threads(n)
 
 
+@needs_sam3
 def test_sam3_prompt_plumbing_with_a_tiny_model(model):
     from pstrack.pseudo.segmenters.sam3 import Sam3Segmenter
 
@@ -118,6 +122,7 @@ def test_sam3_prompt_plumbing_with_a_tiny_model(model):
     assert [r.score for r in again] == [r.score for r in res]
 
 
+@needs_sam3
 def test_sam3_checkpoint_layout_and_errors(model, tmp_path):
     from pstrack.pseudo.segmenters.sam3 import sam3_state_dict
 
@@ -136,3 +141,18 @@ def test_sam3_checkpoint_layout_and_errors(model, tmp_path):
         torch.save({"model": official}, tmp_path / "sam3.pt")
         with pytest.raises(PstrackError, match="needs a CUDA GPU"):
             build_segmenter("sam3", checkpoint=tmp_path / "sam3.pt", device="cpu")
+
+
+def test_ablations_table_s3_gets_a_sam3_row():
+    import sys
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "bench" / "ablations.py"
+    spec = importlib.util.spec_from_file_location("bench_ablations_s3", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    args = module.build_parser().parse_args(["--sam2-checkpoint", "a.pt", "--sam3-checkpoint", "sam3.pt"])
+    rows = module.table_rows(args)["segmenter"]
+    assert [label for label, _ in rows] == ["grabcut (default)", "sam2", "sam3"]
+    assert rows[2][1].segmenter == "sam3" and rows[2][1].checkpoint == "sam3.pt"
