@@ -369,3 +369,25 @@ def test_embotrack_layout(tmp_path):
     assert seq.width / seq.height == 8 and seq.num_frames == 3
     res = evaluate(tmp_path, perfect_pred(tmp_path / "pred", ["quad-03"]), split="test", seqmap="test")
     assert res["combined"]["MOTA"] == pytest.approx(1.0)
+
+
+def test_trackeval_gt_layout(tmp_path):
+    """TrackEval's own folders: data/gt/mot_challenge/MOT17-train/<seq>/ (labels only) with
+    data/gt/mot_challenge/seqmaps/MOT17-train.txt, trackers under
+    data/trackers/mot_challenge/MOT17-train/<tracker>/data/."""
+    gt_root = tmp_path / "data" / "gt" / "mot_challenge"
+    for name in ("MOT17-02-FRCNN", "MOT17-04-FRCNN"):
+        labels_only_seq(gt_root / "MOT17-train", name, 3,
+                        [f"{f},1,10,10,20,40,1,1,1.0" for f in (1, 2, 3)] + ["2,2,100,10,20,40,0,7,1.0"])
+    (gt_root / "seqmaps").mkdir()
+    (gt_root / "seqmaps" / "MOT17-train.txt").write_text("name\nMOT17-02-FRCNN\n")
+    pred = tmp_path / "data" / "trackers" / "mot_challenge" / "MOT17-train" / "mine" / "data"
+    perfect = "".join(f"{f},5,10,10,20,40,1,-1,-1,-1\n" for f in (1, 2, 3)) + "2,6,100,10,20,40,1,-1,-1,-1\n"
+    pred.mkdir(parents=True)
+    for name in ("MOT17-02-FRCNN", "MOT17-04-FRCNN"):
+        (pred / f"{name}.txt").write_text(perfect)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")       # MOT17-04 has a file but is not in the seqmap
+        res = evaluate(gt_root, pred, split="MOT17-train", seqmap="MOT17-train", benchmark="mot17")
+    assert list(res["sequences"]) == ["MOT17-02-FRCNN"]
+    assert res["combined"]["FP"] == 0 and res["combined"]["HOTA"] == pytest.approx(1.0)
