@@ -4,22 +4,27 @@ Usage::
 
     .venv/bin/python bench/train_speed.py [--input-size 288x384] [--batch-size 4]
         [--blocks 5] [--steps 4] [--device auto] [--amp auto] [--threads 0]
+        [--pewa-compile auto|1|0]
 
 Builds a small synthetic dataset (box labels, augmentation on: the trainer's real data
 path), two detectors from the same initial weights, one with PEWA and one without, and
 times the trainer's own optimizer step (:func:`pstrack.train.loop.train_step`, data
 loading included) in alternating blocks of ``--steps`` steps after a warm-up, the order
 inside each round swapped every round, so that both variants see the same machine load.
-Prints per-block figures, the median images/s of each, their ratio and PEWA's cost. Then
+Prints per-block figures, the median images/s of each, their ratio and PEWA's cost, both in
+wall-clock time and in this process's CPU time (with one thread, the CPU time a step takes
+is its work whatever else runs on the machine; the load average is printed too). Then
 times eval-mode inference (the tracker's path: ``prepare_image`` + forward + decode, frames
 per second) of the PEWA-trained and the PEWA-free weights the same way. The target of the
 issue: PEWA costs <= 5 % of training throughput; inference should not change (PEWA is
-bypassed in eval mode).
+bypassed in eval mode). ``--pewa-compile`` sets ``PSTRACK_PEWA_COMPILE`` (see
+:mod:`pstrack.model.excite`; the warm-up steps include the compilation, timed apart).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import tempfile
@@ -55,7 +60,11 @@ def main(argv=None) -> int:
     ap.add_argument("--amp", default="auto", choices=("auto", "bf16", "fp16", "off"))
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     ap.add_argument("--backbone", default="resnet18")
+    ap.add_argument("--pewa-compile", default=None, choices=("auto", "1", "0"),
+                    help="PSTRACK_PEWA_COMPILE for this run (default: the environment's, else auto)")
     args = ap.parse_args(argv)
+    if args.pewa_compile is not None:
+        os.environ["PSTRACK_PEWA_COMPILE"] = args.pewa_compile
 
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -63,7 +72,9 @@ def main(argv=None) -> int:
     dtype = amp_dtype(args.amp, device)
     H, W = args.input_size
     print(f"device {device}, autocast {dtype}, torch threads {torch.get_num_threads()}, "
-          f"input {H}x{W}, batch {args.batch_size}, backbone {args.backbone}")
+          f"input {H}x{W}, batch {args.batch_size}, backbone {args.backbone}, "
+          f"PSTRACK_PEWA_COMPILE={os.environ.get('PSTRACK_PEWA_COMPILE', 'auto')}")
+    print(f"load average at start: {_load()} ({os.cpu_count()} CPUs)")
 
     with tempfile.TemporaryDirectory() as tmp:
         generate_dataset(Path(tmp) / "data", num_seqs=2, num_frames=24, num_objects=6, width=W, height=H, seed=0)
@@ -85,7 +96,7 @@ def main(argv=None) -> int:
         opt = torch.optim.AdamW(param_groups(model, 1e-3, 0.1, 5e-4), lr=1e-3)
         scaler = torch.amp.GradScaler("cuda", enabled=dtype == torch.float16)
         variants[name] = {"model": model, "opt": opt, "scaler": scaler, "epoch": 0, "it": loader_for(0),
-                          "train": [], "infer": []}
+                          "train": [], "cpu": [], "infer": []}
 
     def next_batch(v):
         try:
@@ -95,23 +106,29 @@ def main(argv=None) -> int:
             v["it"] = loader_for(v["epoch"])
             return next(v["it"])
 
-    def run_steps(v, n: int) -> float:
+    def run_steps(v, n: int) -> tuple[float, float]:
+        """images/s of ``n`` steps in wall-clock and in process CPU time."""
         if device.startswith("cuda"):
             torch.cuda.synchronize()
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         for _ in range(n):
             images, targets, _ = next_batch(v)
             train_step(v["model"], v["opt"], v["scaler"], images, targets, device, dtype, 0.1)
         if device.startswith("cuda"):
             torch.cuda.synchronize()
-        return n * args.batch_size / (time.perf_counter() - t)
+        return n * args.batch_size / (time.perf_counter() - t), n * args.batch_size / (time.process_time() - c)
 
     names = list(variants)
     for name in names:
+        t0 = time.perf_counter()
         run_steps(variants[name], args.warmup)
+        print(f"warm-up {name}: {args.warmup} steps in {time.perf_counter() - t0:.1f} s"
+              + (" (includes compiling PEWA)" if name == "PEWA on" else ""))
     for r in range(args.blocks):
         for name in (names if r % 2 == 0 else names[::-1]):
-            variants[name]["train"].append(run_steps(variants[name], args.steps))
+            wall, cpu = run_steps(variants[name], args.steps)
+            variants[name]["train"].append(wall)
+            variants[name]["cpu"].append(cpu)
 
     @torch.no_grad()
     def infer(v) -> float:
@@ -144,6 +161,13 @@ def main(argv=None) -> int:
           f"(target <= 5 %)")
     print(f"median of the per-round ratios (blocks run back to back): {paired:.3f} "
           f"-> {100 * (1 - paired):.1f} %")
+    print("training images per CPU-second per block (process CPU time):")
+    for name in names:
+        print(f"  {name:9s} " + "  ".join(f"{x:6.2f}" for x in variants[name]["cpu"]))
+    cmed = {n: statistics.median(variants[n]["cpu"]) for n in names}
+    cpaired = statistics.median(a / b for a, b in zip(variants["PEWA on"]["cpu"], variants["PEWA off"]["cpu"]))
+    print(f"CPU time: PEWA on {cmed['PEWA on']:.2f}, off {cmed['PEWA off']:.2f} images per CPU-s, "
+          f"median per-round ratio {cpaired:.3f} -> PEWA costs {100 * (1 - cpaired):.1f} % (target <= 5 %)")
     spread = max(max(v["train"]) / min(v["train"]) for v in variants.values())
     if spread > 1.3:
         print(f"warning: block timings vary {spread:.1f}x (a busy machine?); rerun, e.g. with --threads 1")
@@ -156,7 +180,16 @@ def main(argv=None) -> int:
           f"ratio {imed['PEWA on'] / imed['PEWA off']:.3f}")
     params = {n: sum(p.numel() for p in variants[n]["model"].parameters()) for n in names}
     print(f"parameters: PEWA on {params['PEWA on'] / 1e6:.2f} M, PEWA off {params['PEWA off'] / 1e6:.2f} M")
+    print(f"load average at the end: {_load()}")
     return 0
+
+
+def _load() -> str:
+    """The 1, 5 and 15 minute load averages, or '?' where the OS does not say."""
+    try:
+        return " ".join(f"{v:.1f}" for v in os.getloadavg())
+    except OSError:
+        return "?"
 
 
 if __name__ == "__main__":

@@ -74,3 +74,29 @@ def test_bf16_autocast():
     assert ll.dtype == torch.bfloat16 and rec.dtype == torch.bfloat16
     # bf16 keeps ~3 significant digits
     assert (rec.float() - x).abs().max().item() < 0.05 * x.abs().max().item()
+
+
+def test_gradcheck_each_direction_double():
+    """The hand-written backward passes (analysis <-> synthesis) against finite differences."""
+    torch.manual_seed(3)
+    x = torch.randn(2, 3, 5, 6, dtype=torch.float64, requires_grad=True)    # odd height: padded
+    assert torch.autograd.gradcheck(lambda t: dwt2(t), (x,))
+    ll = torch.randn(2, 3, 3, 3, dtype=torch.float64, requires_grad=True)
+    high = torch.randn(2, 3, 3, 3, 3, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda a, b: idwt2(a, b, (5, 6)), (ll, high))
+
+
+def test_backward_is_the_other_direction():
+    """Orthonormal: the gradient of <g, DWT(x)> is IDWT(g) and that of <g, IDWT(b)> is DWT(g)."""
+    torch.manual_seed(4)
+    x = torch.randn(1, 2, 6, 8, requires_grad=True)
+    g_ll, g_high = torch.randn(1, 2, 3, 4), torch.randn(1, 2, 3, 3, 4)
+    ll, high = dwt2(x)
+    (gx,) = torch.autograd.grad((ll * g_ll).sum() + (high * g_high).sum(), x)
+    torch.testing.assert_close(gx, idwt2(g_ll, g_high))
+    a, b = torch.randn(1, 2, 3, 4, requires_grad=True), torch.randn(1, 2, 3, 3, 4, requires_grad=True)
+    g = torch.randn(1, 2, 6, 8)
+    ga, gb = torch.autograd.grad((idwt2(a, b) * g).sum(), (a, b))
+    ref_ll, ref_high = dwt2(g)
+    torch.testing.assert_close(ga, ref_ll)
+    torch.testing.assert_close(gb, ref_high)

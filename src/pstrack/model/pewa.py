@@ -14,18 +14,22 @@ mask per sub-band shared by all channels — the authors' public code).
 
 Frame ``i``'s points only build frame ``i``'s heat-map. The detector calls this only in
 train mode with points given; at inference it is not called at all.
+
+The last two lines (with the sigmoid) run as one autograd function with its backward pass
+written out, in float32 (:func:`pstrack.model.excite.excite`).
 """
 
 from __future__ import annotations
 
 import torch
-import torch.nn as nn
 import torch.nn.functional as F
+from torch import nn
 
 from pstrack.errors import PstrackError
 from pstrack.model.backbone import STRIDES
+from pstrack.model.excite import excite
 from pstrack.model.heatmap import gaussian_heatmap, pad_points
-from pstrack.model.wavelets import dwt2, idwt2, pad_even
+from pstrack.model.wavelets import pad_even
 
 PEWA_MASKS = ("channel", "subband")
 
@@ -79,19 +83,11 @@ class PEWA(nn.Module):
         if x.shape[1] != self.channels:
             raise PstrackError(f"PEWA built for {self.channels} channels got {x.shape[1]}")
         size = (x.shape[-2], x.shape[-1])
-        m = self.excitation(self.heatmap(points, valid, size, stride))     # (B, K, h, w)
-        # The fixed Haar transforms run in float32 even under autocast: on the CPU a
-        # bf16 grouped convolution is ~2.5x slower than fp32, and fp32 keeps the inverse exact.
+        heat = self.heatmap(points, valid, size, stride)
+        logits = self.phi(heat.to(self.phi[0].weight.dtype))                # (B, K, h, w)
         with torch.autocast(x.device.type, enabled=False):
-            xf = x.float()
-            ll, high = dwt2(xf)                                             # high (B,C,3,h,w)
-            m = m.float()
-            if self.mask == "channel":
-                high = high * m.unsqueeze(2)        # same mask for LH, HL, HH of a channel
-            else:
-                high = high * m.unsqueeze(1)        # one mask per band, all channels
-            out = idwt2(ll, high, size) + xf
-        return out.to(x.dtype)
+            out = excite(pad_even(x), logits, self.mask == "channel")
+        return out[..., : size[0], : size[1]] if out.shape[-2:] != x.shape[-2:] else out
 
 
 def draw_pewa(p: float) -> bool:
