@@ -313,6 +313,13 @@ def test_cli_train_then_track_without_gt(tmp_path, capsys):
         cfg = yaml.safe_load((run / "config.yaml").read_text())
         assert cfg["arch"] == "armot" and cfg["labels"] == "points"
         assert set(cfg["model"]) == {f.name for f in dataclasses.fields(ArmotConfig)}
+        steps = (run / "losses.csv").read_text().splitlines()
+        assert steps[0].split(",")[3:] == ["loss", "loss_cls", "loss_reg", "loss_id"]
+        assert len(steps) == 1 + 3                          # 2 x (6 - 4 + 1) clips / 2 per step
+        # resume continues the run from its checkpoint (one more epoch)
+        assert main(["train", "--out", str(run), "--resume", "--epochs", "2", "--threads", "1", "--quiet"]) == 0
+        resumed = (run / "losses.csv").read_text().splitlines()
+        assert len(resumed) == 1 + 6 and resumed[:4] == steps
         model, loaded = load_model(run)
         assert isinstance(model, ARMOT) and not model.training and loaded["arch"] == "armot"
         saved = torch.load(run / "model.pt", weights_only=True)
