@@ -92,6 +92,8 @@ class ArmotConfig(MotipConfig):
                 p.append(f"{name} must be >= 1")
         if self.lm_dim % self.lm_heads or (self.lm_dim // max(self.lm_heads, 1)) % 2:
             p.append(f"lm_dim {self.lm_dim} must split into {self.lm_heads} heads of even width (RoPE)")
+        if self.d_model % 4:
+            p.append(f"d_model {self.d_model} must be a multiple of 4 (the image tokens' 2-D sine position)")
         if not 0.0 < self.fuse_decay < 1.0:
             p.append("fuse_decay must be in (0, 1)")
         if not 0.0 <= self.lm_dropout < 1.0 or not 0.0 <= self.lora_dropout < 1.0:
