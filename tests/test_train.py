@@ -168,15 +168,13 @@ def test_interrupted_run_resumes_exactly(dataset, straight_run, tmp_path, monkey
     assert (out / "checkpoint.pt").is_file() and not (out / "model.pt").exists()
     with pytest.warns(PstrackWarning, match="no model.pt"):
         load_model(out)
-    with pytest.raises(PstrackError, match="already holds a run"):
-        train(_cfg(dataset, out))
     monkeypatch.setattr(FrameDataset, "__getitem__", original)
-    train(_cfg(dataset, out), resume=True)
+    train(_cfg(dataset, out))                      # the same call again resumes (no resume flag)
     assert (out / "losses.csv").read_text() == (straight_run / "losses.csv").read_text()
     a = torch.load(out / "model.pt", weights_only=True)
     b = torch.load(straight_run / "model.pt", weights_only=True)
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
-    with pytest.raises(PstrackError, match="other settings for batch_size"):
+    with pytest.raises(PstrackError, match="other settings or inputs.*batch_size: 4 -> 2"):
         train(_cfg(dataset, out, batch_size=2, epochs=3), resume=True)
 
 
@@ -354,7 +352,7 @@ def test_motip_interrupted_run_resumes_exactly(motip_data, tmp_path, monkeypatch
     assert wa.keys() == wb.keys() and all(torch.equal(wa[k], wb[k]) for k in wa)
     changed = load_train_config(MOTIP_TINY, {**over, "out": str(tmp_path / "b"), "epochs": 3})
     changed.model["clip_length"] = 3
-    with pytest.raises(PstrackError, match="other settings for model"):
+    with pytest.raises(PstrackError, match="other settings or inputs.*model.clip_length"):
         train(changed, resume=True)
 
 

@@ -4,8 +4,9 @@ or the autoregressive AR-MOT arm (``--arch armot``, ``configs/armot_tiny.yaml``)
 
 The work is done by :func:`pstrack.train.train` with a :class:`pstrack.train.TrainConfig`
 (defaults, then ``--config`` YAML, then flags); see :mod:`pstrack.train.loop` for the run
-folder's files. ``--resume`` continues an interrupted run; without ``--config`` it reads the
-run's own ``config.yaml``, so ``pstrack train --out RUN --resume`` is enough. Several GPUs:
+folder's files. Rerunning the same command after an interruption continues the run (its
+``fingerprint.json`` must match; ``--overwrite`` starts again); ``--resume`` without
+``--config`` reads the run's own ``config.yaml``, so ``pstrack train --out RUN --resume`` is enough. Several GPUs:
 ``torchrun --nproc_per_node N -m pstrack.cli train ...``.
 """
 
@@ -49,7 +50,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--pseudo", help="pseudo-box folder (<dir>/<seq>.txt), label mode 'points'")
     parser.add_argument("--out", required=True, help="run folder to write (or to resume)")
     parser.add_argument("--config", help="YAML file of TrainConfig keys (flags override it)")
-    parser.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue the run in --out from its checkpoint (rerunning the same "
+                             "command does this by itself; without --config: the run's own config)")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="delete the run in --out and train it again (a run made from other "
+                             "settings or inputs is otherwise an error)")
     parser.add_argument("--epochs", type=int, help=f"epochs (default {d.epochs})")
     parser.add_argument("--batch-size", dest="batch_size", type=int,
                         help=f"images (clips for --arch motip) per step and process (default {d.batch_size})")
@@ -92,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
                                                    "box_loss": args.box_loss, "use_pewa": args.use_pewa})
     if cfg.data is None:
         raise PstrackError("no training data: pass --data ROOT")
-    run_dir = train(cfg, resume=args.resume)
+    run_dir = train(cfg, resume=args.resume, overwrite=args.overwrite)
 
     if ddp.env_dist_info().is_main:
         print(f"trained model: {run_dir / 'model.pt'} (config {run_dir / 'config.yaml'}, "

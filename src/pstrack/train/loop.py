@@ -51,6 +51,7 @@ writes the files.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import os
@@ -67,7 +68,9 @@ from pstrack.config import config_to_dict, save_config
 from pstrack.data.sequence import find_sequences
 from pstrack.devices import amp_dtype, resolve_device
 from pstrack.errors import PstrackError, warn
+from pstrack.fingerprint import check_record, read_record, write_record
 from pstrack.fsutil import atomic_save
+from pstrack.locks import folder_lock, refuse_input_as_output
 from pstrack.model.armot import armot_param_groups, build_armot
 from pstrack.model.detector import PointDetector
 from pstrack.model.motip import build_motip, motip_param_groups
@@ -81,6 +84,7 @@ from pstrack.train.datasets import (
     collate_frames,
 )
 from pstrack.train.logs import LOSS_KEYS, plot_losses, write_epoch_log, write_step_log
+from pstrack.train.record import RECORD_NAME, check_pseudo_matches_points, run_record
 
 logger = logging.getLogger(__name__)
 
@@ -191,12 +195,16 @@ def build_model(cfg: TrainConfig, model_cfg) -> tuple[torch.nn.Module, list[dict
 
 
 def train(cfg: TrainConfig, resume: bool = False,
-          on_epoch_end: Callable[[torch.nn.Module, int], dict | None] | None = None) -> Path:
+          on_epoch_end: Callable[[torch.nn.Module, int], dict | None] | None = None,
+          overwrite: bool = False) -> Path:
     """Train the model of ``cfg.arch`` as ``cfg`` says; return the run folder (``cfg.out``).
 
-    ``resume``: continue the run in ``cfg.out`` from its ``checkpoint.pt`` (an error when the
-    run was made with other data, labels, input size, batch size or model; more ``epochs``
-    are allowed). Without ``resume`` a folder that already holds a run is an error.
+    A folder that already holds a run made from the same settings and inputs (its
+    ``fingerprint.json``, :mod:`pstrack.train.record`) is continued from its
+    ``checkpoint.pt`` (more ``epochs`` are allowed), so rerunning an interrupted command
+    resumes it; one made from other settings or inputs is an error naming what changed
+    (``overwrite``: delete that run and start again). ``resume`` is accepted for runs from
+    before fingerprints (it then only checks the checkpoint's config).
     ``on_epoch_end(model, epoch)`` runs on rank 0 at the end of each epoch, before its
     checkpoint, with the (unwrapped) model and the 1-based epoch; a returned dict of numbers
     goes into ``epochs.csv`` (the hook for validation, e.g. HOTA on a val split). Under
@@ -209,8 +217,10 @@ def train(cfg: TrainConfig, resume: bool = False,
     if cfg.labels == "points" and (cfg.points is None or cfg.pseudo is None):
         raise PstrackError("label mode 'points' needs --points DIR and --pseudo DIR")
     run = Path(cfg.out)
+    refuse_input_as_output(run, {"data": cfg.data, "points": cfg.points, "pseudo": cfg.pseudo})
     device = resolve_device(cfg.device)
     info, own_group = ddp.init_distributed(device)
+    lock = contextlib.ExitStack()
     try:
         if device == "cuda" and info.distributed:
             device = f"cuda:{info.local_rank}"
@@ -219,12 +229,12 @@ def train(cfg: TrainConfig, resume: bool = False,
         elif info.distributed and device == "cpu":
             torch.set_num_threads(max(1, (os.cpu_count() or 1) // info.world))
         ckpt_path = run / "checkpoint.pt"
-        if not resume and (ckpt_path.exists() or (run / "model.pt").exists()):
-            raise PstrackError("the run folder already holds a run (pass --resume to continue it, "
-                               "or choose another --out)", run)
+        seqs = find_sequences(cfg.data, split=cfg.split, seqmap=cfg.seqmap)
+        if info.is_main:
+            lock.enter_context(folder_lock(run, "run folder"))
+        resume = prepare_run_folder(cfg, run, seqs, resume, overwrite, write=info.is_main)
         ddp.barrier()
 
-        seqs = find_sequences(cfg.data, split=cfg.split, seqmap=cfg.seqmap)
         model_cfg = cfg.model_config()                 # checks the model keys before any work
         dataset, collate = build_samples(cfg, seqs, model_cfg, progress=cfg.progress and info.is_main)
         if cfg.arch == "dense":                        # the identity classes come from the data
@@ -328,7 +338,47 @@ def train(cfg: TrainConfig, resume: bool = False,
         ddp.barrier()
         return run
     finally:
+        lock.close()
         if own_group:
             ddp.shutdown()
+
+
+RUN_FILES = ("checkpoint.pt", "model.pt", "losses.csv", "epochs.csv", "losses.png", "config.yaml",
+             RECORD_NAME)
+
+
+def prepare_run_folder(cfg: TrainConfig, run: Path, seqs, resume: bool, overwrite: bool,
+                       write: bool = True) -> bool:
+    """Check ``run`` against the run ``cfg`` would make; returns whether to resume.
+
+    A run there (checkpoint or model) from the same settings and inputs resumes; one from
+    others raises :class:`PstrackError` naming what changed, unless ``overwrite`` (its files
+    are then deleted). Pseudo boxes made from other points or frames are refused
+    (:func:`~pstrack.train.record.check_pseudo_matches_points`). With ``write`` (rank 0)
+    the record is written, before any epoch."""
+    if cfg.labels == "points":
+        check_pseudo_matches_points(cfg, seqs)
+    record = run_record(cfg, seqs)
+    has_run = (run / "checkpoint.pt").exists() or (run / "model.pt").exists()
+    found = read_record(run / RECORD_NAME)
+    if has_run and overwrite:
+        if write:
+            for name in RUN_FILES:
+                (run / name).unlink(missing_ok=True)
+        has_run, resume, found = False, False, None
+    if has_run and found is None and not resume:
+        raise PstrackError("the run folder holds a run without a fingerprint record (made by an "
+                           "older pstrack): pass --resume to continue it, --overwrite to start "
+                           "again, or choose another --out", run)
+    if has_run and found is not None:
+        check_record(found, record, run, "the run in this folder",
+                     "rerun with --overwrite to train it again, or choose another --out")
+        resume = True
+    if write:
+        if not (run / "checkpoint.pt").exists() and (run / "model.pt").exists() and found is None:
+            pass                                      # an old finished run: leave it as it was
+        else:
+            write_record(run / RECORD_NAME, record)
+    return resume
 
 
