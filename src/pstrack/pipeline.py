@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pstrack.config import resolve_config, save_config
+from pstrack.config import config_to_dict, resolve_config, save_config
 from pstrack.data.groundtruth import read_gt
 from pstrack.data.motio import read_mot
 from pstrack.data.ranges import parse_frame_range
@@ -31,6 +31,7 @@ from pstrack.errors import PstrackError, PstrackWarning
 from pstrack.eval.metrics import combine_scores, score_sequence, summarise
 from pstrack.eval.pseudo_quality import pseudo_quality
 from pstrack.eval.pseudo_quality import summarise as summarise_pseudo
+from pstrack.fingerprint import check_record, digest, file_digest, frames_digest
 from pstrack.fsutil import atomic_write_text
 from pstrack.labels.points import (
     annotation_cost,
@@ -39,10 +40,11 @@ from pstrack.labels.points import (
     write_points,
 )
 from pstrack.labels.pseudo_boxes import read_pseudo
+from pstrack.locks import folder_lock, refuse_input_as_output
 from pstrack.pseudo.labelling import PseudoConfig, pseudo_label
 from pstrack.pseudo.show import show_pseudo
-from pstrack.track.dataset import track_dataset
 from pstrack.track.byte import ByteTracker
+from pstrack.track.dataset import track_dataset
 from pstrack.train.config import TrainConfig, load_train_config
 from pstrack.train.loop import train
 from pstrack.train.refine import RefineConfig, refine
@@ -95,7 +97,8 @@ class PipelineConfig:
 
     # config loading checks these mappings key by key (pstrack.config.check_fields)
     _nested_fields = staticmethod(lambda values: {
-        "pseudo": PseudoConfig, "train": TrainConfig, "synth": SynthConfig, "association": ByteTracker})
+        "pseudo": PseudoConfig, "train": TrainConfig, "synth": SynthConfig, "association": ByteTracker,
+        "refine": RefineConfig})
 
     def __post_init__(self):
         bad = [m for m in self.modes if m not in ("points", "box")]
@@ -105,33 +108,94 @@ class PipelineConfig:
             raise PstrackError(f"rounds must be an integer >= 0, got {self.rounds!r}")
 
 
-class Pipeline:
-    """Runs the steps of a :class:`PipelineConfig` in ``cfg.work`` (see module doc)."""
+# config keys that never change a step's output
+RUN_ONLY = ("work", "progress")
+_DATA_STEP_KEYS = ("split", "train_sequences", "train_frames", "noise_sigma", "seed")
 
-    def __init__(self, cfg: PipelineConfig, log=None):
+
+class Pipeline:
+    """Runs the steps of a :class:`PipelineConfig` in ``cfg.work`` (see module doc).
+
+    Each step's marker ``work/steps/<step>.json`` holds its record: the config values the
+    step depends on and digests of its inputs (the data's frames and gt files, your
+    points, the records of the steps before it; :mod:`pstrack.fingerprint`). Before any
+    step runs, every finished step's record is compared with the one this config would
+    make: a difference stops the run with one line naming it, unless ``overwrite`` (the
+    steps that differ, and those after them, are redone; matching work is kept)."""
+
+    def __init__(self, cfg: PipelineConfig, log=None, overwrite: bool = False):
         self.cfg = cfg
         self.work = Path(cfg.work)
         self.log = log or logger.info          # progress lines: the "pstrack" logger by default
         self.timings: dict[str, float] = {}
+        self.overwrite = overwrite
+        self._dry = False
+        self._records: dict[str, dict] = {}
+        self._data_digest: str | None = None
 
     # -- step bookkeeping ---------------------------------------------------------------
     def _marker(self, step: str) -> Path:
         return self.work / "steps" / f"{step}.json"
 
-    def step(self, name: str, fn):
-        """Run ``fn()`` unless step ``name`` finished before; its JSON-able result is kept."""
+    def data_digest(self) -> str:
+        """Digest of the data a run reads: every sequence's frames (list and sizes) and gt
+        file, and your points folder's files (``points_dir``)."""
+        if self._data_digest is None:
+            parts = {s.name: [frames_digest(s), file_digest(s.gt_path) if s.gt_path else None]
+                     for s in find_sequences(self.data_root, split=self.cfg.split)}
+            if self.cfg.points_dir:
+                parts["points_dir"] = {p.name: file_digest(p) for p in sorted(Path(self.cfg.points_dir).glob("*.txt"))}
+            self._data_digest = digest(parts)
+        return self._data_digest
+
+    def step_record(self, name: str, keys=None, after=None, data: bool = True) -> dict:
+        """The record of step ``name``: config values ``keys`` (``None``: all but
+        :data:`RUN_ONLY`), the records of the steps ``after`` (``None``: all before it)
+        and, with ``data``, :meth:`data_digest`."""
+        values = config_to_dict(self.cfg)
+        if keys is None:
+            settings = {k: v for k, v in values.items() if k not in RUN_ONLY}
+        else:
+            settings = {k: values[k] for k in keys}
+        deps = list(self._records) if after is None else [d for d in after if d in self._records]
+        inputs = {f"step {d}": digest(self._records[d]) for d in deps}
+        if data:
+            inputs["data"] = self.data_digest()
+        return {"settings": settings, "inputs": inputs}
+
+    def step(self, name: str, fn, keys=None, after=None, data: bool = True):
+        """Run ``fn()`` unless step ``name`` finished before from the same record (see the
+        class doc; ``keys``, ``after``, ``data`` as in :meth:`step_record`); its JSON-able
+        result is kept."""
         marker = self._marker(name)
-        if marker.is_file():
-            info = json.loads(marker.read_text())
-            self.timings[name] = info.get("seconds", 0.0)
-            self.log(f"[{name}] done before, skipped ({marker})")
-            return info.get("result")
+        info = json.loads(marker.read_text()) if marker.is_file() else None
+        if info is None and self._dry:
+            self._records[name] = {"pending": name}
+            return None
+        record = self.step_record(name, keys, after, data)
+        if info is not None:
+            found = info.get("record")
+            if found == record:
+                self._records[name] = record
+                self.timings[name] = info.get("seconds", 0.0)
+                if not self._dry:
+                    self.log(f"[{name}] done before, skipped ({marker})")
+                return info.get("result")
+            if not self.overwrite:
+                check_record(found or {"record": "none (an older pstrack)"}, record, marker,
+                             f"step {name}", "rerun with --overwrite to redo what changed, or use a "
+                             "new work folder")
+        self._records[name] = record
+        if self._dry:
+            return None
+        marker.unlink(missing_ok=True)
         self.log(f"[{name}] ...")
         t0 = time.perf_counter()
         result = fn()
         seconds = time.perf_counter() - t0
         self.timings[name] = seconds
-        atomic_write_text(marker, json.dumps({"seconds": seconds, "result": result}, indent=1))
+        atomic_write_text(marker, json.dumps({"seconds": seconds, "result": result, "record": record},
+                                             indent=1))
         self.log(f"[{name}] finished in {seconds:.1f} s")
         return result
 
@@ -168,6 +232,8 @@ class Pipeline:
         rng = np.random.default_rng(self.cfg.seed)
         frames = parse_frame_range(self.cfg.train_frames)
         n_points = 0
+        for old in (self.work / "points").glob("*.txt"):     # a redone step leaves no stale sequence
+            old.unlink()
         for seq in self.sequences(self.cfg.train_sequences):
             pts = synthesize_points(read_gt(seq), seq.width, seq.height, self.cfg.noise_sigma, rng)
             if frames is not None:
@@ -186,7 +252,7 @@ class Pipeline:
         with warnings.catch_warnings():
             # held-out sequences have no points by design: no warning for them
             warnings.filterwarnings("ignore", message=r".*no points file", category=PstrackWarning)
-            files = pseudo_label(cfg, progress=self.cfg.progress)
+            files = pseudo_label(cfg, progress=self.cfg.progress, overwrite=self.overwrite)
         frames = parse_frame_range(self.cfg.train_frames)
         per_seq = {}
         for seq in self.sequences(self.cfg.train_sequences):
@@ -214,7 +280,7 @@ class Pipeline:
             overrides.update(points=str(points_dir), pseudo=str(self.work / pseudo))
         cfg = load_train_config(None, overrides, self.cfg.train.get("model"))
         run = Path(cfg.out)
-        train(cfg, resume=(run / "checkpoint.pt").is_file())
+        train(cfg, resume=(run / "checkpoint.pt").is_file(), overwrite=self.overwrite)
         return str(run)
 
     def refine_round(self, r: int, points_dir: Path) -> dict:
@@ -263,31 +329,49 @@ class Pipeline:
     # -- the whole run ------------------------------------------------------------------
     def run(self) -> dict:
         """Run every step (skipping finished ones); return the results dict (also written
-        to ``work/results.json``)."""
-        self.work.mkdir(parents=True, exist_ok=True)
-        save_config(self.cfg, self.work / "config.yaml")
+        to ``work/results.json``). The work folder may not be the data or points folder;
+        one process at a time runs in it."""
+        refuse_input_as_output(self.work, {"data": self.cfg.data, "points": self.cfg.points_dir}, "work folder")
+        with folder_lock(self.work, "work folder"):
+            self._dry, self._records = True, {}
+            self._steps()                          # check every finished step first
+            self._dry, self._records = False, {}
+            save_config(self.cfg, self.work / "config.yaml")
+            return self._steps()
+
+    def _steps(self) -> dict:
         if self.cfg.data is None:
-            self.step("synth", self.make_data)
+            self.step("synth", self.make_data, keys=("synth",), after=(), data=False)
         if self.cfg.points_dir:
             points_dir = Path(self.cfg.points_dir)
         else:
             points_dir = self.work / "points"
-            self.step("points", self.make_points)
+            self.step("points", self.make_points, keys=_DATA_STEP_KEYS, after=("synth",))
         pseudo = {}
         if "points" in self.cfg.modes:
-            pseudo["tfp"] = self.step("pseudo", lambda: self.make_pseudo(points_dir))
-            pseudo["naive"] = self.step("pseudo_picture", lambda: self.make_pseudo_picture(points_dir))["naive"]
+            pseudo["tfp"] = self.step("pseudo", lambda: self.make_pseudo(points_dir),
+                                      keys=("pseudo", *_DATA_STEP_KEYS), after=("synth", "points"))
+            picture = self.step("pseudo_picture", lambda: self.make_pseudo_picture(points_dir),
+                                keys=("pseudo", *_DATA_STEP_KEYS), after=("synth", "points", "pseudo"))
+            pseudo["naive"] = (picture or {}).get("naive")
         scores = {}
         for mode in self.cfg.modes:
-            self.step(f"train_{mode}", lambda m=mode: self.train_mode(m, points_dir))
+            self.step(f"train_{mode}", lambda m=mode: self.train_mode(m, points_dir),
+                      keys=("train", "device", *_DATA_STEP_KEYS),
+                      after=("synth", "points", "pseudo") if mode == "points" else ("synth",))
             run_name = None
             if mode == "points":
-                for r in range(1, self.cfg.rounds + 1):
+                for r in range(1, self.cfg.rounds + 1):        # records: all settings, all steps before
                     pseudo[f"round{r}"] = self.step(f"refine_round{r}", lambda r=r: self.refine_round(r, points_dir))
                     run_name = f"run_points_round{r}"
                     self.step(f"train_points_round{r}",
                               lambda r=r, n=run_name: self.train_mode("points", points_dir, f"pseudo_round{r}", n))
-            scores[mode] = self.step(f"track_{mode}", lambda m=mode, n=run_name: self.track_and_score(m, n))
+            scores[mode] = self.step(f"track_{mode}", lambda m=mode, n=run_name: self.track_and_score(m, n),
+                                     keys=("eval_sequences", "eval_frames", "association", "render",
+                                           "device", "split", "rounds"),
+                                     after=("synth", f"train_{mode}") if run_name is None else None)
+        if self._dry:
+            return {}
         results = {"scores": scores, "pseudo_quality": pseudo, "timings": dict(self.timings)}
         if len(scores) == 2:
             results["ratio"] = {k: scores["points"]["combined"][k] / max(scores["box"]["combined"][k], 1e-9)
@@ -327,10 +411,11 @@ def write_pipeline_report(pipe: Pipeline, results: dict) -> Path:
                         results.get("ratio"), notes, images, videos)
 
 
-def run_pipeline(cfg: PipelineConfig, log=None) -> dict:
+def run_pipeline(cfg: PipelineConfig, log=None, overwrite: bool = False) -> dict:
     """Run (or resume) the pipeline of ``cfg``; write ``results.json`` and ``report.html``
-    into ``cfg.work`` and return the results (with the report's path under ``report``)."""
-    pipe = Pipeline(cfg, log)
+    into ``cfg.work`` and return the results (with the report's path under ``report``).
+    ``overwrite``: redo the steps made from other settings or inputs instead of stopping."""
+    pipe = Pipeline(cfg, log, overwrite)
     results = pipe.run()
     results["report"] = str(write_pipeline_report(pipe, results))
     return results

@@ -34,6 +34,9 @@ def demo_config(work: str = "pstrack-demo", data: str | None = None, epochs: int
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--overwrite", action="store_true",
+                   help="redo the steps made before from other settings or inputs (a rerun that "
+                        "differs is otherwise an error); matching steps are kept")
     p.add_argument("--work", default="pstrack-demo", help="output folder (default ./pstrack-demo)")
     p.add_argument("--data", default=None, help="run on this dataset root instead of synthetic data")
     p.add_argument("--train-frames", default=None, help="train on frames A-B (synthetic default 1-80)")
@@ -50,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
                       args.threads)
     print("pstrack demo: points -> TFP pseudo boxes -> train (points) -> track -> eval, "
           "and the same trained on boxes, in", cfg.work)
-    results = run_pipeline(cfg)
+    results = run_pipeline(cfg, overwrite=args.overwrite)
     print()
     print(results_table(results))
     print()

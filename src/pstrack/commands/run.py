@@ -13,6 +13,9 @@ from pstrack.pipeline import PipelineConfig, results_table, run_pipeline
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--overwrite", action="store_true",
+                   help="redo the steps made before from other settings or inputs (a rerun that "
+                        "differs is otherwise an error); matching steps are kept")
     p.add_argument("--config", required=True,
                    help="YAML file with PipelineConfig keys (work, data, train_frames, eval_frames, "
                         "pseudo, train, modes, ...; see pstrack.pipeline.PipelineConfig)")
@@ -21,7 +24,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     cfg = resolve_config(PipelineConfig, args.config, {"work": args.work})
-    results = run_pipeline(cfg)
+    results = run_pipeline(cfg, overwrite=args.overwrite)
     print(results_table(results))
     print(f"report: {results['report']}")
     return 0
