@@ -17,6 +17,10 @@ from pstrack.errors import PstrackError
 from pstrack.fsutil import atomic_write_text
 
 
+# frames and ids are read as float64 then held as int64: beyond 2^53 two ids could merge
+MAX_EXACT_INT = 2 ** 53
+
+
 def read_rows(path: str | Path, min_cols: int, what: str = "MOT") -> tuple[np.ndarray, np.ndarray]:
     """Read a comma-separated numeric file.
 
@@ -53,6 +57,15 @@ def read_rows(path: str | Path, min_cols: int, what: str = "MOT") -> tuple[np.nd
         if not np.all(np.isfinite(values[:min_cols])):
             raise PstrackError(f"malformed {what} line: non-finite value in {raw.strip()!r}",
                                path, lineno)
+        for col, name in ((0, "frame"), (1, "id")):
+            v = values[col]
+            if col == 1 and v != int(v):
+                raise PstrackError(f"malformed {what} line: {name} must be an integer, got {parts[col]}",
+                                   path, lineno)
+            if abs(v) > MAX_EXACT_INT:
+                raise PstrackError(f"malformed {what} line: {name} {parts[col]} is too large (at most "
+                                   f"{MAX_EXACT_INT}, the largest integer the tables hold exactly)",
+                                   path, lineno)
         rows.append(values)
         lines.append(lineno)
     width = max((len(r) for r in rows), default=min_cols)

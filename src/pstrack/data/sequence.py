@@ -79,6 +79,20 @@ def shared_frame_cache() -> FrameCache:
     return _SHARED_CACHE
 
 
+def jpeg_is_whole(path: Path, tail: int = 64) -> bool:
+    """Whether a JPEG file ends with its end-of-image marker (``FF D9``) within its last
+    ``tail`` bytes (some writers pad after it); a cut-off file does not, and libjpeg
+    decodes it with a grey tail and only a warning naming no file."""
+    try:
+        with open(path, "rb") as fh:
+            fh.seek(0, 2)
+            size = fh.tell()
+            fh.seek(max(0, size - tail))
+            return b"\xff\xd9" in fh.read()
+    except OSError:
+        return False
+
+
 class ImageFolderSource:
     """Frames stored one file each; frame number = the integer in the file name plus
     ``offset`` (1 for datasets that number their images from 0, e.g. JRDB)."""
@@ -107,6 +121,9 @@ class ImageFolderSource:
         img = cv2.imread(str(path), cv2.IMREAD_COLOR)
         if img is None:
             raise PstrackError("unreadable frame image", path, frame=k)
+        if path.suffix.lower() in (".jpg", ".jpeg") and not jpeg_is_whole(path):
+            raise PstrackError("truncated JPEG: the file ends before its end marker (the decoder "
+                               "would fill the rest grey)", path, frame=k)
         return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 
