@@ -39,8 +39,6 @@ def folder_lock(folder: str | Path, what: str = "output folder"):
         except BlockingIOError:
             raise PstrackError(f"another pstrack process is writing this {what}; wait for it to "
                                "finish (or stop it), or choose another folder", folder) from None
-        os.ftruncate(fd, 0)
-        os.write(fd, f"{os.getpid()}\n".encode())
         _HELD.add(key)
         try:
             yield folder

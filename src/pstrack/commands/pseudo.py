@@ -44,7 +44,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--device", default=None, help="auto | cpu | cuda (sam / sam2)")
     p.add_argument("--config", help="YAML file with any of the config keys")
     p.add_argument("--overwrite", action="store_true",
-                   help="redo every sequence, also those done before from other settings or inputs")
+                   help="redo the sequences made before from other settings or inputs (matching ones "
+                        "are kept: they would come out the same)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--shard", default=None,
                    help="I/N (0 <= I < N) or auto (Slurm array / torchrun env): label only this "

@@ -249,7 +249,7 @@ def pseudo_label(cfg: PseudoConfig, progress: bool = True, overwrite: bool = Fal
     Returns ``{sequence name: pseudo-box file}`` for all sequences done (now or by an
     earlier run from the same settings and inputs). Raises :class:`PstrackError` when
     ``cfg.out`` holds pseudo boxes made from other settings or inputs (``overwrite``:
-    redo them instead), when it is the points or data folder, when another process
+    redo those instead; matching ones are kept, they would come out the same), when it is the points or data folder, when another process
     writes it, or when no sequence has points.
     """
     _check(cfg)
@@ -270,29 +270,30 @@ def pseudo_label(cfg: PseudoConfig, progress: bool = True, overwrite: bool = Fal
         done, todo = {}, []
         for s in with_points:
             file = pseudo_path(out, s.name)
-            if overwrite or not file.is_file():
+            found = read_record(record_path(out, s.name)) if file.is_file() else None
+            if not file.is_file() or (overwrite and found != records[s.name]):
                 todo.append(s)
                 continue
-            found = read_record(record_path(out, s.name))
             if found is None:
                 raise PstrackError(f"{file.name} is already here but was not made by pstrack pseudo "
                                    f"(no {RECORDS}/{s.name}.json); rerun with --overwrite, or write "
                                    "to a new --out", file)
             check_record(found, records[s.name], file, f"{file.name}")
             done[s.name] = file
+        points = {s.name: load_sequence_points(cfg.points, s) for s in todo}    # bad input: before any write
         save_config(cfg, out / "config.yaml")
         for s in todo:                        # the record first: a file is never without its record
             pseudo_path(out, s.name).unlink(missing_ok=True)
             write_record(record_path(out, s.name), records[s.name])
-        _label(cfg, todo, done, progress)
+        _label(cfg, todo, done, progress, sum(len(p) for p in points.values()))
     return dict(sorted(done.items()))
 
 
-def _label(cfg: PseudoConfig, todo: list, done: dict, progress: bool) -> None:
+def _label(cfg: PseudoConfig, todo: list, done: dict, progress: bool, n_points: int) -> None:
     out = Path(cfg.out)
     if cfg.workers == 1 or len(todo) <= 1:
         passes = (2 + int(cfg.resegment)) if (cfg.mode == "offline" and cfg.prior) else 1
-        total = sum(len(load_sequence_points(cfg.points, s)) for s in todo) * passes
+        total = n_points * passes
         seg = make_segmenter(cfg) if todo else None
         with tqdm(total=total, unit="obj", disable=not progress, desc="pseudo") as bar:
             for s in todo:

@@ -46,10 +46,36 @@ def check_compatible(saved: dict, now: dict) -> None:
 
 
 
-def save_checkpoint(path: Path, state: dict) -> None:
-    """Write ``state`` to ``path`` atomically."""
-    atomic_save(path, lambda tmp: torch.save(state, tmp))
+def save_torch(path: Path, obj) -> None:
+    """``torch.save(obj)`` to ``path`` atomically, through a file object so that the
+    archive's inner name is fixed: the same tensors give the same bytes in every run
+    (given a path, torch names the archive after the random temporary file)."""
+    def write(tmp):
+        with open(tmp, "wb") as fh:
+            torch.save(obj, fh)
+    atomic_save(path, write)
 
+
+def save_checkpoint(path: Path, state: dict) -> None:
+    """Write ``state`` to ``path`` atomically (:func:`save_torch`)."""
+    save_torch(path, state)
+
+
+
+def load_checkpoint(path: Path) -> dict:
+    """The state dict saved at ``path``; a file that is not a whole checkpoint (cut off,
+    overwritten, another kind of file) raises :class:`PstrackError` naming it."""
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 -- torch raises many kinds for a bad file
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise PstrackError(f"corrupt checkpoint ({type(exc).__name__}: {reason[:120]}); rerun with "
+                           "--overwrite to train again, or choose another --out", path) from None
+    keys = ("epoch", "config", "model", "optimizer", "scheduler", "scaler", "rng", "history")
+    if not isinstance(state, dict) or any(k not in state for k in keys):
+        raise PstrackError("corrupt checkpoint (not a pstrack training checkpoint); rerun with "
+                           "--overwrite to train again, or choose another --out", path)
+    return state
 
 
 def restore_checkpoint(path: Path, cfg_dict: dict, model, optimizer, scheduler, scaler, rank: int,
@@ -57,7 +83,7 @@ def restore_checkpoint(path: Path, cfg_dict: dict, model, optimizer, scheduler, 
     """Load ``path`` into the model, optimizer, scheduler and grad scaler (refusing a run made
     with other settings) and restore this process's random states. Returns the epochs done,
     the per-step loss history and the per-epoch records."""
-    state = torch.load(path, map_location="cpu", weights_only=True)
+    state = load_checkpoint(path)
     check_compatible(state["config"], cfg_dict)
     model.load_state_dict(state["model"])
     optimizer.load_state_dict(state["optimizer"])

@@ -69,13 +69,17 @@ from pstrack.data.sequence import find_sequences
 from pstrack.devices import amp_dtype, resolve_device
 from pstrack.errors import PstrackError, warn
 from pstrack.fingerprint import check_record, read_record, write_record
-from pstrack.fsutil import atomic_save
 from pstrack.locks import folder_lock, refuse_input_as_output
 from pstrack.model.armot import armot_param_groups, build_armot
 from pstrack.model.detector import PointDetector
 from pstrack.model.motip import build_motip, motip_param_groups
 from pstrack.train import ddp
-from pstrack.train.checkpoint import restore_checkpoint, rng_state, save_checkpoint
+from pstrack.train.checkpoint import (
+    restore_checkpoint,
+    rng_state,
+    save_checkpoint,
+    save_torch,
+)
 from pstrack.train.config import TrainConfig
 from pstrack.train.datasets import (
     build_clip_dataset,
@@ -331,7 +335,7 @@ def train(cfg: TrainConfig, resume: bool = False,
                           f"{record['images_per_s']:.1f} images/s")
             ddp.barrier()
         if info.is_main:
-            atomic_save(run / "model.pt", lambda tmp: torch.save(model.state_dict(), tmp))
+            save_torch(run / "model.pt", model.state_dict())
             if start_epoch >= cfg.epochs and history:
                 write_step_log(run, history)
                 write_epoch_log(run, epoch_log)

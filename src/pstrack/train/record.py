@@ -10,8 +10,6 @@ the first epoch; the checkpoint carries it too.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from pstrack.config import config_to_dict
 from pstrack.errors import PstrackError
 from pstrack.fingerprint import file_digest, frames_digest, read_record
@@ -74,7 +72,7 @@ def check_pseudo_matches_points(cfg, seqs, min_inside: float = 0.5) -> None:
             px, py = pts.xy[k]
             total += 1
             inside += bool(x - 1 <= px <= x + w + 1 and y - 1 <= py <= y + h + 1)
-        if total >= 10 and inside < min_inside * total:
+        if total >= 5 and inside < min_inside * total:
             raise PstrackError(f"only {inside} of {total} points lie inside their pseudo box: these "
                                f"pseudo boxes were not made from {points_path(cfg.points, s.name)}",
                                pfile)
