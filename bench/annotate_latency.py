@@ -9,7 +9,9 @@ the page waits for between the mouse press and the preview box on screen: ``POST
 (written to disk) + ``GET frame`` (the points to draw) + ``GET preview`` (TFP pseudo boxes,
 offline GrabCut backend with the sequence's median background), measured on the client
 side. Prints the median, p95 and max over all clicks, and the same for the preview's own
-compute time as the server reports it.
+compute time as the server reports it; then how well the preview shown when the annotator
+left each frame agrees (IoU) with the box ``pstrack pseudo`` writes from the final points
+file (later clicks on the next frames still move a frame's prior and smoothing).
 
 Usage::
 
@@ -126,6 +128,8 @@ def main(argv=None) -> int:
     c = Client(port)
     base = f"/api/seqs/{seq.name}"
     click_ms, compute_ms, segmented, first_on_frame, parts = [], [], [], [], []
+    seen: dict[int, dict] = {}          # frame -> id -> the preview box shown when leaving the frame
+    again: dict[int, dict] = {}         # the same, recomputed after the last click
     try:
         c.call("GET", f"{base}/preview/{frames[0]}")          # the page's first preview (nothing yet)
         for k in frames:
@@ -150,10 +154,35 @@ def main(argv=None) -> int:
                 segmented.append(p["segmented"])
                 if n == 0:
                     first_on_frame.append(ms)
+            seen[k] = {b["id"]: b for b in p["boxes"]} if len(here) else {}
+        # the previews again, once every frame is labelled (same points as the final run)
+        for k in frames:
+            p = c.call("GET", f"{base}/preview/{k}")
+            again[k] = {b["id"]: b for b in p["boxes"]}
     finally:
         server.should_exit = True
         thread.join(timeout=10)
         session.close()
+
+    # what the preview showed against what `pstrack pseudo` writes from the final points file
+    from pstrack.boxes import iou_pairs, xywh_to_xyxy
+    from pstrack.labels.pseudo_boxes import pseudo_path, read_pseudo
+    from pstrack.pseudo.labelling import PseudoConfig, pseudo_label
+
+    pseudo_label(PseudoConfig(data=args.data, points=str(work / "points"), out=str(work / "pseudo")),
+                 progress=False)
+    final = read_pseudo(pseudo_path(work / "pseudo", seq.name))
+
+    def agreement(previews: dict) -> np.ndarray:
+        a, b = [], []
+        for f, i, xywh in zip(final.frame, final.id, final.xywh):
+            shown = previews.get(int(f), {}).get(int(i))
+            if shown is not None:
+                a.append([shown["x"], shown["y"], shown["w"], shown["h"]])
+                b.append(xywh)
+        return iou_pairs(xywh_to_xyxy(np.asarray(a, np.float32)), xywh_to_xyxy(np.asarray(b, np.float32)))
+
+    agree, agree_end = agreement(seen), agreement(again)
 
     s, comp = summary(click_ms), summary(compute_ms)
     machine = {"platform": platform.platform(), "cpus": os.cpu_count(), "python": platform.python_version()}
@@ -173,11 +202,17 @@ def main(argv=None) -> int:
           f"GET preview {med[2]:.0f} ms")
     print(f"  preview compute on the server: median {comp['median']:.0f} ms, p95 {comp['p95']:.0f} ms; "
           f"prompts segmented per preview: median {np.median(segmented):.0f}, max {max(segmented)}")
+    for what, v in (("shown on leaving each frame (later frames not yet clicked)", agree),
+                    ("recomputed after the last click (same points)", agree_end)):
+        print(f"  preview {what} vs pstrack pseudo on the final points: {len(v)} boxes, IoU median "
+              f"{np.median(v):.3f}, mean {v.mean():.3f}, >= 0.9: {np.mean(v >= 0.9):.0%}")
     if args.out:
         from pstrack.fsutil import atomic_write_text
 
         atomic_write_text(args.out, json.dumps({"args": vars(args), "click_ms": s, "compute_ms": comp,
                                                 "first_click_ms": summary(first_on_frame),
+                                                "preview_vs_pseudo_iou": summary(agree.tolist()),
+                                                "preview_end_vs_pseudo_iou": summary(agree_end.tolist()),
                                                 "setup_s": setup_s, "machine": machine}, indent=1))
     return 0
 

@@ -4,9 +4,17 @@ The boxes of frame ``k`` are the frame-``k`` rows of :class:`~pstrack.pseudo.tfp
 with the settings and segmenter of ``pstrack pseudo`` (offline mode, GrabCut with the
 sequence's median background as motion cue when the camera is still), on the points of
 the frames ``k - window .. k + window``. With the whole sequence inside the window this is
-exactly what ``pstrack pseudo`` writes for frame ``k`` (tested); otherwise the prior's
-running median (``size_window`` = 10 frames by default) sees the same frames and only the
-smoother's far tail is cut.
+exactly what ``pstrack pseudo`` writes for frame ``k`` (tested). A narrower window cuts
+TFP's running median of mask sizes (``size_window``) near its edges, the smoother's tail
+and the scene prior's pool: on PETS09-S2L1 frames 1-40 with every object clicked (exact
+clicks), previews recomputed after the last click agreed with ``pstrack pseudo``'s boxes at
+IoU median 0.918 with the default window 10, 0.983 with 20 and 1.000 with 40 (the whole
+range). TFP's own per-call work (negatives, smoothers) grows with the window: on late
+frames of PETS09-S2L1 (4000 points, 4 px click noise) click -> box p95 was 216 ms with 10
+and 269 ms with 20 on a loaded 2-core machine (bench/annotate_latency.py), too near the
+300 ms target, so the default is 10. The preview of the frame being labelled cannot see the
+clicks of the frames after it, so it moves as those come (IoU median 0.87-0.90 between the
+box shown on leaving a frame and the final one).
 
 Speed: segmentations are cached by their prompt (frame, point, negatives, prior box), so a
 click re-segments only the prompts it changes (the clicked object, the neighbours it is a
@@ -32,6 +40,8 @@ import numpy as np
 from pstrack.errors import warn
 from pstrack.labels.points import PointTable
 from pstrack.pseudo.segmenters.base import Prompt, Segmenter, SegResult
+
+DEFAULT_WINDOW = 10     # frames each side of the previewed one (see the module docstring)
 
 
 class CachingSegmenter(Segmenter):
@@ -125,7 +135,7 @@ class FramePreview:
         segmenter: the segmenter to wrap (default: the config's, GrabCut).
     """
 
-    def __init__(self, seq, config=None, window: int = 10, segmenter: Segmenter | None = None):
+    def __init__(self, seq, config=None, window: int = DEFAULT_WINDOW, segmenter: Segmenter | None = None):
         from pstrack.pseudo.labelling import PseudoConfig, make_segmenter, tfp_config
 
         self.seq = seq

@@ -32,7 +32,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--host", default="127.0.0.1",
                    help="address to listen on (default 127.0.0.1: this machine only)")
     p.add_argument("--window", type=int, default=10,
-                   help="frames on each side of the current one that the TFP preview sees (default 10)")
+                   help="frames on each side of the current one that the TFP preview sees (default 10; 20 agrees better with pstrack pseudo at about twice the compute)")
     p.add_argument("--no-preview", dest="preview", action="store_false", help="no live pseudo boxes")
 
 
