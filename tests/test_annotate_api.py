@@ -427,3 +427,56 @@ def test_page_and_image_are_served(data, tmp_path):
         assert [s["name"] for s in seqs] == [SEQ] and seqs[0]["last"] == N_FRAMES
     finally:
         session.close()
+
+
+def test_a_killed_server_loses_nothing_it_acknowledged(data, tmp_path):
+    """`pstrack annotate` as a process, killed with SIGKILL after acknowledging changes."""
+    import signal
+    import socket
+    import subprocess
+    import sys
+    import time
+    import urllib.error
+    import urllib.request
+
+    def start():
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        proc = subprocess.Popen([sys.executable, "-m", "pstrack.cli", "annotate", "--data", str(data),
+                                 "--points", str(tmp_path / "pts"), "--port", str(port), "--no-preview"],
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        line = proc.stdout.readline()                       # the address, once it listens
+        assert f"http://127.0.0.1:{port}/" in line, line
+        return proc, f"http://127.0.0.1:{port}/api/seqs/{SEQ}"
+
+    def call(url, body=None):
+        req = urllib.request.Request(url, None if body is None else json.dumps(body).encode(),
+                                     {"Content-Type": "application/json"})
+        for _ in range(50):                                 # uvicorn binds just after the line
+            try:
+                with urllib.request.urlopen(req, timeout=10) as r:
+                    return json.loads(r.read())
+            except urllib.error.URLError:
+                time.sleep(0.1)
+        raise AssertionError(f"no answer from {url}")
+
+    proc, base = start()
+    try:
+        call(f"{base}/point", {"frame": 1, "id": 1, "x": 10.5, "y": 20})
+        call(f"{base}/point", {"frame": 3, "id": 1, "x": 30.5, "y": 20})
+        call(f"{base}/hidden", {"frame": 4, "id": 1})
+        before = [call(f"{base}/frame/{k}") for k in (1, 2, 3, 4)]
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+    proc, base = start()
+    try:
+        after = [call(f"{base}/frame/{k}") for k in (1, 2, 3, 4)]
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=15)
+    for b, a in zip(before, after):
+        assert (a["points"], a["hidden"]) == (b["points"], b["hidden"])
+    assert after[1]["points"][0]["kind"] == "fill" and after[3]["hidden"] == [1]
+    assert f"{SEQ}: 2 clicks" in out                         # the counters printed on Ctrl-C
