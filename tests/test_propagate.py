@@ -274,7 +274,7 @@ def test_cli_warns_when_every_disagrees_and_errors_on_bad_input(tmp_path, capsys
     bad.write_text("flow: {radius: 4, sigma: 2}\n")
     assert main(["propagate", "--data", str(data), "--points", str(sparse), "--out", str(tmp_path / "o4"),
                  "--config", str(bad)]) == 2
-    assert "unknown flow keys sigma" in capsys.readouterr().err
+    assert "unknown config key flow.sigma" in capsys.readouterr().err
 
 
 def test_propagate_dataset_python_api(tmp_path):

@@ -107,6 +107,10 @@ def check_fields(target, mapping: dict[str, Any], source: str | Path | None = No
         hint = hints.get(key, Any)
         if isinstance(value, Path):
             value = str(value)
+        sub = _dataclass_in(hint)
+        if sub is not None and isinstance(value, dict):     # a nested config: key by key, strictly
+            out[key] = check_fields(sub, value, source, f"{prefix}{key}.", flags)
+            continue
         try:
             out[key] = value if hint is Any else _adapter(hint).validate_python(value)
         except ValidationError as exc:
@@ -124,6 +128,18 @@ def check_fields(target, mapping: dict[str, Any], source: str | Path | None = No
             if dataclasses.is_dataclass(sub):          # its own range checks, now, not later
                 build_config(sub, out[key], source, f"{prefix}{key}.")
     return out
+
+
+def _dataclass_in(hint):
+    """The dataclass a type hint names (``C`` or ``C | None``), else ``None``."""
+    import typing
+
+    if dataclasses.is_dataclass(hint) and isinstance(hint, type):
+        return hint
+    args = [a for a in typing.get_args(hint) if a is not type(None)]
+    if len(args) == 1 and dataclasses.is_dataclass(args[0]) and isinstance(args[0], type):
+        return args[0]
+    return None
 
 
 def _type_name(hint) -> str:
