@@ -165,6 +165,15 @@ def test_1_out_is_the_points_folder(ds, capsys):
     fails(capsys, train_args(ds, ds / "pseudo"), "pseudo folder", unchanged=[ds / "pseudo"])
 
 
+@pytest.mark.parametrize("command", ["points", "propagate", "track"])
+def test_1b_other_commands_refuse_an_input_folder_as_output(ds, trained, capsys, command):
+    args = {"points": ["points", "--data", ds / "data", "--out", ds / "data"],
+            "propagate": ["propagate", "--data", ds / "data", "--points", ds / "points_data",
+                          "--out", ds / "points_data"],
+            "track": ["track", "--model", trained, "--data", ds / "data", "--out", ds / "data"]}[command]
+    fails(capsys, args, "folder", "choose another --out", unchanged=[ds / "data", ds / "points_data"])
+
+
 # -- 2. points changed between an interrupted run and its rerun ----------------------------
 
 def test_2_changed_points_are_noticed(ds, tmp_path, capsys):

@@ -18,6 +18,7 @@ from pstrack.labels.points import (
     synthesize_points,
     write_points,
 )
+from pstrack.locks import refuse_input_as_output
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -59,6 +60,7 @@ def make_points(data: str | Path, out: str | Path, noise_sigma: float = 0.0, see
 
 
 def run(args: argparse.Namespace) -> int:
+    refuse_input_as_output(args.out, {"data": args.data})
     result = make_points(args.data, args.out, args.noise_sigma, args.seed, args.split, args.every)
     for name, n in result["sequences"].items():
         print(f"{name}: {n} points -> {points_path(args.out, name)}")

@@ -16,6 +16,7 @@ import dataclasses
 
 from pstrack.config import resolve_config
 from pstrack.labels.propagate import METHODS, PropagateConfig, run_propagate
+from pstrack.locks import refuse_input_as_output
 from pstrack.motion.fill import FlowParams
 
 _FLOW_FLAGS = {"flow_radius": "radius", "flow_grid": "grid", "flow_fb_max": "fb_max",
@@ -52,6 +53,8 @@ def run(args: argparse.Namespace) -> int:
     overrides = {k: getattr(args, k) for k in ("data", "points", "out", "split", "method", "every",
                                                "max_gap", "tau")}
     cfg = resolve_config(PropagateConfig, args.config, overrides)
+    if cfg.out:
+        refuse_input_as_output(cfg.out, {"points": cfg.points, "data": cfg.data})
     flow = {v: getattr(args, k) for k, v in _FLOW_FLAGS.items() if getattr(args, k) is not None}
     if flow:
         cfg.flow = dataclasses.replace(cfg.flow, **flow)

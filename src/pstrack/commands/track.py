@@ -15,6 +15,7 @@ import argparse
 from pstrack.data.ranges import parse_frame_range
 from pstrack.data.sequence import find_sequences
 from pstrack.data.shards import parse_shard, select_shard
+from pstrack.locks import refuse_input_as_output
 from pstrack.runs import read_run_config, run_arch
 from pstrack.track.dataset import MOTIP_THRESHOLDS, track_dataset
 
@@ -45,6 +46,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    refuse_input_as_output(args.out, {"data": args.data, "model": args.model})
     frames = parse_frame_range(args.frames)
     thresholds = {k: getattr(args, k) for k in MOTIP_THRESHOLDS}
     shard = parse_shard(getattr(args, "shard", None))
