@@ -233,6 +233,15 @@ def test_3_pipeline_rerun_with_other_settings(pipeline_done, capsys):
     changed.write_text(yaml.safe_dump(pipeline_cfg(root / "work", eval_frames="2-6")))
     fails(capsys, ["run", "--config", changed], "track_box.json", "eval_frames: None -> '2-6'",
           "--overwrite", unchanged=[root / "work"])
+    same = pipeline_cfg(root / "work")
+    same["train"]["threads"] = 2                                   # how it runs: not a change
+    changed.write_text(yaml.safe_dump(same))
+    said = []
+    from pstrack.config import resolve_config
+    from pstrack.pipeline import PipelineConfig, run_pipeline
+
+    run_pipeline(resolve_config(PipelineConfig, changed), log=said.append)
+    assert sum("skipped" in s for s in said) == 4, said          # synth, points, train, track
     changed.write_text(yaml.safe_dump(pipeline_cfg(root / "work", noise_sigma=2.0)))
     fails(capsys, ["run", "--config", changed], "points.json", "noise_sigma: 0.0 -> 2.0",
           unchanged=[root / "work"])
@@ -421,6 +430,7 @@ def slow_ds(tmp_path_factory):
 
 
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
+@pytest.mark.slow
 def test_9_workers_end_with_their_parent(slow_ds, tmp_path, sig):
     out = tmp_path / "out"
     args = ["pseudo", "--data", slow_ds / "data", "--points", slow_ds / "points", "--out", out,
@@ -443,6 +453,7 @@ def test_9_workers_end_with_their_parent(slow_ds, tmp_path, sig):
 
 # -- kill tests: rerun == uninterrupted, byte for byte ----------------------------------------
 
+@pytest.mark.slow
 def test_kill_pseudo_without_workers_then_rerun(slow_ds, tmp_path):
     out = tmp_path / "out"
     args = ["pseudo", "--data", slow_ds / "data", "--points", slow_ds / "points", "--out", out, "--quiet"]
@@ -456,6 +467,7 @@ def test_kill_pseudo_without_workers_then_rerun(slow_ds, tmp_path):
     assert texts(out) == texts(slow_ds / "clean")
 
 
+@pytest.mark.slow
 def test_kill_training_then_rerun_the_same_command(ds, trained, tiny_model_cfg, tmp_path):
     run = tmp_path / "run"
     args = train_args(ds, run, "--epochs", "3", "--config", tiny_model_cfg)
@@ -469,6 +481,7 @@ def test_kill_training_then_rerun_the_same_command(ds, trained, tiny_model_cfg, 
         assert (run / name).read_bytes() == (trained / name).read_bytes(), name
 
 
+@pytest.mark.slow
 def test_kill_pipeline_then_rerun(pipeline_done, tmp_path):
     cfg = tmp_path / "pipe.yaml"
     work = tmp_path / "work"

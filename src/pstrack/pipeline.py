@@ -110,6 +110,7 @@ class PipelineConfig:
 
 # config keys that never change a step's output
 RUN_ONLY = ("work", "progress")
+_RUN_ONLY_NESTED = {"pseudo": ("workers",), "train": ("threads", "num_workers", "progress")}
 _DATA_STEP_KEYS = ("split", "train_sequences", "train_frames", "noise_sigma", "seed")
 
 
@@ -157,6 +158,9 @@ class Pipeline:
             settings = {k: v for k, v in values.items() if k not in RUN_ONLY}
         else:
             settings = {k: values[k] for k in keys}
+        for key, drop in _RUN_ONLY_NESTED.items():      # how a step runs, not what it makes
+            if isinstance(settings.get(key), dict):
+                settings[key] = {k: v for k, v in settings[key].items() if k not in drop}
         deps = list(self._records) if after is None else [d for d in after if d in self._records]
         inputs = {f"step {d}": digest(self._records[d]) for d in deps}
         if data:
