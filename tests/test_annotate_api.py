@@ -257,6 +257,27 @@ def test_preview_boxes_are_pstrack_pseudos_and_cached(data, tmp_path):
         session.close()
 
 
+@pytest.mark.parametrize("every", [1, 3])
+def test_preview_smooths_noisy_clicks_as_the_whole_sequence_run_does(data, tmp_path, every):
+    from pstrack.annotate.preview import sequence_click_noise
+    from pstrack.data.sequence import open_sequence
+    from pstrack.pseudo.labelling import PseudoConfig, make_segmenter, tfp_config
+    from pstrack.pseudo.tfp import TFP
+
+    seq = open_sequence(data / SEQ)
+    gt = gt_centres(data)
+    rng = np.random.default_rng(1)
+    last = 15 if every == 1 else N_FRAMES                     # enough runs of clicks to estimate from
+    keys = sorted(k for k in gt if (k[0] - 1) % every == 0 and k[0] <= last)
+    xy = np.array([gt[k] for k in keys]) + rng.normal(0, 4.0, (len(keys), 2))
+    pts = PointTable.make([f for f, _ in keys], [i for _, i in keys], np.clip(xy, 0, [319, 255]))
+    cfg = tfp_config(PseudoConfig())
+    tfp = TFP(make_segmenter(PseudoConfig()), cfg)
+    tfp.run(seq.frame, pts, seq.width, seq.height)
+    assert tfp.click_noise == pytest.approx(sequence_click_noise(pts, cfg))      # TFP's own estimate
+    assert tfp.click_noise > 2
+
+
 def test_counters_and_cost(data, tmp_path):
     clock = Clock()
     session, c = open_client(data, tmp_path / "pts", preview=False, clock=clock)

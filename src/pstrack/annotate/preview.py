@@ -31,6 +31,7 @@ noise, a loaded 2-core machine) this took a preview from a median of 71 segmenta
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 from collections import OrderedDict
@@ -124,6 +125,24 @@ class CachingSegmenter(Segmenter):
         return out
 
 
+def sequence_click_noise(points: PointTable, cfg) -> float:
+    """The click noise (pixels per axis) TFP estimates from a whole sequence's clicks
+    (``conf = 1``), as its offline run does (keyframe clicks: the keyframe estimate); NaN
+    when there are too few clicks. The preview passes it to TFP, so that a window of a few
+    frames smooths the clicks when, and as much as, the run over the whole sequence would."""
+    from pstrack.motion.click_noise import (
+        click_spacing,
+        estimate_click_noise,
+        estimate_keyframe_noise,
+    )
+
+    clicks = points.select(points.conf >= 1.0)
+    spacing = click_spacing(clicks.frame, clicks.id)
+    if spacing > 1 and cfg.keyframe_denoise:
+        return float(estimate_keyframe_noise(clicks.frame, clicks.id, clicks.xy, spacing))
+    return float(estimate_click_noise(clicks.frame, clicks.id, clicks.xy))
+
+
 class FramePreview:
     """Pseudo boxes of one frame of a sequence (see the module docstring).
 
@@ -188,8 +207,12 @@ class FramePreview:
                 seg.frame = int(j)
                 return self.seq.frame(int(j))
 
+            cfg = self.tfp_cfg
+            if cfg.denoise != "off" and cfg.click_noise_px is None:
+                noise = sequence_click_noise(points, cfg)
+                cfg = dataclasses.replace(cfg, click_noise_px=noise if np.isfinite(noise) else 0.0)
             try:
-                table = TFP(seg, self.tfp_cfg).run(frame, near, self.seq.width, self.seq.height)
+                table = TFP(seg, cfg).run(frame, near, self.seq.width, self.seq.height)
             finally:
                 seg.target = None
             rows = np.flatnonzero(table.frame == k)
