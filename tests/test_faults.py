@@ -10,6 +10,7 @@ output with an uninterrupted run's, byte for byte. Synthetic data, tiny models, 
 from __future__ import annotations
 
 import fcntl
+import json
 import os
 import random
 import signal
@@ -245,6 +246,13 @@ def test_3_pipeline_rerun_with_other_settings(pipeline_done, capsys):
     changed.write_text(yaml.safe_dump(pipeline_cfg(root / "work", noise_sigma=2.0)))
     fails(capsys, ["run", "--config", changed], "points.json", "noise_sigma: 0.0 -> 2.0",
           unchanged=[root / "work"])
+    marker = root / "work" / "steps" / "track_box.json"          # a marker from before records
+    kept = marker.read_bytes()
+    info = json.loads(kept)
+    del info["record"]
+    marker.write_text(json.dumps(info))
+    fails(capsys, ["run", "--config", root / "pipe.yaml"], "track_box.json", "older pstrack", "--overwrite")
+    marker.write_bytes(kept)
 
 
 # -- 4 / 10. strict config: unknown key, wrong type, out of range, at every depth -------------
@@ -495,8 +503,6 @@ def test_kill_pipeline_then_rerun(pipeline_done, tmp_path):
     ref = pipeline_done / "work"
     for rel in ("points/synth-001.txt", "run_box/losses.csv", "run_box/model.pt", "tracks_box/synth-002.txt"):
         assert (work / rel).read_bytes() == (ref / rel).read_bytes(), rel
-    import json
-
     scores = [json.loads((w / "results.json").read_text())["scores"]["box"] for w in (work, ref)]
     for key in ("combined", "sequences"):                          # (timings differ, of course)
         assert scores[0][key] == scores[1][key], key

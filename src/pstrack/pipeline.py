@@ -185,10 +185,13 @@ class Pipeline:
                 if not self._dry:
                     self.log(f"[{name}] done before, skipped ({marker})")
                 return info.get("result")
+            if not self.overwrite and found is None:
+                raise PstrackError(f"step {name} was finished by an older pstrack (its marker holds no "
+                                   "record of its settings and inputs); rerun with --overwrite to "
+                                   "redo it, or use a new work folder", marker)
             if not self.overwrite:
-                check_record(found or {"record": "none (an older pstrack)"}, record, marker,
-                             f"step {name}", "rerun with --overwrite to redo what changed, or use a "
-                             "new work folder")
+                check_record(found, record, marker, f"step {name}",
+                             "rerun with --overwrite to redo what changed, or use a new work folder")
         self._records[name] = record
         if self._dry:
             return None
