@@ -11,10 +11,16 @@ clicks), previews recomputed after the last click agreed with ``pstrack pseudo``
 IoU median 0.918 with the default window 10, 0.983 with 20 and 1.000 with 40 (the whole
 range). TFP's own per-call work (negatives, smoothers) grows with the window: on late
 frames of PETS09-S2L1 (4000 points, 4 px click noise) click -> box p95 was 216 ms with 10
-and 269 ms with 20 on a loaded 2-core machine (bench/annotate_latency.py), too near the
-300 ms target, so the default is 10. The preview of the frame being labelled cannot see the
-clicks of the frames after it, so it moves as those come (IoU median 0.87-0.90 between the
-box shown on leaving a frame and the final one).
+and 269 ms with 20 in one pair of runs on a loaded 2-core machine (bench/annotate_latency.py),
+too near the 300 ms target, so the default is 10. The preview of the frame being labelled
+cannot see the clicks of the frames after it, so it moves as those come (IoU median
+0.81-0.92 between the box shown on leaving a frame and the final one).
+
+Noisy clicks: TFP smooths the clicks of each track when their noise, estimated from the
+clicks, is large enough. The preview estimates it from the whole sequence's clicks
+(:func:`sequence_click_noise`) and hands it to TFP, so that a window of a few keyframes
+smooths when, and as much as, ``pstrack pseudo`` will (keyframes every 5, 4 px noise:
+agreement with the final boxes from IoU median 0.773 to 0.891).
 
 Speed: segmentations are cached by their prompt (frame, point, negatives, prior box), so a
 click re-segments only the prompts it changes (the clicked object, the neighbours it is a
