@@ -452,6 +452,7 @@ def test_page_and_image_are_served(data, tmp_path):
 
 def test_a_killed_server_loses_nothing_it_acknowledged(data, tmp_path):
     """`pstrack annotate` as a process, killed with SIGKILL after acknowledging changes."""
+    import select
     import signal
     import socket
     import subprocess
@@ -467,7 +468,11 @@ def test_a_killed_server_loses_nothing_it_acknowledged(data, tmp_path):
         proc = subprocess.Popen([sys.executable, "-m", "pstrack.cli", "annotate", "--data", str(data),
                                  "--points", str(tmp_path / "pts"), "--port", str(port), "--no-preview"],
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        line = proc.stdout.readline()                       # the address, once it listens
+        ready, _, _ = select.select([proc.stdout], [], [], 60)   # bounded wait for the address line
+        if not ready:
+            proc.kill()
+            raise AssertionError("pstrack annotate printed no address within 60 s")
+        line = proc.stdout.readline()
         assert f"http://127.0.0.1:{port}/" in line, line
         return proc, f"http://127.0.0.1:{port}/api/seqs/{SEQ}"
 
