@@ -7,7 +7,11 @@ frames of any size and returns, per frame, ``{'boxes' (N, 4) float32 xyxy frame 
 
 - :class:`DenseInference`: the dense detector; on the CPU its dense part is traced and
   frozen (TorchScript: oneDNN fuses convolution, batch-norm and ReLU), about 1.35x the frames
-  per second of eager mode here, outputs equal to float rounding (tested).
+  per second of eager mode here, outputs equal to float rounding (tested). With ``bf16`` the
+  traced copy holds bf16 weights in channels-last layout, so that oneDNN runs its
+  convolutions on the CPU's bf16 units (AMX / AVX512-BF16 where present: ~2.8x the frames per
+  second of float32 here); the outputs are then no longer those of float32 (``bench/
+  track_speed.py`` measures how far the detections move), so it is an opt-in.
 - :class:`MotipInference`: the query-based arm's detector; every query comes back (score
   floor 0) with its decoder embedding, for the ID decoder
   (:class:`~pstrack.track.motip_tracker.MotipTracker`) to threshold and identify.
@@ -15,6 +19,7 @@ frames of any size and returns, per frame, ``{'boxes' (N, 4) float32 xyxy frame 
 
 from __future__ import annotations
 
+import copy
 import warnings
 
 import numpy as np
@@ -34,6 +39,11 @@ class _DenseMaps(torch.nn.Module):
     def forward(self, images):
         out = self.model.forward_dense(images)
         return out["heatmap"], out["ltrb"], out["embedding"]
+
+
+def _bf16_copy(model: torch.nn.Module) -> torch.nn.Module:
+    """A bf16, channels-last copy of ``model`` (oneDNN's preferred layout for bf16)."""
+    return copy.deepcopy(model).to(torch.bfloat16).to(memory_format=torch.channels_last)
 
 
 def _numpy_detections(out: dict, meta) -> dict:
@@ -56,7 +66,11 @@ class DenseInference:
             with a warning when tracing fails, and is skipped for modules without
             ``forward_dense``).
         batch_size: the batch the trace is made with (other batch sizes work too).
-        bf16: bf16 autocast on the CPU.
+        bf16: on the CPU, bf16 weights and activations (the traced copy in bf16 and
+            channels-last; bf16 autocast in eager mode). Not equal to float32 outputs.
+
+    :meth:`detect_frames` is :meth:`prepare_frames` (the letterbox, CPU work a tracking
+    loop may run on another thread while the network runs) then :meth:`detect_prepared`.
     """
 
     def __init__(self, model, input_size, device: str = "cpu", optimize: bool = True,
@@ -68,12 +82,13 @@ class DenseInference:
         self.maps = None
         if optimize and device == "cpu" and hasattr(model, "forward_dense"):
             try:
-                example = torch.zeros(batch_size, 3, *self.letterbox.input_size)
+                net = _DenseMaps(_bf16_copy(self.model) if self.bf16 else self.model)
+                example = self._network_input(torch.zeros(batch_size, 3, *self.letterbox.input_size))
                 with warnings.catch_warnings(), torch.no_grad():
                     warnings.simplefilter("ignore")
-                    traced = torch.jit.trace(_DenseMaps(self.model), example)
+                    traced = torch.jit.trace(net.eval(), example)
                     self.maps = torch.jit.optimize_for_inference(traced)
-            except Exception as exc:          # tracing is an optimisation: fall back to eager
+            except Exception as exc:  # noqa: BLE001  (tracing is an optimisation: fall back to eager)
                 warn(f"could not optimise the detector for CPU inference ({exc}); using eager mode")
 
     @property
@@ -81,21 +96,36 @@ class DenseInference:
         """Whether the traced, frozen dense part is used."""
         return self.maps is not None
 
+    def _network_input(self, images: torch.Tensor) -> torch.Tensor:
+        """``images`` as the traced network takes them (bf16 channels-last with ``bf16``)."""
+        if self.bf16:
+            return images.to(torch.bfloat16).contiguous(memory_format=torch.channels_last)
+        return images
+
     @torch.no_grad()
     def __call__(self, images: torch.Tensor) -> list[dict]:
         """Detections of input images ``(B, 3, H, W)`` in [0, 1]; boxes in input pixels."""
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
-            if self.maps is None:
+        if self.maps is None:
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
                 return self.model(images)
-            heatmap, ltrb, embedding = self.maps(images)
-            out = {"heatmap": heatmap, "ltrb": ltrb, "embedding": embedding}
-            return self.model.decode(out, tuple(images.shape[-2:]))
+        heatmap, ltrb, embedding = self.maps(self._network_input(images))
+        out = {"heatmap": heatmap, "ltrb": ltrb, "embedding": embedding}
+        return self.model.decode(out, tuple(images.shape[-2:]))
+
+    def prepare_frames(self, frames: list[np.ndarray]) -> tuple[torch.Tensor, list]:
+        """The letterboxed batch ``(B, 3, H, W)`` of RGB uint8 frames and their
+        :class:`~pstrack.model.transform.FrameMeta` (CPU work, no network)."""
+        return self.letterbox.images(frames)
+
+    def detect_prepared(self, prepared: tuple[torch.Tensor, list]) -> list[dict]:
+        """Detections (module doc) of a :meth:`prepare_frames` result."""
+        batch, metas = prepared
+        outputs = self(batch.to(self.device))
+        return [_numpy_detections(out, meta) for out, meta in zip(outputs, metas)]
 
     def detect_frames(self, frames: list[np.ndarray]) -> list[dict]:
         """Detections of RGB uint8 frames, boxes in frame pixels (module doc)."""
-        batch, metas = self.letterbox.images(frames)
-        outputs = self(batch.to(self.device))
-        return [_numpy_detections(out, meta) for out, meta in zip(outputs, metas)]
+        return self.detect_prepared(self.prepare_frames(frames))
 
 
 class MotipInference:
@@ -109,11 +139,19 @@ class MotipInference:
         self.device = torch.device(device)
         self.autocast = autocast
 
+    def prepare_frames(self, frames: list[np.ndarray]) -> tuple[torch.Tensor, list]:
+        """The letterboxed batch of RGB uint8 frames and their metas (no network)."""
+        return self.letterbox.images(frames)
+
     @torch.no_grad()
-    def detect_frames(self, frames: list[np.ndarray]) -> list[dict]:
-        """Detections of RGB uint8 frames, boxes in frame pixels (module doc)."""
-        batch, metas = self.letterbox.images(frames)
+    def detect_prepared(self, prepared: tuple[torch.Tensor, list]) -> list[dict]:
+        """Detections (module doc) of a :meth:`prepare_frames` result."""
+        batch, metas = prepared
         with torch.autocast(self.device.type, dtype=self.autocast or torch.float32,
                             enabled=self.autocast is not None):
             outputs = self.model.detect(batch.to(self.device), score_threshold=0.0)
         return [_numpy_detections(out, meta) for out, meta in zip(outputs, metas)]
+
+    def detect_frames(self, frames: list[np.ndarray]) -> list[dict]:
+        """Detections of RGB uint8 frames, boxes in frame pixels (module doc)."""
+        return self.detect_prepared(self.prepare_frames(frames))

@@ -5,11 +5,16 @@
 :class:`~pstrack.track.base.Tracker` (BYTE, or the MOTIP arm's ID decoder). Output boxes are
 xyxy pixels of the original frames; :meth:`TrackResult.write` gives the MOT tracker format
 ``frame,id,x,y,w,h,score,-1,-1,-1`` (top-left xywh pixels).
+
+While the network runs on one batch, a second thread decodes the next batch's frames and,
+for a detector with ``prepare_frames`` / ``detect_prepared``, letterboxes them (OpenCV and
+torch release the GIL there); the detections are the same as without it (tested).
 """
 
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -27,7 +32,11 @@ class TrackResult:
     Attributes:
         frame, ids, scores: ``(N,)`` arrays, one row per track box.
         xyxy: ``(N, 4)`` float32 boxes, pixels of the original frame.
-        detector_seconds / association_seconds: wall time of each stage.
+        detector_seconds / association_seconds: wall time of each stage (the detector's
+            includes the letterbox when it is not done on the reading thread).
+        wait_seconds: wall time the loop waited for decoded (and letterboxed) frames.
+        wall_seconds: wall time of the whole loop, from the first frame read to the last
+            tracker update.
         frames: number of frames processed.
         detections: frame -> the detector's output for it (with ``keep_detections``).
     """
@@ -39,6 +48,8 @@ class TrackResult:
     detector_seconds: float = 0.0
     association_seconds: float = 0.0
     frames: int = 0
+    wait_seconds: float = 0.0
+    wall_seconds: float = 0.0
     detections: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -51,8 +62,10 @@ class TrackResult:
 
     @property
     def fps(self) -> float:
-        """End-to-end frames per second (detector + association, frame decoding excluded)."""
-        return self.frames / max(self.detector_seconds + self.association_seconds, 1e-9)
+        """End-to-end frames per second: the whole loop's wall time (decoding, letterbox,
+        network, peaks, association); with no wall time recorded, detector + association."""
+        seconds = self.wall_seconds or self.detector_seconds + self.association_seconds
+        return self.frames / max(seconds, 1e-9)
 
     def write(self, path: str | Path) -> Path:
         """Write the MOT tracker file (top-left xywh pixels)."""
@@ -60,42 +73,61 @@ class TrackResult:
 
 
 def track_sequence(detector, tracker: Tracker, seq, frames: tuple[int, int] | None = None,
-                   batch_size: int = 8, keep_detections: bool = False) -> TrackResult:
+                   batch_size: int = 8, keep_detections: bool = False,
+                   prefetch: bool = True) -> TrackResult:
     """Track one :class:`~pstrack.data.sequence.Sequence` (optionally only frames
     ``first..last``, 1-based inclusive).
 
     ``detector`` has ``detect_frames(list of RGB uint8 frames) -> list of {'boxes' xyxy frame
     pixels, 'scores', 'embeddings'}`` (:mod:`pstrack.model.inference`), called on
-    ``batch_size`` frames at a time; ``tracker`` is reset, then updated once per frame."""
+    ``batch_size`` frames at a time (or ``prepare_frames`` then ``detect_prepared``, which
+    together are ``detect_frames``); ``tracker`` is reset, then updated once per frame.
+    ``prefetch``: read (and prepare) the next batch on a second thread meanwhile."""
     tracker.reset()
     numbers = seq.frame_numbers
     if frames is not None:
         numbers = [k for k in numbers if frames[0] <= k <= frames[1]]
-    rows_f, rows_id, rows_box, rows_s = [], [], [], []
-    t_det = t_assoc = 0.0
-    kept = {}
-    for start in range(0, len(numbers), batch_size):
-        chunk = numbers[start:start + batch_size]
+    chunks = [numbers[s:s + batch_size] for s in range(0, len(numbers), batch_size)]
+    split = hasattr(detector, "prepare_frames") and hasattr(detector, "detect_prepared")
+
+    def load(chunk):
         images = [seq.frame(k) for k in chunk]
-        t0 = time.perf_counter()
-        dets = detector.detect_frames(images)
-        t_det += time.perf_counter() - t0
-        for k, d in zip(chunk, dets):
-            if keep_detections:
-                kept[k] = d
+        return detector.prepare_frames(images) if split else images
+
+    detect = detector.detect_prepared if split else detector.detect_frames
+    rows_f, rows_id, rows_box, rows_s = [], [], [], []
+    t_det = t_assoc = t_wait = 0.0
+    kept = {}
+    start = time.perf_counter()
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="pstrack-frames") as pool:
+        pending = pool.submit(load, chunks[0]) if prefetch and chunks else None
+        for i, chunk in enumerate(chunks):
             t0 = time.perf_counter()
-            tracks = tracker.update(Detections(d["boxes"], d["scores"], d["embeddings"], d.get("frame_tokens")))
-            t_assoc += time.perf_counter() - t0
-            n = len(tracks.ids)
-            if n:
-                rows_f.append(np.full(n, k))
-                rows_id.append(np.asarray(tracks.ids))
-                rows_box.append(np.asarray(tracks.xyxy, np.float32))
-                rows_s.append(np.asarray(tracks.scores, np.float32))
+            batch = pending.result() if prefetch else load(chunk)
+            t_wait += time.perf_counter() - t0
+            if prefetch and i + 1 < len(chunks):
+                pending = pool.submit(load, chunks[i + 1])
+            t0 = time.perf_counter()
+            dets = detect(batch)
+            t_det += time.perf_counter() - t0
+            for k, d in zip(chunk, dets):
+                if keep_detections:
+                    kept[k] = d
+                t0 = time.perf_counter()
+                tracks = tracker.update(Detections(d["boxes"], d["scores"], d["embeddings"]))
+                t_assoc += time.perf_counter() - t0
+                n = len(tracks.ids)
+                if n:
+                    rows_f.append(np.full(n, k))
+                    rows_id.append(np.asarray(tracks.ids))
+                    rows_box.append(np.asarray(tracks.xyxy, np.float32))
+                    rows_s.append(np.asarray(tracks.scores, np.float32))
+    wall = time.perf_counter() - start
 
     def cat(xs, shape, dtype):
         return np.concatenate(xs).astype(dtype) if xs else np.zeros(shape, dtype)
 
     return TrackResult(cat(rows_f, (0,), np.int64), cat(rows_id, (0,), np.int64),
                        cat(rows_box, (0, 4), np.float32), cat(rows_s, (0,), np.float32),
-                       t_det, t_assoc, len(numbers), kept)
+                       detector_seconds=t_det, association_seconds=t_assoc, frames=len(numbers),
+                       detections=kept, wait_seconds=t_wait, wall_seconds=wall)

@@ -1,0 +1,66 @@
+"""bench/overhead.py (the paper's Table S2) and bench/track_speed.py in their smoke modes:
+every row is measured, PEWA adds parameters only to the training graph and leaves the
+inference FLOPs unchanged, the table holds every row; the tracking split and the
+prefetching loop's equal tracks."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+BENCH = Path(__file__).resolve().parents[1] / "bench"
+
+
+def _load(name: str):
+    spec = importlib.util.spec_from_file_location(f"bench_{name}", BENCH / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def _main(module, argv):
+    n = torch.get_num_threads()
+    try:
+        return module.main(argv)
+    finally:
+        torch.set_num_threads(n)
+
+
+@pytest.mark.slow
+def test_overhead_smoke_rows(tmp_path, capsys):
+    overhead = _load("overhead")
+    out = tmp_path / "rows.json"
+    assert _main(overhead, ["--smoke", "--threads", "1", "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())
+    assert [(r["arm"], r["variant"]) for r in rows] == [
+        ("dense", "baseline"), ("dense", "PS-Track (PEWA + UGL)"),
+        ("motip", "baseline"), ("motip", "PS-Track (PEWA + UGL)")]
+    for base, ps in (rows[0:2], rows[2:4]):
+        assert not base["pewa"] and ps["pewa"] and ps["ugl"]
+        assert ps["params_m"] > base["params_m"]                 # PEWA's branch is trained
+        assert ps["params_infer_m"] == pytest.approx(base["params_m"])   # and bypassed after
+        assert ps["gflops_infer"] == pytest.approx(base["gflops_infer"], rel=1e-9)
+        assert ps["gflops_train_fwd"] >= base["gflops_train_fwd"] > 0
+        for r in (base, ps):
+            assert r["train_images_s"] > 0 and r["infer_fps"] > 0 and r["train_mem_gb"] >= -1e-6
+    text = capsys.readouterr().out
+    assert text.count("| dense |") == 2 and text.count("| motip |") == 2 and "load average" in text
+
+
+@pytest.mark.slow
+def test_track_speed_smoke(tmp_path, capsys):
+    track_speed = _load("track_speed")
+    out = tmp_path / "speed.json"
+    assert _main(track_speed, ["--synthetic", "--frames", "1-6", "--rounds", "1", "--threads", "1",
+                               "--input-size", "64x96", "--batch-size", "4", "--json", str(out)]) == 0
+    payload = json.loads(out.read_text())
+    assert set(payload["split"]) == {"decode", "letterbox", "network", "peaks", "to frame", "BYTE"}
+    assert all(w >= 0 and c >= 0 for w, c in payload["split"].values())
+    assert set(payload["end_to_end"]) == {"fp32", "fp32 + prefetch", "bf16 + prefetch"}
+    assert "identical to fp32" in capsys.readouterr().out
