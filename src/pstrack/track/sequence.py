@@ -114,7 +114,7 @@ def track_sequence(detector, tracker: Tracker, seq, frames: tuple[int, int] | No
                 if keep_detections:
                     kept[k] = d
                 t0 = time.perf_counter()
-                tracks = tracker.update(Detections(d["boxes"], d["scores"], d["embeddings"]))
+                tracks = tracker.update(Detections(d["boxes"], d["scores"], d["embeddings"], d.get("frame_tokens")))
                 t_assoc += time.perf_counter() - t0
                 n = len(tracks.ids)
                 if n:
