@@ -209,13 +209,15 @@ def run_gpu_check(args) -> int:
     tracker = ArmotTracker(model)
     frames = [(f * 255).to(torch.uint8).permute(1, 2, 0).contiguous().cpu().numpy()
               for f in images[0, :min(args.clip, args.infer_frames)]]
-    kept = []
+    kept, passes = [], []
 
     def step(rgb):
         (det,) = detector.detect_frames([rgb])
         kept.append(int((det["scores"] > tracker.det_thresh).sum()))
         with torch.autocast(torch.device(dev).type, dtype=dtype):
-            return tracker.update(Detections(det["boxes"], det["scores"], det["embeddings"], det["frame_tokens"]))
+            out = tracker.update(Detections(det["boxes"], det["scores"], det["embeddings"], det["frame_tokens"]))
+        passes.append(tracker.last_passes)
+        return out
 
     step(frames[0])
     sync()
@@ -226,8 +228,8 @@ def run_gpu_check(args) -> int:
         count += 1
     sync()
     sec = time.perf_counter() - t0
-    print(f"inference (detector + tokens + constrained decoding, {np.mean(kept):.0f} detections/frame "
-          f"decoded one by one): {count / sec:.2f} frames/s, peak memory {peak()}, "
+    print(f"inference (detector + tokens + constrained decoding, {np.mean(kept):.0f} detections/frame, "
+          f"{np.mean(passes[1:]):.1f} LM passes/frame): {count / sec:.2f} frames/s, peak memory {peak()}, "
           f"{len(tracker.tracks)} live tracks")
     return 0
 

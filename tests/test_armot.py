@@ -27,6 +27,7 @@ from pstrack.track.armot_tracker import (
     NEWBORN,
     ArmotTracker,
     constrained_choice,
+    greedy_decode,
 )
 from pstrack.track.base import Detections
 from pstrack.train import TrainConfig
@@ -225,6 +226,31 @@ def test_an_id_token_is_never_emitted_twice_in_a_frame(monkeypatch):
     assert again.ids.tolist() == [6] and tracker.tracks[0].slot == 0   # the lowest free slot
     with pytest.raises(PstrackError, match="image tokens"):
         tracker.update(Detections(np.zeros((1, 4)), [0.9], np.zeros((1, d))))
+
+
+def test_parallel_decoding_equals_one_pass_per_object():
+    torch.manual_seed(0)
+    cfg = tiny_config()
+    model = build_armot(cfg).eval()
+    with torch.no_grad():
+        model.id_head.weight.mul_(30.0)                       # peaky distributions: many continues
+    k = cfg.num_id_vocabulary
+    fewer = 0
+    for seed in range(6):
+        p = random_problem(cfg.lm_dim, m=5, n=6, k=k, seed=seed)
+        live = sorted(set(p.memory_slots.tolist()))
+        scores = np.linspace(0.95, 0.5, 6)
+
+        def logits_of(inputs, p=p):
+            with torch.no_grad():
+                return model.id_logits([dataclasses.replace(p, id_inputs=inputs)])[0][0]
+        seq, n_seq = greedy_decode(logits_of, scores, live, 0.0, 0.6, k, parallel=False)
+        par, n_par = greedy_decode(logits_of, scores, live, 0.0, 0.6, k, parallel=True)
+        assert par == seq and n_seq == 6 and n_par <= n_seq
+        fewer += n_par < n_seq
+        emitted = [slot for kind, slot in seq if kind == CONTINUE]
+        assert len(emitted) == len(set(emitted)) and set(emitted) <= set(live)
+    assert fewer > 0 and any(kind == CONTINUE for kind, _ in seq)
 
 
 def matched(model, clip, clip_t):

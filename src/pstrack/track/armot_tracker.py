@@ -56,6 +56,42 @@ def constrained_choice(logits: torch.Tensor, allowed_slots, id_thresh: float, sc
     return (NEWBORN, -1) if score >= newborn_thresh else (DROPPED, -1)
 
 
+def greedy_decode(logits_of, scores, live_slots, id_thresh: float, newborn_thresh: float,
+                  new_token: int, parallel: bool = True) -> tuple[list[tuple[str, int]], int]:
+    """Greedy constrained decoding of one frame's objects (module doc, step 4); returns the
+    decisions (:func:`constrained_choice`, object by object) and the number of LM passes.
+
+    ``logits_of(id_inputs (N,) long) -> (N, K + 1)`` runs the LM once over all N objects with
+    those tokens at the ID positions; by the causal mask the logits of object ``j`` depend on
+    ``id_inputs[:j]`` only. ``parallel=False`` calls it once per object (the plain loop).
+    ``parallel=True`` (Jacobi decoding) gives exactly the same decisions in fewer passes:
+    each pass confirms the objects up to and including the first whose emitted token
+    differs from the token guessed for it, and re-guesses the later ones from the same
+    logits; a pass that changes nothing confirms them all (usually 2 passes a frame)."""
+    n = len(scores)
+    inputs = torch.full((n,), new_token, dtype=torch.long)
+    final: list[tuple[str, int]] = []
+    passes = 0
+    while len(final) < n:
+        logits = logits_of(inputs)
+        passes += 1
+        used = {slot for kind, slot in final if kind == CONTINUE}
+        confirmed = True
+        for j in range(len(final), n):
+            choice = constrained_choice(logits[j], [s for s in live_slots if s not in used], id_thresh,
+                                        float(scores[j]), newborn_thresh)
+            token = choice[1] if choice[0] == CONTINUE else new_token
+            if choice[0] == CONTINUE:
+                used.add(choice[1])
+            if confirmed:
+                final.append(choice)
+                confirmed = token == int(inputs[j])
+            inputs[j] = token
+            if not parallel:
+                break
+    return final, passes
+
+
 @dataclass
 class _Track:
     track_id: int
@@ -72,10 +108,13 @@ class ArmotTracker(Tracker):
         model: an :class:`~pstrack.model.armot.ARMOT` (put in eval mode here).
         det_thresh, newborn_thresh, id_thresh, miss_tolerance: default to the model config's
             values (MOTIP's 0.3 / 0.6 / 0.2 / 30, the notes' defaults).
+        parallel: decode a frame in few LM passes with the same result as one pass per
+            object (:func:`greedy_decode`).
     """
 
     def __init__(self, model, det_thresh: float | None = None, newborn_thresh: float | None = None,
-                 id_thresh: float | None = None, miss_tolerance: int | None = None):
+                 id_thresh: float | None = None, miss_tolerance: int | None = None,
+                 parallel: bool = True):
         cfg = model.cfg
         self.model = model.eval()
         self.det_thresh = cfg.det_thresh if det_thresh is None else float(det_thresh)
@@ -88,6 +127,8 @@ class ArmotTracker(Tracker):
         self.num_slots = cfg.num_id_vocabulary
         self.new_token = cfg.num_id_vocabulary
         self.decay = cfg.fuse_decay
+        self.parallel = parallel
+        self.last_passes = 0                 # LM passes of the last frame
         self.reset()
 
     def reset(self) -> None:
@@ -145,24 +186,18 @@ class ArmotTracker(Tracker):
         n = len(scores)
         sc = scores.float().cpu().numpy()
         by_slot = {tr.slot: tr for tr in self.tracks}
-        decisions: list[tuple[str, int]] = []
         if n and self.tracks:
             mem, mem_slots, mem_gaps, mem_fused = self.memory(now)
-            id_inputs = torch.full((n,), self.new_token, dtype=torch.long)
-            used: set[int] = set()
-            for j in range(n):
-                problem = FrameProblem(mem, mem_slots, mem_gaps, mem_fused, image_tokens,
-                                       tokens[:j + 1], id_inputs[:j + 1])
-                logits, _ = self.model.id_logits([problem])
-                allowed = [s for s in by_slot if s not in used]
-                choice = constrained_choice(logits[0, j], allowed, self.id_thresh, float(sc[j]),
-                                            self.newborn_thresh)
-                if choice[0] == CONTINUE:
-                    used.add(choice[1])
-                    id_inputs[j] = choice[1]
-                decisions.append(choice)
+
+            def logits_of(id_inputs: torch.Tensor) -> torch.Tensor:
+                problem = FrameProblem(mem, mem_slots, mem_gaps, mem_fused, image_tokens, tokens, id_inputs)
+                return self.model.id_logits([problem])[0][0]
+            decisions, self.last_passes = greedy_decode(
+                logits_of, sc, list(by_slot), self.id_thresh, self.newborn_thresh, self.new_token,
+                self.parallel)
         else:
             decisions = [(NEWBORN, -1) if float(s) >= self.newborn_thresh else (DROPPED, -1) for s in sc]
+            self.last_passes = 0
         out_idx, out_ids = [], []
         continued = {slot for kind, slot in decisions if kind == CONTINUE}
         for j, (kind, slot) in enumerate(decisions):
