@@ -399,3 +399,31 @@ def test_a_local_hugging_face_lm_with_lora(tmp_path):
     assert not torch.allclose(other[0, 2:], base[0, 2:], atol=1e-4)
     with pytest.raises(PstrackError, match="local folder"):
         build_armot(tiny_config(lm_path=str(tmp_path / "missing")))
+
+
+def test_the_sequence_loop_hands_the_frame_tokens_to_the_tracker():
+    from pstrack.data.sequence import find_sequences
+    from pstrack.data.synthetic import generate_dataset
+    from pstrack.track.base import Tracker, Tracks
+    from pstrack.track.sequence import track_sequence
+
+    class Detector:
+        def detect_frames(self, frames):
+            return [{"boxes": np.zeros((1, 4), np.float32), "scores": np.ones(1, np.float32),
+                     "embeddings": np.zeros((1, 3), np.float32), "frame_tokens": np.full((2, 3), i, np.float32)}
+                    for i, _ in enumerate(frames)]
+
+    class Recorder(Tracker):
+        def reset(self):
+            self.seen = []
+
+        def update(self, detections):
+            self.seen.append(detections.frame_tokens)
+            return Tracks.empty()
+
+    import tempfile
+    with tempfile.TemporaryDirectory() as tmp:
+        generate_dataset(Path(tmp), num_seqs=1, num_frames=3, num_objects=1, width=64, height=48, seed=0)
+        rec = Recorder()
+        track_sequence(Detector(), rec, find_sequences(tmp)[0], batch_size=1)
+    assert len(rec.seen) == 3 and all(t is not None and t.shape == (2, 3) for t in rec.seen)
