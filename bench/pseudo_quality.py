@@ -43,7 +43,12 @@ from pstrack.data.sequence import open_sequence
 from pstrack.eval.pseudo_quality import pseudo_quality
 from pstrack.labels.points import synthesize_points
 from pstrack.pseudo.background import sequence_background
-from pstrack.pseudo.labelling import PseudoConfig, make_segmenter, tfp_config
+from pstrack.pseudo.labelling import (
+    PseudoConfig,
+    gate_background,
+    make_segmenter,
+    tfp_config,
+)
 from pstrack.pseudo.tfp import TFP
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
@@ -60,7 +65,7 @@ TARGET_IOU = {"PETS09-S2L1": 0.70, "TUD-Campus": 0.55}
 # leave-one-out: groups of sequence folders (dataset roots under DATA) and candidate settings
 GROUPS = ("PETS09-S2L1", "TUD-Campus", "MOT17-mini")
 # the defaults before issue 13 (every addition of issue 13 off)
-OLD_DEFAULT = {"scene_prior": "off", "scene_score": 0.0, "grabcut_motion_gate": 0.0, "size_window": 10,
+OLD_DEFAULT = {"motion_min_clicks": 0.0, "scene_prior": "off", "scene_score": 0.0, "grabcut_motion_gate": 0.0, "size_window": 10,
                "keyframe_denoise": False, "centre_fusion": "mean", "resegment": False, "second_fusion": False}
 CENTRES = {"keyframe_denoise": True, "centre_fusion": "smooth", "resegment": True, "second_fusion": True}
 CANDIDATES = {
@@ -80,6 +85,10 @@ CANDIDATES = {
     "size window 20 + scene + centres": dict(OLD_DEFAULT, size_window=20, scene_prior="auto", **CENTRES),
     "keyframe denoise, mean fusion": dict(OLD_DEFAULT, keyframe_denoise=True),
     "new defaults": dict(OLD_DEFAULT, size_window=20, scene_prior="auto", keyframe_denoise=True),
+    "background needs 0.25 of the clicks on motion": dict(OLD_DEFAULT, motion_min_clicks=0.25),
+    "background needs 0.5 of the clicks on motion": dict(OLD_DEFAULT, motion_min_clicks=0.5),
+    "new defaults + background needs 0.25 of the clicks on motion": dict(
+        OLD_DEFAULT, size_window=20, scene_prior="auto", keyframe_denoise=True, motion_min_clicks=0.25),
     "new defaults + centres smoothed, resegment, 2nd fusion": dict(OLD_DEFAULT, size_window=20,
                                                                     scene_prior="auto", **CENTRES),
 }
@@ -99,6 +108,7 @@ def run_tfp(seq, pts, over: dict):
         if key not in _BACKGROUNDS:
             _BACKGROUNDS[key] = sequence_background(seq, cfg.background_samples, cfg.motion_threshold)
         bg = _BACKGROUNDS[key]
+    bg, _ = gate_background(cfg, seq.frame, pts, bg)
     seg = make_segmenter(cfg)
     seg.set_background(bg)
     tfp = TFP(seg, tfp_config(cfg))

@@ -158,3 +158,23 @@ def test_pseudo_reports_what_tfp_decided_per_sequence(tmp_path, caplog):
     assert s["click_spacing"] == 1 and s["scene_prior_used"] is True and s["background"] is False
     assert s["scene_prior"]["holds"] is True and s["scene_prior"]["n_tracks"] == 8
     assert "used (h = " in summary_line(s)
+
+
+def test_a_background_that_still_holds_the_people_is_not_used():
+    from pstrack.pseudo.background import clicks_on_motion
+    from pstrack.pseudo.labelling import PseudoConfig, gate_background
+
+    img = np.zeros((100, 120, 3), np.uint8)
+    img[20:60, 30:50] = 200                                   # a person
+    pts = PointTable.make(np.array([1, 2]), np.array([1, 1]), np.array([[40.0, 40.0], [40.0, 40.0]]))
+    empty = np.zeros((100, 120, 3), np.float32)               # the scene without the person
+    held = img.astype(np.float32)                             # a median that kept the person
+    assert clicks_on_motion(lambda k: img, empty, pts) == 1.0
+    assert clicks_on_motion(lambda k: img, held, pts) == 0.0
+    cfg = PseudoConfig(motion_min_clicks=0.25)
+    assert gate_background(cfg, lambda k: img, pts, empty)[0] is empty
+    bg, share = gate_background(cfg, lambda k: img, pts, held)
+    assert bg is None and share == 0.0
+    on = PseudoConfig(motion="on", motion_min_clicks=0.25)   # 'on' keeps it whatever the clicks say
+    assert gate_background(on, lambda k: img, pts, held)[0] is held
+    assert np.isnan(clicks_on_motion(lambda k: img, empty, pts.select(pts.frame > 9)))

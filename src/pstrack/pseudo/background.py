@@ -39,3 +39,37 @@ def sequence_background(seq, num_samples: int = 30, threshold: float = 30.0,
     bg = median_background(frames)
     moving = np.mean([moving_fraction(f, bg, threshold) for f in frames])
     return bg if moving <= max_moving else None
+
+
+def clicks_on_motion(frame, background: np.ndarray, points, threshold: float = 30.0, samples: int = 10,
+                     radius: int = 3) -> float:
+    """Share of the clicks that land on moving pixels of a background model.
+
+    Args:
+        frame: ``frame(k)`` -> RGB uint8 image of 1-based frame ``k``.
+        background: float32 RGB ``(H, W, 3)`` (:func:`sequence_background`).
+        points: a :class:`~pstrack.labels.points.PointTable`; only clicks (``conf == 1``) count.
+        threshold: grey levels (0-255) that count as moving.
+        samples: frames (spread over the clicked ones) looked at.
+        radius: a click counts as on motion when most of the ``(2 r + 1)^2`` pixels around it
+            (pixels) differ from the background by more than ``threshold``.
+
+    A median background made of too few frames, or of frames where people stand still,
+    still holds the people: their clicks then fall on "static" pixels, and the motion cue
+    marks nothing of them (MOT17-mini's 4-8 frame sequences: 2-44 % of the clicks on
+    motion; PETS09-S2L1 89 %, TUD-Campus 47 %). NaN without clicks.
+    """
+    clicks = points.select(points.conf >= 1.0)
+    if len(clicks) == 0:
+        return float("nan")
+    frames = np.unique(clicks.frame)
+    pick = frames[np.unique(np.linspace(0, len(frames) - 1, min(samples, len(frames))).round().astype(int))]
+    hits = []
+    for k in pick:
+        moving = np.abs(frame(int(k)).astype(np.float32) - background).max(axis=2) > threshold
+        h, w = moving.shape
+        for x, y in clicks.xy[clicks.frame == k]:
+            x0, y0 = int(max(0, round(x) - radius)), int(max(0, round(y) - radius))
+            win = moving[y0:min(h, int(round(y)) + radius + 1), x0:min(w, int(round(x)) + radius + 1)]
+            hits.append(bool(win.size) and win.mean() > 0.5)
+    return float(np.mean(hits)) if hits else float("nan")

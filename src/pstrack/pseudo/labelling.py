@@ -47,7 +47,7 @@ from pstrack.fingerprint import (
 from pstrack.labels.points import load_sequence_points, points_path
 from pstrack.labels.pseudo_boxes import pseudo_path, write_pseudo
 from pstrack.locks import folder_lock, refuse_input_as_output
-from pstrack.pseudo.background import sequence_background
+from pstrack.pseudo.background import clicks_on_motion, sequence_background
 from pstrack.pseudo.segmenters import SEGMENTERS, build_segmenter
 from pstrack.pseudo.tfp import TFP, TFPConfig
 
@@ -74,6 +74,9 @@ class PseudoConfig(TFPConfig):
         motion: GrabCut's motion cue from a median background: ``auto`` (when the camera
             looks static), ``on`` (warn when it does not) or ``off``.
         motion_threshold: grey levels (0-255) that count as moving.
+        motion_min_clicks: with ``motion: auto``, the background is used only when at least
+            this share of the clicks falls on moving pixels
+            (:func:`~pstrack.pseudo.background.clicks_on_motion`; 0: no check).
         background_samples: frames sampled for the median background.
         grabcut_*: :class:`~pstrack.pseudo.segmenters.grabcut.GrabCutSegmenter` settings.
         sam_model_type: SAM v1 ``vit_h`` / ``vit_l`` / ``vit_b`` (default: from the file name).
@@ -89,6 +92,7 @@ class PseudoConfig(TFPConfig):
     workers: int = 1
     motion: str = "auto"
     motion_threshold: float = 30.0
+    motion_min_clicks: float = 0.25
     background_samples: int = 30
     grabcut_iterations: int = 3
     grabcut_motion_iterations: int = 0
@@ -175,18 +179,31 @@ def process_sequence(cfg: PseudoConfig, seq, segmenter=None, progress=None) -> P
     ``<out>/<name>.txt``; returns that path."""
     points = load_sequence_points(cfg.points, seq)
     seg = segmenter if segmenter is not None else make_segmenter(cfg)
+    bg, on_motion = None, float("nan")
     if hasattr(seg, "set_background"):
-        bg = None
         if cfg.motion != "off":
             bg = sequence_background(seq, cfg.background_samples, cfg.motion_threshold)
             if bg is None and cfg.motion == "on":
                 warn(f"{seq.name}: the camera does not look static; GrabCut runs without motion cue")
+            bg, on_motion = gate_background(cfg, seq.frame, points, bg)
         seg.set_background(bg)
     tfp = TFP(seg, tfp_config(cfg))
     table = tfp.run(seq.frame, points, seq.width, seq.height, progress)
     path = write_pseudo(pseudo_path(cfg.out, seq.name), table)
-    logger.info(f"pseudo {seq.name}: " + summary_line(tfp_summary(tfp, bg if hasattr(seg, "set_background") else None)))
+    logger.info(f"pseudo {seq.name}: " + summary_line(tfp_summary(tfp, bg, on_motion)))
     return path
+
+
+def gate_background(cfg: PseudoConfig, frame, points, bg):
+    """``(background or None, share of clicks on motion)``: with ``motion: auto`` a
+    background on which fewer than ``motion_min_clicks`` of the clicks move is dropped
+    (it still holds the people; see :func:`~pstrack.pseudo.background.clicks_on_motion`)."""
+    if bg is None:
+        return None, float("nan")
+    share = clicks_on_motion(frame, bg, points, cfg.motion_threshold)
+    if cfg.motion == "auto" and cfg.motion_min_clicks > 0 and not share >= cfg.motion_min_clicks:
+        return None, share
+    return bg, share
 
 
 def summary_line(summary: dict) -> str:
@@ -199,10 +216,13 @@ def summary_line(summary: dict) -> str:
     noise = summary["click_noise_px"]
     return (f"clicks every {summary['click_spacing']} frame(s), noise "
             f"{'not estimated' if noise is None else f'{noise:.1f} px'}, smoothed: {summary['clicks_smoothed']}; "
-            f"background: {summary['background']}; scene prior {scene}")
+            f"background: {summary['background']}"
+            + (f" ({summary['clicks_on_motion']:.2f} of the clicks on motion)"
+               if summary.get("clicks_on_motion") is not None else "")
+            + f"; scene prior {scene}")
 
 
-def tfp_summary(tfp: TFP, background=None) -> dict:
+def tfp_summary(tfp: TFP, background=None, clicks_on_motion_share: float = float("nan")) -> dict:
     """What a :class:`~pstrack.pseudo.tfp.TFP` run decided from the data (plain types)."""
     def num(v):
         v = float(v)
@@ -210,6 +230,7 @@ def tfp_summary(tfp: TFP, background=None) -> dict:
 
     return {"click_spacing": int(getattr(tfp, "click_spacing", 1)), "click_noise_px": num(tfp.click_noise),
             "clicks_smoothed": bool(tfp.denoised), "background": background is not None,
+            "clicks_on_motion": num(clicks_on_motion_share),
             "scene_prior_used": bool(tfp.scene_used),
             "scene_prior": tfp.scene.to_dict() if tfp.scene is not None else None}
 
