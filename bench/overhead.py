@@ -23,8 +23,11 @@ training forward pass (``torch.utils.flop_counter``: matrix products and convolu
 Haar transform's additions are not counted); peak training memory
 (``torch.cuda.max_memory_allocated`` on a GPU; on a CPU the growth of the process's peak
 resident set over model building, i.e. activations, gradients and optimizer state, each row
-in a fresh process); training images per second (median over the timed steps, after one
-warm-up step; autocast as the trainer: bf16 on a CPU, AMP on a GPU); inference frames per
+in a fresh process whose allocations are capped 1.5 GB below the free memory, so that a
+row too big for the machine reports "out of memory" instead of waking the OOM killer); training images per second (median over the timed steps, after one
+warm-up step; autocast as the trainer: bf16 on a CPU, AMP on a GPU), in wall-clock time and
+per second of this process's CPU time (with one thread the latter is the step's work, nearly
+whatever else runs: compare rows by it on a shared machine); inference frames per
 second (the tracker's detector: the traced dense part, or MOTIP's detector, on a batch of
 frames). Random inputs (20 objects per frame with points, boxes, S_joint 0.8). The device,
 threads and load are printed. Prints a markdown table to paste beside the paper's
@@ -111,6 +114,37 @@ def _targets(n_frames: int, hw, seed: int, device) -> list[dict]:
     return out
 
 
+def _train(model, images, targets, steps: int, dtype, cuda: bool) -> tuple[float, float, float]:
+    """``steps`` timed AdamW steps after one warm-up: median wall and CPU seconds per step,
+    and the peak training memory in GB (module doc)."""
+    opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=1e-4)
+    scaler = torch.amp.GradScaler("cuda", enabled=dtype == torch.float16)
+    rss0 = _rss_gb()
+    if cuda:
+        torch.cuda.synchronize()
+        torch.cuda.reset_peak_memory_stats()
+        base = torch.cuda.memory_allocated()
+    times, cpu_times = [], []
+    for i in range(steps + 1):
+        if cuda:
+            torch.cuda.synchronize()
+        t0, c0 = time.perf_counter(), time.process_time()
+        with torch.autocast("cuda" if cuda else "cpu", dtype=dtype or torch.float32, enabled=dtype is not None):
+            losses = model(images, targets)
+        opt.zero_grad(set_to_none=True)
+        scaler.scale(losses["loss"]).backward()
+        scaler.step(opt)
+        scaler.update()
+        del losses
+        if cuda:
+            torch.cuda.synchronize()
+        if i:                                  # step 0 is the warm-up
+            times.append(time.perf_counter() - t0)
+            cpu_times.append(time.process_time() - c0)
+    mem = (torch.cuda.max_memory_allocated() - base) / 2 ** 30 if cuda else _rss_gb() - rss0
+    return statistics.median(times), statistics.median(cpu_times), mem
+
+
 def measure(arm: str, size: str, pewa: bool, ugl: bool, args) -> dict:
     """All columns of one row (runs in its own process unless --smoke)."""
     from torch.utils.flop_counter import FlopCounterMode
@@ -156,36 +190,17 @@ def measure(arm: str, size: str, pewa: bool, ugl: bool, args) -> dict:
     for p in trainable:
         p.requires_grad_(True)
 
-    # training steps
-    opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=1e-4)
-    scaler = torch.amp.GradScaler("cuda", enabled=dtype == torch.float16)
+    # training steps (on a CPU under a memory limit: a failed allocation ends the columns)
     steps = args.paper_steps if size == "paper" else args.steps
-    rss0 = _rss_gb()
-    if cuda:
-        torch.cuda.synchronize()
-        torch.cuda.reset_peak_memory_stats()
-        base = torch.cuda.memory_allocated()
-    times = []
-    for i in range(steps + 1):
-        if cuda:
-            torch.cuda.synchronize()
-        t0 = time.perf_counter()
-        with torch.autocast("cuda" if cuda else "cpu", dtype=dtype or torch.float32, enabled=dtype is not None):
-            losses = model(images, targets)
-        opt.zero_grad(set_to_none=True)
-        scaler.scale(losses["loss"]).backward()
-        scaler.step(opt)
-        scaler.update()
-        if cuda:
-            torch.cuda.synchronize()
-        if i:                                  # step 0 is the warm-up
-            times.append(time.perf_counter() - t0)
-    step_s = statistics.median(times)
-    if cuda:
-        mem_gb = (torch.cuda.max_memory_allocated() - base) / 2 ** 30
-    else:
-        mem_gb = _rss_gb() - rss0
-    del opt, losses
+    try:
+        step_s, step_cpu, mem_gb = _train(model, images, targets, steps, dtype, cuda)
+        train = {"train_mem_gb": mem_gb, "train_images_s": batch * frames_per_sample / step_s,
+                 "train_images_cpu_s": batch * frames_per_sample / step_cpu}
+    except (RuntimeError, MemoryError) as exc:
+        if not isinstance(exc, MemoryError) and "memory" not in str(exc).lower():
+            raise
+        train = {"train_error": f"out of memory ({str(exc).splitlines()[0][:80]})"}
+    model.zero_grad(set_to_none=True)
 
     # inference: the tracker's detector on a batch of frames (no frame decoding)
     model.eval()
@@ -211,8 +226,7 @@ def measure(arm: str, size: str, pewa: bool, ugl: bool, args) -> dict:
     return {"arm": arm, "size": size, "pewa": pewa, "ugl": ugl, "input": list(hw), "batch": batch,
             "frames_per_sample": frames_per_sample, "params_m": params / 1e6,
             "params_infer_m": params_infer / 1e6, "gflops_infer": flops_infer / 1e9,
-            "gflops_train_fwd": flops_train_fwd / 1e9, "train_mem_gb": mem_gb,
-            "train_images_s": batch * frames_per_sample / step_s, "train_steps": steps,
+            "gflops_train_fwd": flops_train_fwd / 1e9, **train, "train_steps": steps,
             "infer_fps": n_inf / statistics.median(ts), "device": device}
 
 
@@ -228,11 +242,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--paper-clip", type=int, default=4,
                     help="clip length of the paper-size MOTIP on a CPU (0: the config's 30; on a GPU always 30)")
     ap.add_argument("--device", default="auto")
-    ap.add_argument("--min-free-gb", type=float, default=8.0,
-                    help="skip paper-size rows on a CPU when less memory than this is free")
     ap.add_argument("--smoke", action="store_true", help="tiny sizes, one step, in this process")
     ap.add_argument("--json", default=None, help="also write the rows to this file")
     ap.add_argument("--one", default=None, help=argparse.SUPPRESS)     # a child process's row
+    ap.add_argument("--mem-limit-gb", type=float, default=0.0, help=argparse.SUPPRESS)
     return ap
 
 
@@ -241,6 +254,8 @@ def _child(arm, size, name, args) -> dict:
     cmd = [sys.executable, str(Path(__file__).resolve()), "--one", json.dumps([arm, size, name]),
            "--threads", str(args.threads), "--steps", str(args.steps), "--paper-steps", str(args.paper_steps),
            "--paper-clip", str(args.paper_clip), "--device", args.device]
+    if not args.device.startswith("cuda") and not torch.cuda.is_available():
+        cmd += ["--mem-limit-gb", f"{max(_free_gb() - 1.5, 1.0):.1f}"]
     proc = subprocess.run(cmd, check=False, capture_output=True, text=True)
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
     if proc.returncode or not lines:
@@ -251,16 +266,21 @@ def _child(arm, size, name, args) -> dict:
 
 def table(rows: list[dict]) -> str:
     head = ("| arm | size | variant | params (train / infer) | GFLOPs / frame (infer / train fwd) "
-            "| train mem. GB | train images/s | inference fps |")
+            "| train mem. GB | train images/s (per CPU-s) | inference fps |")
     out = [head, "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         if "error" in r:
             out.append(f"| {r['arm']} | {r['size']} | {r['variant']} | {r['error']} | | | | |")
             continue
+        if "train_error" in r:
+            mem, ips = r["train_error"], "-"
+        else:
+            mem = f"{r['train_mem_gb']:.2f}"
+            ips = (f"{r['train_images_s']:.2f} ({r['train_images_cpu_s']:.2f}; "
+                   f"{r['train_steps']} step{'s' if r['train_steps'] > 1 else ''})")
         out.append(f"| {r['arm']} | {r['size']} {r['input'][0]}x{r['input'][1]} | {r['variant']} | "
                    f"{r['params_m']:.2f} M / {r['params_infer_m']:.2f} M | "
-                   f"{r['gflops_infer']:.1f} / {r['gflops_train_fwd']:.1f} | {r['train_mem_gb']:.2f} | "
-                   f"{r['train_images_s']:.2f} ({r['train_steps']} step{'s' if r['train_steps'] > 1 else ''}) | "
+                   f"{r['gflops_infer']:.1f} / {r['gflops_train_fwd']:.1f} | {mem} | {ips} | "
                    f"{r['infer_fps']:.2f} |")
     return "\n".join(out)
 
@@ -272,6 +292,9 @@ def main(argv=None) -> int:
     flags = {v[0]: v[1:] for v in VARIANTS}
     if args.one:
         arm, size, name = json.loads(args.one)
+        if args.mem_limit_gb:                  # allocations past it fail here, not in the OOM killer
+            cap = int(args.mem_limit_gb * 2 ** 30)
+            resource.setrlimit(resource.RLIMIT_DATA, (cap, cap))
         row = measure(arm, size, *flags[name], args)
         print(json.dumps({**row, "variant": name}))
         return 0
@@ -292,11 +315,7 @@ def main(argv=None) -> int:
         for size in args.sizes:
             for name in args.variants:
                 t0 = time.perf_counter()
-                free = _free_gb()
-                if size == "paper" and not device.startswith("cuda") and free < args.min_free_gb:
-                    row = {"arm": arm, "size": size, "variant": name,
-                           "error": f"skipped: {free:.1f} GB of memory free (< --min-free-gb {args.min_free_gb})"}
-                elif args.smoke:
+                if args.smoke:
                     row = {**measure(arm, size, *flags[name], args), "variant": name}
                 else:
                     row = _child(arm, size, name, args)
