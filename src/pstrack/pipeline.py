@@ -8,6 +8,19 @@ Every step writes into ``work/<step>`` and a marker ``work/steps/<step>.json`` w
 has finished; a rerun skips finished steps (the TFP and training steps also resume
 within themselves). Ground truth is read only to synthesise the points, to train the
 box-supervised reference and to score.
+
+Protocol (:mod:`pstrack.data.splits`): the training frames are split into **fit** frames
+(the detector trains on them) and **validation** frames (their last 20 % unless
+``val_frames`` says otherwise); the scored frames must not overlap the training frames of
+the same sequence (refused with an error), and a run with no range gets the default
+half split. Every choice is made on the validation frames: the checkpoint (validation
+HOTA every ``val_every`` epochs, the best kept) and BYTE's score thresholds (a sweep over
+:func:`pstrack.eval.validation.threshold_grid`, saved in ``work/steps/train_<mode>.json``
+every validation is a line of ``run_<mode>/validation.jsonl``). The validation reference of a label mode is its own
+labels: gt boxes for the box-supervised run, the TFP pseudo boxes (made from the
+points) for the point-supervised run, which so never sees a gt box. **The scored model
+is the one fitted on the fit frames** (it is not retrained on fit + validation). The
+scored frames are read only by the ``track_<mode>`` steps, after every choice is fixed.
 """
 
 from __future__ import annotations
@@ -20,19 +33,22 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from pstrack.config import config_to_dict, resolve_config, save_config
 from pstrack.data.groundtruth import read_gt
 from pstrack.data.motio import read_mot
-from pstrack.data.ranges import parse_frame_range
 from pstrack.data.sequence import find_sequences
+from pstrack.data.splits import parse_range, range_text, resolve_split
 from pstrack.data.synthetic import SynthConfig, generate_dataset
+from pstrack.devices import resolve_device
 from pstrack.errors import PstrackError, PstrackWarning
 from pstrack.eval.metrics import combine_scores, score_sequence, summarise
 from pstrack.eval.pseudo_quality import pseudo_quality
 from pstrack.eval.pseudo_quality import summarise as summarise_pseudo
+from pstrack.eval.validation import detect_frames_of, detection_recall, validate
 from pstrack.fingerprint import check_record, digest, file_digest, frames_digest
-from pstrack.fsutil import atomic_write_text
+from pstrack.fsutil import atomic_save, atomic_write_text
 from pstrack.labels.points import (
     annotation_cost,
     points_path,
@@ -43,8 +59,9 @@ from pstrack.labels.pseudo_boxes import read_pseudo
 from pstrack.locks import folder_lock, refuse_input_as_output
 from pstrack.pseudo.labelling import PseudoConfig, pseudo_label
 from pstrack.pseudo.show import show_pseudo
+from pstrack.runs import load_model
 from pstrack.track.byte import ByteTracker
-from pstrack.track.dataset import track_dataset
+from pstrack.track.dataset import DETECTOR_BYTE_DEFAULTS, track_dataset
 from pstrack.train.config import TrainConfig, load_train_config
 from pstrack.train.loop import train
 from pstrack.train.refine import RefineConfig, refine
@@ -62,7 +79,9 @@ class PipelineConfig:
     Data: ``data`` (dataset root; ``None`` = generate a synthetic one with ``synth``
     settings), ``split``; ``train_sequences`` / ``eval_sequences`` (names; ``None`` = all
     sequences for each), ``train_frames`` / ``eval_frames`` (``'FIRST-LAST'``, 1-based
-    inclusive, or ``None`` = all).
+    inclusive, or ``None``: the default split, see :mod:`pstrack.data.splits`),
+    ``val_frames`` (carved from the training frames; ``None``: their last 20 %),
+    ``val_every`` (epochs between validations for the checkpoint choice; 0: only the last).
     Labels: ``points_dir`` (your own clicks; ``None`` = synthesise from gt centres with
     ``noise_sigma`` pixels of noise, ``seed``).
     Steps: ``pseudo`` (TFP settings), ``train`` (:class:`~pstrack.train.config.TrainConfig`
@@ -82,6 +101,8 @@ class PipelineConfig:
     eval_sequences: list[str] | None = None
     train_frames: str | None = None
     eval_frames: str | None = None
+    val_frames: str | None = None
+    val_every: int = 5
     points_dir: str | None = None
     noise_sigma: float = 0.0
     seed: int = 0
@@ -106,12 +127,16 @@ class PipelineConfig:
             raise PstrackError(f"modes must be a non-empty list of 'points' and 'box', got {self.modes}")
         if not isinstance(self.rounds, int) or self.rounds < 0:
             raise PstrackError(f"rounds must be an integer >= 0, got {self.rounds!r}")
+        if not isinstance(self.val_every, int) or self.val_every < 0:
+            raise PstrackError(f"val_every must be an integer >= 0, got {self.val_every!r}")
+        for name in ("train_frames", "eval_frames", "val_frames"):
+            parse_range(getattr(self, name))          # bad text fails here, before any work
 
 
 # config keys that never change a step's output
 RUN_ONLY = ("work", "progress")
 _RUN_ONLY_NESTED = {"pseudo": ("workers",), "train": ("threads", "num_workers", "progress")}
-_DATA_STEP_KEYS = ("split", "train_sequences", "train_frames", "noise_sigma", "seed")
+_DATA_STEP_KEYS = ("split", "train_sequences", "train_frames", "eval_frames", "val_frames", "noise_sigma", "seed")
 
 
 class Pipeline:
@@ -221,6 +246,19 @@ class Pipeline:
             raise PstrackError(f"sequences not found: {', '.join(missing)}", self.data_root)
         return [by[n] for n in names]
 
+    @property
+    def split(self):
+        """The :class:`~pstrack.data.splits.FrameSplit` of this run (overlapping training and
+        scored frames of the same sequences are refused here, before any step runs)."""
+        if getattr(self, "_split", None) is None:
+            train = self.sequences(self.cfg.train_sequences)
+            score = self.sequences(self.cfg.eval_sequences)
+            shared = {s.name for s in train} & {s.name for s in score}
+            lengths = [s.length for s in train if s.name in shared] or [s.length for s in train]
+            self._split = resolve_split(self.cfg.train_frames, self.cfg.eval_frames, self.cfg.val_frames,
+                                        min(lengths) if lengths else None, same_sequences=bool(shared))
+        return self._split
+
     def _seqmap(self, names: list[str] | None) -> str | None:
         if names is None:
             return None
@@ -237,7 +275,7 @@ class Pipeline:
         """Points of the training sequences and frames only (what a user would click):
         gt box centres plus ``noise_sigma`` pixels of noise."""
         rng = np.random.default_rng(self.cfg.seed)
-        frames = parse_frame_range(self.cfg.train_frames)
+        frames = self.split.train                   # fit + validation frames
         n_points = 0
         for old in (self.work / "points").glob("*.txt"):     # a redone step leaves no stale sequence
             old.unlink()
@@ -260,7 +298,7 @@ class Pipeline:
             # held-out sequences have no points by design: no warning for them
             warnings.filterwarnings("ignore", message=r".*no points file", category=PstrackWarning)
             files = pseudo_label(cfg, progress=self.cfg.progress, overwrite=self.overwrite)
-        frames = parse_frame_range(self.cfg.train_frames)
+        frames = self.split.train
         per_seq = {}
         for seq in self.sequences(self.cfg.train_sequences):
             gt = read_gt(seq)
@@ -277,18 +315,64 @@ class Pipeline:
                             compare=self.work / "pseudo_naive", points=points_dir, step=10, max_frames=2)
         return {"naive": naive, "pictures": [str(f) for f in files]}
 
+    def validation_reference(self, mode: str, pseudo: str = "pseudo") -> list[tuple]:
+        """``(sequence, reference table)`` of the validation frames for label ``mode``: gt
+        boxes (box mode) or the pseudo boxes of folder ``pseudo`` with score > 0 (points
+        mode: the points user's own labels; no gt is read)."""
+        a, b = self.split.val
+        out = []
+        for seq in self.sequences(self.cfg.train_sequences):
+            if mode == "box":
+                ref = read_gt(seq)
+            else:
+                path = self.work / pseudo / f"{seq.name}.txt"
+                if not path.is_file():
+                    continue
+                ref = read_mot(path, what="pseudo-box")
+                ref = ref.select(ref.score > 0)
+            out.append((seq, ref.select((ref.frame >= a) & (ref.frame <= b))))
+        return out
+
     def train_mode(self, mode: str, points_dir: Path, pseudo: str = "pseudo", run_name: str | None = None):
+        """Fit the detector of ``mode`` on the fit frames; validate every ``val_every``
+        epochs (and at the last) on the validation frames; keep the best checkpoint as
+        ``<run>/val_best.pt`` and its BYTE thresholds. Returns the run folder, the chosen
+        weights and the validation (chosen epoch, thresholds, HOTA and recall there)."""
+        split = self.split
         overrides = {k: v for k, v in self.cfg.train.items() if k != "model"}
         overrides.update(data=str(self.data_root), split=self.cfg.split, labels=mode,
-                         out=str(self.work / (run_name or f"run_{mode}")), train_frames=self.cfg.train_frames,
+                         out=str(self.work / (run_name or f"run_{mode}")), train_frames=range_text(split.fit),
                          seqmap=self._seqmap(self.cfg.train_sequences), seed=self.cfg.seed,
                          device=self.cfg.device, progress=self.cfg.progress)
         if mode == "points":
             overrides.update(points=str(points_dir), pseudo=str(self.work / pseudo))
         cfg = load_train_config(None, overrides, self.cfg.train.get("model"))
         run = Path(cfg.out)
-        train(cfg, resume=(run / "checkpoint.pt").is_file(), overwrite=self.overwrite)
-        return str(run)
+        ref = self.validation_reference(mode, pseudo)
+        log_path = run / "validation.jsonl"
+        every = self.cfg.val_every
+
+        def on_epoch_end(model, epoch):
+            if cfg.arch != "dense" or not ref or (epoch != cfg.epochs and (not every or epoch % every)):
+                return None
+            v = validate(model, ref, cfg.input_size, split.val, "cpu" if self.cfg.device == "cpu"
+                         else next(model.parameters()).device.type)
+            row = {"epoch": epoch, **v.to_dict()}
+            best = _best_validation(log_path)
+            log_path.parent.mkdir(parents=True, exist_ok=True)
+            with open(log_path, "a") as f:
+                f.write(json.dumps(row) + "\n")
+            if best is None or v.hota > best["HOTA"]:
+                atomic_save(run / "val_best.pt", lambda tmp: torch.save(model.state_dict(), tmp))
+            return {"val_HOTA": v.hota}
+
+        train(cfg, resume=(run / "checkpoint.pt").is_file(), overwrite=self.overwrite, on_epoch_end=on_epoch_end)
+        best = _best_validation(log_path)
+        if best is None:
+            return {"run": str(run), "validation": None}
+        return {"run": str(run), "weights": str(run / "val_best.pt"),
+                "validation": {k: best[k] for k in ("epoch", "frames", "association", "HOTA", "recall")}}
+
 
     def refine_round(self, r: int, points_dir: Path) -> dict:
         """Self-training round ``r``: the points run of round ``r - 1`` refines that round's
@@ -300,7 +384,7 @@ class Pipeline:
                     "split": self.cfg.split, "points": str(points_dir), "pseudo": str(self.work / prev_pseudo),
                     "out": str(self.work / f"pseudo_round{r}"), "device": self.cfg.device}
         files = refine(resolve_config(RefineConfig, None, settings))
-        frames = parse_frame_range(self.cfg.train_frames)
+        frames = self.split.train
         per_seq = {}
         for seq in self.sequences(self.cfg.train_sequences):
             if seq.name not in files:
@@ -311,14 +395,24 @@ class Pipeline:
             per_seq[seq.name] = pseudo_quality(read_pseudo(files[seq.name]), gt)
         return summarise_pseudo(per_seq)
 
-    def track_and_score(self, mode: str, run_name: str | None = None):
-        frames = parse_frame_range(self.cfg.eval_frames)
+    def track_and_score(self, mode: str, run_name: str | None = None, trained: dict | None = None):
+        """Track the scored frames with the model and BYTE thresholds chosen on validation
+        (``trained``: what :meth:`train_mode` returned; explicit ``association`` settings of
+        the config win over the chosen ones) and score them; also the detector's recall at
+        the chosen first-pass threshold on the scored frames and on every 4th fit frame."""
+        frames = self.split.score
+        run_dir = self.work / (run_name or f"run_{mode}")
         out = self.work / f"tracks_{mode}"
         seqs = self.sequences(self.cfg.eval_sequences)
-        results = track_dataset(self.work / (run_name or f"run_{mode}"), self.data_root, out, self.cfg.device,
+        trained = trained or {}
+        chosen = dict((trained.get("validation") or {}).get("association") or {})
+        params = {**chosen, **(self.cfg.association or {})}
+        dense = self.cfg.train.get("arch", "dense") == "dense"   # the other arms link with their decoders
+        results = track_dataset(run_dir, self.data_root, out, self.cfg.device,
                                 frames=frames, render=self.cfg.render,
-                                association_params=self.cfg.association or None,
-                                progress=False, sequences=seqs)
+                                association_params=(params or None) if dense else None,
+                                progress=False, sequences=seqs, weights=trained.get("weights"),
+                                keep_detections=dense)
         raws, per_seq, fps = [], {}, []
         for seq in seqs:
             res = results[seq.name]
@@ -327,11 +421,38 @@ class Pipeline:
             per_seq[seq.name] = summarise(raw)
             fps.append((res.frames, res.detector_seconds, res.association_seconds))
         combined = summarise(combine_scores(raws))
+        thr = float(params.get("high_score_threshold", DETECTOR_BYTE_DEFAULTS["high_score_threshold"]))
+        found = total = 0
+        for seq in seqs if dense else []:
+            gt = read_gt(seq)
+            dets = results[seq.name].detections
+            n_gt = int(np.isin(gt.frame, list(dets)).sum())
+            found += detection_recall(dets, gt, thr) * n_gt
+            total += n_gt
+        recall = {"threshold": thr, "scored": found / max(total, 1) if dense else None,
+                  "fit": self.fit_recall(run_dir, thr, trained.get("weights")) if dense else None}
         n = sum(f for f, _, _ in fps)
         timing = {"frames": n, "detector_fps": n / max(sum(d for _, d, _ in fps), 1e-9),
                   "association_fps": n / max(sum(a for _, _, a in fps), 1e-9),
                   "fps": n / max(sum(d + a for _, d, a in fps), 1e-9)}
-        return {"combined": combined, "sequences": per_seq, "timing": timing}
+        return {"combined": combined, "sequences": per_seq, "timing": timing, "association": params,
+                "recall": recall}
+
+    def fit_recall(self, run_dir: Path, threshold: float, weights=None, step: int = 4) -> float:
+        """Detector recall (IoU 0.5, score >= ``threshold``) on every ``step``-th fit frame of
+        the training sequences, against gt (a diagnostic of the generalisation gap, read
+        after training)."""
+        device = resolve_device(self.cfg.device)
+        model, cfg = load_model(run_dir, device, weights=weights)
+        found = total = 0
+        for seq in self.sequences(self.cfg.train_sequences):
+            fit = self.split.fit or (1, seq.length)
+            dets = detect_frames_of(model, seq, cfg["input_size"], fit, device, step=step)
+            gt = read_gt(seq)
+            n = int(np.isin(gt.frame, list(dets)).sum())
+            found += detection_recall(dets, gt, threshold) * n
+            total += n
+        return found / max(total, 1)
 
     # -- the whole run ------------------------------------------------------------------
     def run(self) -> dict:
@@ -349,6 +470,8 @@ class Pipeline:
     def _steps(self) -> dict:
         if self.cfg.data is None:
             self.step("synth", self.make_data, keys=("synth",), after=(), data=False)
+        if not self._dry:
+            self.log(f"[split] {self.split.describe()}")
         if self.cfg.points_dir:
             points_dir = Path(self.cfg.points_dir)
         else:
@@ -361,30 +484,51 @@ class Pipeline:
             picture = self.step("pseudo_picture", lambda: self.make_pseudo_picture(points_dir),
                                 keys=("pseudo", *_DATA_STEP_KEYS), after=("synth", "points", "pseudo"))
             pseudo["naive"] = (picture or {}).get("naive")
-        scores = {}
+        scores, validation = {}, {}
         for mode in self.cfg.modes:
-            self.step(f"train_{mode}", lambda m=mode: self.train_mode(m, points_dir),
-                      keys=("train", "device", *_DATA_STEP_KEYS),
-                      after=("synth", "points", "pseudo") if mode == "points" else ("synth",))
+            trained = self.step(f"train_{mode}", lambda m=mode: self.train_mode(m, points_dir),
+                                keys=("train", "device", "val_every", *_DATA_STEP_KEYS),
+                                after=("synth", "points", "pseudo") if mode == "points" else ("synth",))
             run_name = None
             if mode == "points":
                 for r in range(1, self.cfg.rounds + 1):        # records: all settings, all steps before
                     pseudo[f"round{r}"] = self.step(f"refine_round{r}", lambda r=r: self.refine_round(r, points_dir))
                     run_name = f"run_points_round{r}"
-                    self.step(f"train_points_round{r}",
-                              lambda r=r, n=run_name: self.train_mode("points", points_dir, f"pseudo_round{r}", n))
-            scores[mode] = self.step(f"track_{mode}", lambda m=mode, n=run_name: self.track_and_score(m, n),
+                    trained = self.step(f"train_points_round{r}", lambda r=r, n=run_name: self.train_mode(
+                        "points", points_dir, f"pseudo_round{r}", n))
+            if not isinstance(trained, dict):          # a run from before validation, or a dry pass
+                trained = {"run": trained, "validation": None}
+            validation[mode] = trained.get("validation")
+            scores[mode] = self.step(f"track_{mode}",
+                                     lambda m=mode, n=run_name, t=trained: self.track_and_score(m, n, t),
                                      keys=("eval_sequences", "eval_frames", "association", "render",
                                            "device", "split", "rounds"),
                                      after=("synth", f"train_{mode}") if run_name is None else None)
         if self._dry:
             return {}
-        results = {"scores": scores, "pseudo_quality": pseudo, "timings": dict(self.timings)}
+        split = self.split
+        results = {"scores": scores, "pseudo_quality": pseudo, "timings": dict(self.timings),
+                   "validation": validation,
+                   "split": {"fit": range_text(split.fit), "val": range_text(split.val),
+                             "score": range_text(split.score), "default": split.default}}
         if len(scores) == 2:
             results["ratio"] = {k: scores["points"]["combined"][k] / max(scores["box"]["combined"][k], 1e-9)
                                 for k in METRIC_KEYS}
         atomic_write_text(self.work / "results.json", json.dumps(results, indent=1))
         return results
+
+
+def _best_validation(path: Path) -> dict | None:
+    """The row of highest validation HOTA in a ``validation.jsonl`` (first on ties), or ``None``."""
+    if not path.is_file():
+        return None
+    best = None
+    for line in path.read_text().splitlines():
+        if line.strip():
+            row = json.loads(line)
+            if best is None or row["HOTA"] > best["HOTA"]:
+                best = row
+    return best
 
 
 def results_table(results: dict) -> str:
@@ -403,7 +547,9 @@ def write_pipeline_report(pipe: Pipeline, results: dict) -> Path:
     work = pipe.work
     rows = {f"{m}-supervised": s["combined"] for m, s in results["scores"].items()}
     notes = [f"Scored on {', '.join(next(iter(results['scores'].values()))['sequences'])}"
-             + (f", frames {pipe.cfg.eval_frames}" if pipe.cfg.eval_frames else "") + "."]
+             + (f", frames {results['split']['score']}" if results.get("split", {}).get("score") else "")
+             + (f"; thresholds and checkpoint chosen on frames {results['split']['val']}"
+                if results.get("split", {}).get("val") else "") + "."]
     for mode, s in results["scores"].items():
         t = s["timing"]
         notes.append(f"{mode}: detector {t['detector_fps']:.1f} fps, association {t['association_fps']:.0f} fps, "

@@ -39,16 +39,24 @@ def read_run_config(run_dir: str | Path) -> dict:
         raise PstrackError(f"malformed YAML: {exc}".splitlines()[0], cfg_path) from None
 
 
-def load_model(run_dir: str | Path, device: str = "cpu") -> tuple[torch.nn.Module, dict]:
+def load_model(run_dir: str | Path, device: str = "cpu",
+               weights: str | Path | None = None) -> tuple[torch.nn.Module, dict]:
     """The trained model of a run folder, in eval mode on ``device``, and the run's
     config as a plain dict (``arch``, ``input_size`` ``[H, W]``, ``labels``, ``model`` = the
     DetectorConfig or, for ``arch: motip`` / ``armot``, the MotipConfig / ArmotConfig
     fields, ...). Uses ``model.pt``,
-    or the last ``checkpoint.pt`` of a run that has not finished (with a warning)."""
+    or the last ``checkpoint.pt`` of a run that has not finished (with a warning); or
+    ``weights``, a state-dict file of the same model (e.g. ``val_best.pt``, the checkpoint
+    chosen on validation frames)."""
     run = Path(run_dir)
     cfg_path = run / "config.yaml"
     cfg = read_run_config(run)
-    weights = run / "model.pt"
+    if weights is not None:
+        weights = Path(weights)
+        if not weights.is_file():
+            raise PstrackError("no such weights file", weights)
+    else:
+        weights = run / "model.pt"
     if not weights.is_file():
         weights = run / "checkpoint.pt"
         if not weights.is_file():

@@ -22,7 +22,9 @@ def demo_config(work: str = "pstrack-demo", data: str | None = None, epochs: int
     synthetic sequence has its own outfit colours, so the split is in time, as MOT17's
     "half" protocol); a ResNet-18 detector at 256x320 trained with bf16 on the CPU. With
     ``data`` the same on a real dataset (all its sequences, split by ``train_frames`` /
-    ``eval_frames`` when given)."""
+    ``eval_frames`` when given, else by the default half split of
+    :mod:`pstrack.data.splits`; overlapping ranges are refused). The last 20 % of the
+    training frames validate (checkpoint and BYTE's thresholds), never the scored ones."""
     train = {"epochs": epochs or 6, "input_size": [256, 320], "batch_size": 8, "threads": threads}
     if data is None:
         return PipelineConfig(work=work, seed=seed,
@@ -39,8 +41,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "differs is otherwise an error); matching steps are kept")
     p.add_argument("--work", default="pstrack-demo", help="output folder (default ./pstrack-demo)")
     p.add_argument("--data", default=None, help="run on this dataset root instead of synthetic data")
-    p.add_argument("--train-frames", default=None, help="train on frames A-B (synthetic default 1-80)")
-    p.add_argument("--eval-frames", default=None, help="score on frames A-B (synthetic default 81-120)")
+    p.add_argument("--train-frames", default=None, help="train on frames A-B (synthetic default 1-80; with --data: the first half)")
+    p.add_argument("--eval-frames", default=None, help="score on frames A-B (synthetic default 81-120; with --data: the second half); "
+                        "must not overlap the training frames")
     p.add_argument("--epochs", type=int, default=None, help="training epochs per label mode")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=1,

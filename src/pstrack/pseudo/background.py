@@ -1,8 +1,9 @@
 """A static background image of a sequence, for the GrabCut backend's motion cue.
 
-Pseudo-labelling is offline, so every frame of a sequence is available: the per-pixel
-temporal median of frames sampled across the sequence removes the moving objects and
-leaves the background (for a fixed camera). :func:`is_static` checks that the camera is
+Pseudo-labelling is offline, so every frame it labels is available: the per-pixel
+temporal median of frames sampled across **the labelled frames** (never the others, e.g.
+the scored frames of a train / score split) removes the moving objects and leaves the
+background (for a fixed camera). :func:`is_static` checks that the camera is
 fixed enough for this to be meaningful.
 """
 
@@ -25,13 +26,18 @@ def moving_fraction(frame: np.ndarray, background: np.ndarray, threshold: float)
 
 
 def sequence_background(seq, num_samples: int = 30, threshold: float = 30.0,
-                        max_moving: float = 0.25) -> np.ndarray | None:
+                        max_moving: float = 0.25, frames=None) -> np.ndarray | None:
     """The background image of a :class:`~pstrack.data.sequence.Sequence` (float32
     RGB ``(H, W, 3)``), or ``None`` when the camera does not look static: the median of
-    ``num_samples`` frames spread over the sequence, rejected when on average more than
+    ``num_samples`` frames spread over ``frames`` (1-based frame numbers, e.g. those that
+    have points; ``None``: the whole sequence), rejected when on average more than
     ``max_moving`` of the pixels of those frames differ from it by over ``threshold``
-    grey levels (a moving camera, or too few frames to remove the objects)."""
+    grey levels (a moving camera, or too few frames to remove the objects). Reads only
+    frames among ``frames``."""
     numbers = seq.frame_numbers
+    if frames is not None:
+        wanted = {int(k) for k in frames}
+        numbers = [k for k in numbers if k in wanted]
     if len(numbers) < 3:
         return None
     pick = np.unique(np.linspace(0, len(numbers) - 1, min(num_samples, len(numbers))).round().astype(int))

@@ -32,6 +32,7 @@ import signal
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 from tqdm import tqdm
 
 from pstrack.config import config_to_dict, save_config
@@ -182,7 +183,9 @@ def process_sequence(cfg: PseudoConfig, seq, segmenter=None, progress=None) -> P
     bg, on_motion = None, float("nan")
     if hasattr(seg, "set_background"):
         if cfg.motion != "off":
-            bg = sequence_background(seq, cfg.background_samples, cfg.motion_threshold)
+            # only the frames being labelled: never frames the user holds out (e.g. to score)
+            bg = sequence_background(seq, cfg.background_samples, cfg.motion_threshold,
+                                     frames=np.unique(points.frame))
             if bg is None and cfg.motion == "on":
                 warn(f"{seq.name}: the camera does not look static; GrabCut runs without motion cue")
             bg, on_motion = gate_background(cfg, seq.frame, points, bg)

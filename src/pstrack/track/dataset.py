@@ -91,7 +91,8 @@ def track_dataset(run_dir: str | Path, data: str | Path, out: str | Path, device
                   split: str | None = None, frames: tuple[int, int] | None = None,
                   render: bool = False, association_params: dict | None = None,
                   use_embeddings: bool = False, batch_size: int = 8, progress: bool = True,
-                  motip_thresholds: dict | None = None, sequences=None) -> dict[str, TrackResult]:
+                  motip_thresholds: dict | None = None, sequences=None, weights: str | Path | None = None,
+                  keep_detections: bool = False) -> dict[str, TrackResult]:
     """Track every sequence of ``data`` (a dataset root, a video file or an image folder),
     or the given ``sequences`` (:class:`~pstrack.data.sequence.Sequence` objects), with the
     model in ``run_dir``; write ``<out>/<seq>.txt`` (MOT tracker format) and, with
@@ -100,9 +101,11 @@ def track_dataset(run_dir: str | Path, data: str | Path, out: str | Path, device
     Dense runs link detections with BYTE (``association_params``, ``use_embeddings``);
     MOTIP runs (``arch: motip``) with their ID decoder and AR-MOT runs (``arch: armot``)
     with constrained decoding (:class:`~pstrack.track.armot_tracker.ArmotTracker`),
-    ``motip_thresholds`` as in :func:`run_association` (one frame at a time)."""
+    ``motip_thresholds`` as in :func:`run_association` (one frame at a time). ``weights``: a
+    state dict in place of the run's ``model.pt`` (e.g. the checkpoint chosen on validation
+    frames); ``keep_detections`` keeps each frame's detections in ``TrackResult.detections``."""
     device = resolve_device(device)
-    model, cfg = load_model(run_dir, device=device)
+    model, cfg = load_model(run_dir, device=device, weights=weights)
     motip = run_arch(cfg) in ("motip", "armot")
     if motip and (association_params or use_embeddings):
         raise PstrackError("a MOTIP run identifies objects with its ID decoder: BYTE association "
@@ -113,7 +116,8 @@ def track_dataset(run_dir: str | Path, data: str | Path, out: str | Path, device
     seqs = list(sequences) if sequences is not None else find_sequences(data, split=split)
     for seq in tqdm(seqs, desc="track", unit="seq", disable=not progress or len(seqs) < 2):
         tracker = run_association(model, cfg, seq.fps, association_params, use_embeddings, motip_thresholds)
-        res = track_sequence(detector, tracker, seq, frames, batch_size=1 if motip else batch_size)
+        res = track_sequence(detector, tracker, seq, frames, batch_size=1 if motip else batch_size,
+                             keep_detections=keep_detections)
         res.write(out / f"{seq.name}.txt")
         if render:
             render_tracks(seq, res, out / f"{seq.name}.mp4", frames=frames)

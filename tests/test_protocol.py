@@ -1,0 +1,160 @@
+"""The evaluation protocol: train / validation / score frame ranges, refusal of overlapping
+ranges, BYTE's thresholds and the checkpoint chosen on validation frames, and the scored
+frames read only to score (a frame-access spy over a whole pipeline run)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from pstrack.data.splits import carve_validation, resolve_split
+from pstrack.errors import PstrackError
+
+TINY = {"epochs": 2, "input_size": [96, 128], "batch_size": 4, "threads": 1,
+        "model": {"head_channels": 16, "embed_dim": 8}}
+
+
+# -- ranges --------------------------------------------------------------------------------
+def test_default_split_is_the_half_protocol_with_validation_carved_from_training():
+    s = resolve_split(num_frames=795)
+    assert s.default and s.train == (1, 397) and s.score == (398, 795)
+    assert s.fit == (1, 317) and s.val == (318, 397)          # last 20 %, rounded up
+    given = resolve_split("1-397", "398-795", num_frames=795)
+    assert not given.default and (given.fit, given.val, given.score) == ((1, 317), (318, 397), (398, 795))
+
+
+def test_one_range_given_fills_the_other_side():
+    assert resolve_split("1-100", None, num_frames=150).score == (101, 150)
+    assert resolve_split(None, "51-150", num_frames=150).train == (1, 50)
+
+
+@pytest.mark.parametrize("train, score, val, match", [
+    ("1-400", "398-795", None, "overlap the scored frames"),
+    ("1-795", None, None, "leave no frames to score"),
+    (None, "1-300", None, "no earlier frames"),
+    ("1-397", "398-795", "390-400", "overlap the scored frames|inside the training"),
+    ("1-397", "398-795", "100-200", "start or the end"),
+    ("1-397", "398-795", "1-397", "leave no training frames"),
+])
+def test_bad_ranges_are_refused(train, score, val, match):
+    with pytest.raises(PstrackError, match=match):
+        resolve_split(train, score, val, num_frames=795)
+
+
+def test_disjoint_sequences_may_use_all_frames_and_validation_stays_on_training_side():
+    s = resolve_split(None, None, num_frames=10, same_sequences=False)
+    assert s.score is None and s.fit == (1, 8) and s.val == (9, 10)
+    assert carve_validation((1, 397), (1, 80)) == ((81, 397), (1, 80))
+
+
+# -- the threshold sweep --------------------------------------------------------------------
+def test_sweep_picks_thresholds_that_keep_the_weak_true_detections():
+    """Detections of two walking people score 0.35 (true) and a ghost 0.9 only on one frame:
+    the sweep must choose a first-pass threshold <= 0.35, since above it nothing is tracked."""
+    from pstrack.data.motio import MotTable
+    from pstrack.eval.metrics import score_sequence, summarise
+    from pstrack.eval.validation import detection_recall, link, threshold_grid
+
+    frames = range(1, 31)
+    rows, dets = [], {}
+    for k in frames:
+        boxes = np.array([[10 + k, 10, 30 + k, 60], [100 - k, 20, 120 - k, 70]], np.float32)
+        for i, b in enumerate(boxes):
+            rows.append((k, i + 1, b[0], b[1], b[2] - b[0], b[3] - b[1]))
+        dets[k] = {"boxes": boxes, "scores": np.array([0.35, 0.35], np.float32), "embeddings": None}
+    a = np.asarray(rows, np.float64)
+    gt = MotTable(a[:, 0].astype(int), a[:, 1].astype(int), a[:, 2:6].astype(np.float32),
+                  np.ones(len(a), np.float32), np.zeros((len(a), 0)), np.arange(len(a)))
+    assert detection_recall(dets, gt, 0.3) == 1.0 and detection_recall(dets, gt, 0.4) == 0.0
+    hota = {}
+    for p in threshold_grid():
+        hota[(p["high_score_threshold"], p["new_track_threshold"])] = summarise(
+            score_sequence(gt, link(dets, 25.0, p), frames=(1, 30)))["HOTA"]
+    best = max(hota, key=hota.get)
+    assert best[0] <= 0.35 and best[1] <= 0.35 and hota[best] > 0.5
+    assert hota[(0.4, 0.5)] == 0.0
+
+
+# -- the whole pipeline under a frame-access spy --------------------------------------------
+@pytest.fixture(scope="module")
+def spied_run(tmp_path_factory):
+    from pstrack.data.sequence import Sequence
+    from pstrack.pipeline import Pipeline, PipelineConfig
+
+    work = tmp_path_factory.mktemp("proto") / "work"
+    cfg = PipelineConfig(work=str(work), synth={"num_seqs": 1, "num_frames": 14, "num_objects": 3,
+                                                "width": 128, "height": 96, "seed": 2},
+                         train_frames="1-10", eval_frames="11-14", val_every=1, train=dict(TINY),
+                         render=False, progress=False)
+    reads: list[tuple[str, int]] = []
+    current = {"step": None}
+    original_frame, original_step = Sequence.frame, Pipeline.step
+
+    def frame(self, k):
+        reads.append((current["step"], int(k)))
+        return original_frame(self, k)
+
+    def step(self, name, fn):
+        current["step"] = name
+        return original_step(self, name, fn)
+
+    n = torch.get_num_threads()
+    mp = pytest.MonkeyPatch()
+    mp.setattr(Sequence, "frame", frame)
+    mp.setattr(Pipeline, "step", step)
+    try:
+        results = Pipeline(cfg, log=lambda *a: None).run()
+    finally:
+        mp.undo()
+        torch.set_num_threads(n)
+    return work, results, reads
+
+
+def test_scored_frames_are_read_only_to_score(spied_run):
+    _, results, reads = spied_run
+    scored = [(s, k) for s, k in reads if k >= 11]
+    assert scored, "the spy saw no scored frame at all"
+    assert {s for s, _ in scored} <= {"track_points", "track_box"}
+    # the pseudo-labelling step (GrabCut's background model included) reads labelled frames only
+    assert {k for s, k in reads if s in ("pseudo", "pseudo_picture")} <= set(range(1, 11))
+    # validation frames are read while training (the choices), never trained on
+    assert results["split"] == {"fit": "1-8", "val": "9-10", "score": "11-14", "default": False}
+
+
+def test_choices_come_from_validation_and_are_saved(spied_run):
+    work, results, _ = spied_run
+    for mode in ("points", "box"):
+        v = results["validation"][mode]
+        assert v["frames"] == [9, 10] and v["epoch"] in (1, 2)
+        rows = [json.loads(r) for r in (work / f"run_{mode}" / "validation.jsonl").read_text().splitlines()]
+        assert [r["epoch"] for r in rows] == [1, 2]
+        assert v["HOTA"] == max(r["HOTA"] for r in rows)
+        assert (work / f"run_{mode}" / "val_best.pt").is_file()
+        assert results["scores"][mode]["association"] == v["association"]
+        saved = json.loads((work / "steps" / f"train_{mode}.json").read_text())["result"]
+        assert saved["validation"]["association"] == v["association"]
+        assert 0.0 <= results["scores"][mode]["recall"]["scored"] <= 1.0
+
+
+def test_overlapping_ranges_refused_by_the_pipeline_and_the_commands(tmp_path, capsys):
+    from helpers import make_sequence
+
+    from pstrack.cli import main
+    from pstrack.config import save_config
+    from pstrack.pipeline import PipelineConfig, run_pipeline
+
+    seq = make_sequence(tmp_path / "data", frames=12)
+    cfg = PipelineConfig(work=str(tmp_path / "w"), data=str(seq), train_frames="1-8", eval_frames="6-12",
+                         train=dict(TINY), progress=False)
+    with pytest.raises(PstrackError, match="overlap the scored frames"):
+        run_pipeline(cfg, log=lambda *a: None)
+    assert not (tmp_path / "w" / "points").exists()             # refused before any step ran
+    save_config(cfg, tmp_path / "pipe.yaml")
+    assert main(["run", "--config", str(tmp_path / "pipe.yaml")]) == 2
+    assert "overlap the scored frames" in capsys.readouterr().err
+    assert main(["demo", "--data", str(seq), "--work", str(tmp_path / "d"),
+                 "--train-frames", "1-12"]) == 2
+    assert "leave no frames to score" in capsys.readouterr().err
