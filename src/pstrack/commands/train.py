@@ -79,7 +79,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("model (DetectorConfig, or MotipConfig for --arch motip)")
     g.add_argument("--backbone", help="resnet18, resnet34 or resnet50 (default: resnet18 dense, resnet50 motip)")
     g.add_argument("--pretrained", help="'torchvision' or a state-dict file for the backbone")
-    g.add_argument("--box-loss", dest="box_loss", choices=("ugl", "l1", "giou"), help="default ugl")
+    g.add_argument("--box-loss", dest="box_loss", choices=("ugl", "ugl-laplace", "l1", "giou"),
+                   help="default ugl (the paper's Gaussian NLL); ugl-laplace: the same weighting, Laplace likelihood")
     g.add_argument("--no-pewa", dest="use_pewa", action="store_false", default=None,
                    help="train without PEWA")
 

@@ -17,7 +17,7 @@ import torch
 import torch.nn.functional as F
 from torchvision.ops import generalized_box_iou_loss
 
-BOX_LOSSES = ("ugl", "l1", "giou")
+BOX_LOSSES = ("ugl", "ugl-laplace", "l1", "giou")
 
 
 def _zero(*like: torch.Tensor) -> torch.Tensor:
@@ -57,6 +57,22 @@ def ugl_loss(pred: torch.Tensor, target: torch.Tensor, s_joint: torch.Tensor,
     return (err2 / (2.0 * sigma2) + 0.5 * torch.log(sigma2)).mean()
 
 
+def ugl_laplace_loss(pred: torch.Tensor, target: torch.Tensor, s_joint: torch.Tensor,
+                     eps: float = 0.1) -> torch.Tensor:
+    """UGL with a Laplace likelihood: ``mean_i sum_k ( |e_ik| / b_i + log(2 b_i) )`` with
+    ``b_i = 1 / (S_joint_i + eps)`` and ``e`` the normalised box error (module doc).
+
+    The same uncertainty weighting as :func:`ugl_loss`, but the gradient of each coordinate
+    is ``sign(e) / b`` (L1's, scaled by the box's reliability) instead of the Gaussian's
+    ``e / sigma^2``, which vanishes for the small normalised errors of a nearly right box.
+    Arguments and return as :func:`ugl_loss`."""
+    if pred.shape[0] == 0:
+        return _zero(pred)
+    err = normalised_box_error(pred, target).abs()
+    b = 1.0 / (s_joint.float().clamp_min(0.0) + eps)
+    return (err / b[:, None] + torch.log(2.0 * b)[:, None]).sum(dim=1).mean()
+
+
 def l1_box_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     """``mean_i sum_k |e_ik|`` of the normalised box error (module doc) of ``(N, 4)`` xyxy
     pixel boxes; scalar float32 (0 when N == 0)."""
@@ -75,9 +91,11 @@ def giou_box_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
 
 def box_loss(kind: str, pred: torch.Tensor, target: torch.Tensor, s_joint: torch.Tensor,
              eps: float = 0.1) -> torch.Tensor:
-    """Dispatch on ``kind`` in :data:`BOX_LOSSES`; only ``'ugl'`` uses ``s_joint``."""
+    """Dispatch on ``kind`` in :data:`BOX_LOSSES`; only ``'ugl'`` and ``'ugl-laplace'`` use ``s_joint``."""
     if kind == "ugl":
         return ugl_loss(pred, target, s_joint, eps)
+    if kind == "ugl-laplace":
+        return ugl_laplace_loss(pred, target, s_joint, eps)
     if kind == "l1":
         return l1_box_loss(pred, target)
     if kind == "giou":

@@ -6,7 +6,8 @@ of the zoomed frame, with ``f < 1`` the frame lies at a random place on the canv
 horizontal flip, then colour jitter (brightness, contrast, saturation, hue). Points and boxes
 go through the same map; objects whose point leaves the canvas are dropped, boxes are
 clipped to the visible frame area and a box clipped to less than one pixel of width or
-height keeps its point but gets box score 0.
+height keeps its point but gets box score 0. A mosaic (:func:`mosaic`, with probability
+``mosaic_p``) joins four such samples, a quadrant of each.
 
 All coordinates are pixels; boxes are ``xyxy``; points ``(x, y)``. Continuous coordinates
 put pixel ``i`` on ``[i, i + 1)``.
@@ -35,6 +36,8 @@ class Augment:
             (0.75, 1.25).
         brightness, contrast, saturation: factors drawn from ``[1 - v, 1 + v]``.
         hue: shift drawn from ``[-v, v]`` of the hue circle (v <= 0.5).
+        mosaic_p: probability that a frame sample is a mosaic of four augmented samples
+            (:func:`mosaic`; frame samples only, clips never).
     """
 
     hflip_p: float = 0.5
@@ -43,14 +46,15 @@ class Augment:
     contrast: float = 0.2
     saturation: float = 0.2
     hue: float = 0.02
+    mosaic_p: float = 0.0
 
     def __post_init__(self):
         self.scale_range = tuple(float(v) for v in self.scale_range)
         lo, hi = self.scale_range
         if not (0 < lo <= hi):
             raise PstrackError(f"scale_range must be 0 < lo <= hi, got {self.scale_range}")
-        if not 0 <= self.hflip_p <= 1:
-            raise PstrackError(f"hflip_p must be in [0, 1], got {self.hflip_p}")
+        if not 0 <= self.hflip_p <= 1 or not 0 <= self.mosaic_p <= 1:
+            raise PstrackError(f"hflip_p and mosaic_p must be in [0, 1], got {self.hflip_p}, {self.mosaic_p}")
         if not 0 <= self.hue <= 0.5 or min(self.brightness, self.contrast, self.saturation) < 0:
             raise PstrackError("colour jitter amounts must be >= 0 (hue <= 0.5)")
 
@@ -160,4 +164,36 @@ def augment_sample(img: np.ndarray, labels: FrameLabels, input_size, pad: tuple[
     out.boxes[:, 1::2] = np.clip(out.boxes[:, 1::2], vis[1], vis[3])
     tiny = ((out.boxes[:, 2] - out.boxes[:, 0]) < 1) | ((out.boxes[:, 3] - out.boxes[:, 1]) < 1)
     out.box_scores[tiny] = 0.0
+    return canvas, out
+
+
+def mosaic(parts: list[tuple[np.ndarray, FrameLabels]], input_size,
+           rng: np.random.Generator) -> tuple[np.ndarray, FrameLabels]:
+    """Four augmented canvases (uint8 ``(H, W, 3)``, labels in canvas pixels) -> one: a
+    centre drawn uniformly in the middle half of the canvas splits it into four quadrants,
+    quadrant ``k`` shows the same region of canvas ``k``. An object is kept in the quadrant
+    that holds its point, its box clipped to that quadrant (box score 0 below one pixel of
+    width or height). YOLOv4's mosaic without its rescaling (the zoom of each canvas
+    already varies the scale)."""
+    H, W = input_size
+    cx = int(round(rng.uniform(0.25, 0.75) * W))
+    cy = int(round(rng.uniform(0.25, 0.75) * H))
+    regions = [(0, 0, cx, cy), (cx, 0, W, cy), (0, cy, cx, H), (cx, cy, W, H)]
+    canvas = np.empty((H, W, 3), np.uint8)
+    kept = []
+    for (img, lab), (x0, y0, x1, y1) in zip(parts, regions):
+        canvas[y0:y1, x0:x1] = img[y0:y1, x0:x1]
+        p = lab.points
+        inside = (p[:, 0] >= x0) & (p[:, 0] < x1) & (p[:, 1] >= y0) & (p[:, 1] < y1)
+        part = lab.select(inside)
+        part = FrameLabels(part.points.copy(), part.ids, part.boxes.copy(), part.box_scores.copy())
+        part.boxes[:, 0::2] = np.clip(part.boxes[:, 0::2], x0, x1)
+        part.boxes[:, 1::2] = np.clip(part.boxes[:, 1::2], y0, y1)
+        tiny = ((part.boxes[:, 2] - part.boxes[:, 0]) < 1) | ((part.boxes[:, 3] - part.boxes[:, 1]) < 1)
+        part.box_scores[tiny] = 0.0
+        kept.append(part)
+    out = FrameLabels(np.concatenate([k.points for k in kept]).astype(np.float32).reshape(-1, 2),
+                      np.concatenate([k.ids for k in kept]).astype(np.int64),
+                      np.concatenate([k.boxes for k in kept]).astype(np.float32).reshape(-1, 4),
+                      np.concatenate([k.box_scores for k in kept]).astype(np.float32))
     return canvas, out

@@ -79,13 +79,18 @@ def load_checkpoint(path: Path) -> dict:
 
 
 def restore_checkpoint(path: Path, cfg_dict: dict, model, optimizer, scheduler, scaler, rank: int,
-                       world: int, seed: int) -> tuple[int, list[list], list[dict]]:
-    """Load ``path`` into the model, optimizer, scheduler and grad scaler (refusing a run made
-    with other settings) and restore this process's random states. Returns the epochs done,
-    the per-step loss history and the per-epoch records."""
+                       world: int, seed: int, ema=None) -> tuple[int, list[list], list[dict]]:
+    """Load ``path`` into the model, optimizer, scheduler, grad scaler and, if given, the
+    weight average ``ema`` (refusing a run made with other settings) and restore this
+    process's random states. Returns the epochs done, the per-step loss history and the
+    per-epoch records."""
     state = load_checkpoint(path)
     check_compatible(state["config"], cfg_dict)
     model.load_state_dict(state["model"])
+    if ema is not None:
+        if "ema" not in state:
+            raise PstrackError("cannot resume with ema: the run was made without it", path)
+        ema.load_state_dict(state["ema"])
     optimizer.load_state_dict(state["optimizer"])
     scheduler.load_state_dict(state["scheduler"])
     scaler.load_state_dict(state["scaler"])

@@ -18,6 +18,7 @@ from pstrack.runs import ARCHS
 from pstrack.train.augment import Augment
 
 AMP_MODES = ("auto", "bf16", "fp16", "off")
+SCHEDULES = ("step", "cosine")
 
 
 
@@ -38,10 +39,13 @@ class TrainConfig:
     ``cache_frames`` (keep resized frames in memory, default; off: read each from disk when drawn).
     Input: ``input_size`` ``(H, W)`` pixels (letterbox; :mod:`pstrack.model.transform`).
     Augmentation: ``augment`` on/off, ``hflip_p``, ``scale_range``, ``brightness``,
-    ``contrast``, ``saturation``, ``hue`` (:class:`~pstrack.train.augment.Augment`).
+    ``contrast``, ``saturation``, ``hue``, ``mosaic_p`` (:class:`~pstrack.train.augment.Augment`).
     Optimisation: ``epochs``, ``batch_size`` (per process), ``lr``, ``backbone_lr_mult``,
     ``weight_decay``, ``warmup`` and ``lr_drops`` (fractions of all steps), ``lr_gamma``,
-    ``grad_clip`` (max gradient norm; 0 = off).
+    ``schedule`` (``'step'``: the drops; ``'cosine'``: cosine decay to 0 after the warm-up,
+    ``lr_drops`` ignored), ``ema`` (decay of an exponential moving average of the weights
+    per step, e.g. 0.99; 0 = off; with it ``model.pt`` and the epoch hook get the averaged
+    weights), ``grad_clip`` (max gradient norm; 0 = off).
     Runtime: ``device`` (``auto|cpu|cuda``), ``amp`` (``auto|bf16|fp16|off``),
     ``num_workers`` (data-loader processes), ``threads`` (torch CPU threads; 0 = torch's
     default), ``seed``, ``progress``.
@@ -70,6 +74,7 @@ class TrainConfig:
     contrast: float = 0.2
     saturation: float = 0.2
     hue: float = 0.02
+    mosaic_p: float = 0.0
     epochs: int = 10
     batch_size: int = 4
     lr: float = 1e-3
@@ -78,6 +83,8 @@ class TrainConfig:
     warmup: float = 0.1
     lr_drops: tuple[float, ...] = (0.6, 0.9)
     lr_gamma: float = 0.1
+    schedule: str = "step"
+    ema: float = 0.0
     grad_clip: float = 0.1
     device: str = "auto"
     amp: str = "auto"
@@ -117,6 +124,10 @@ class TrainConfig:
             problems.append("warmup must be in [0, 1) and lr_drops in (0, 1] (fractions of all steps)")
         if self.num_workers < 0 or self.threads < 0:
             problems.append("num_workers and threads must be >= 0")
+        if self.schedule not in SCHEDULES:
+            problems.append(f"schedule must be one of {SCHEDULES}, got {self.schedule!r}")
+        if not 0.0 <= self.ema < 1.0:
+            problems.append(f"ema must be in [0, 1), got {self.ema}")
         if problems:
             raise PstrackError("bad train config: " + "; ".join(problems))
 
@@ -125,7 +136,7 @@ class TrainConfig:
         if not self.augment:
             return None
         return Augment(self.hflip_p, self.scale_range, self.brightness, self.contrast,
-                       self.saturation, self.hue)
+                       self.saturation, self.hue, self.mosaic_p)
 
     def detector_config(self, num_ids: int | None = None):
         """The :class:`~pstrack.model.detector.DetectorConfig` of ``model`` (unknown keys are

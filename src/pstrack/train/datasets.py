@@ -33,7 +33,7 @@ from pstrack.model.transform import (
     letterbox_params,
     resize_frame,
 )
-from pstrack.train.augment import Augment, augment_sample
+from pstrack.train.augment import Augment, augment_sample, mosaic
 
 
 # -- the dataset ---------------------------------------------------------------------------
@@ -102,6 +102,11 @@ class FrameDataset(torch.utils.data.Dataset):
         rng = np.random.default_rng([self.seed, self.epoch, int(i)])
         canvas, lab = augment_sample(self.images[i], self.labels[i], self.input_size, self.pads[i],
                                      self.augment, rng)
+        if self.augment is not None and self.augment.mosaic_p > 0 and rng.random() < self.augment.mosaic_p:
+            others = rng.integers(0, len(self.items), size=3)
+            parts = [(canvas, lab)] + [augment_sample(self.images[j], self.labels[j], self.input_size,
+                                                      self.pads[j], self.augment, rng) for j in others]
+            canvas, lab = mosaic(parts, self.input_size, rng)
         seq, frame = self.items[i]
         return {
             "image": torch.from_numpy(np.ascontiguousarray(canvas.transpose(2, 0, 1))),   # numpy: cheaper

@@ -54,6 +54,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import logging
+import math
 import os
 import random
 import time
@@ -112,15 +113,39 @@ def param_groups(model: torch.nn.Module, lr: float, backbone_lr_mult: float,
     return out
 
 
-def lr_factor(step: int, total: int, warmup: float, drops: tuple[float, ...], gamma: float) -> float:
+def lr_factor(step: int, total: int, warmup: float, drops: tuple[float, ...], gamma: float,
+              schedule: str = "step") -> float:
     """Learning-rate factor at optimizer step ``step`` (0-based) of ``total``: linear warm-up
-    over ``warmup * total`` steps, times ``gamma`` after each fraction in ``drops``."""
+    over ``warmup * total`` steps, then (``schedule='step'``) times ``gamma`` after each
+    fraction in ``drops``, or (``'cosine'``) ``0.5 * (1 + cos(pi * t))`` with ``t`` going
+    from 0 to 1 over the steps after the warm-up."""
     n_warm = int(round(warmup * total))
     factor = (step + 1) / n_warm if step < n_warm else 1.0
+    if schedule == "cosine":
+        if step < n_warm:
+            return factor
+        t = (step - n_warm) / max(1, total - n_warm)
+        return 0.5 * (1.0 + math.cos(math.pi * min(1.0, t)))
     for d in drops:
         if step >= int(round(d * total)):
             factor *= gamma
     return factor
+
+
+def make_ema(model: torch.nn.Module, decay: float):
+    """An exponential moving average of ``model``'s parameters and buffers
+    (:class:`torch.optim.swa_utils.AveragedModel`), updated once per optimizer step with
+    decay ``min(decay, (1 + n) / (10 + n))`` after ``n`` updates (the ramp lets a short run's
+    average forget the random initialisation). Eval mode; ``.module`` is the averaged model."""
+    from torch.optim.swa_utils import AveragedModel
+
+    def avg(averaged, current, n):
+        d = min(decay, (1.0 + float(n)) / (10.0 + float(n)))
+        return averaged * d + current * (1.0 - d)
+
+    ema = AveragedModel(model, avg_fn=avg, use_buffers=True)
+    ema.eval()
+    return ema
 
 
 def targets_to(targets, device: str):
@@ -263,15 +288,18 @@ def train(cfg: TrainConfig, resume: bool = False,
         steps_per_epoch = len(loader)
         total_steps = steps_per_epoch * cfg.epochs
         scheduler = torch.optim.lr_scheduler.LambdaLR(
-            optimizer, lambda s: lr_factor(s, total_steps, cfg.warmup, cfg.lr_drops, cfg.lr_gamma))
+            optimizer, lambda s: lr_factor(s, total_steps, cfg.warmup, cfg.lr_drops, cfg.lr_gamma, cfg.schedule))
         dtype = amp_dtype(cfg.amp, device)
         scaler = torch.amp.GradScaler("cuda", enabled=dtype == torch.float16)
         dev_type = "cuda" if device.startswith("cuda") else "cpu"
 
+        ema = make_ema(model, cfg.ema) if cfg.ema > 0 else None
+
         start_epoch, history, epoch_log = 0, [], []
         if resume and ckpt_path.exists():
             start_epoch, history, epoch_log = restore_checkpoint(
-                ckpt_path, cfg_dict, model, optimizer, scheduler, scaler, info.rank, info.world, cfg.seed)
+                ckpt_path, cfg_dict, model, optimizer, scheduler, scaler, info.rank, info.world, cfg.seed,
+                ema=ema)
         elif resume and info.is_main:
             warn(f"{ckpt_path} not found: starting a new run")
         if info.rank and start_epoch == 0:
@@ -303,6 +331,8 @@ def train(cfg: TrainConfig, resume: bool = False,
                                     cfg.grad_clip, where=f"epoch {epoch + 1}, step {len(history) + 1}")
                 lr = max(g["lr"] for g in optimizer.param_groups)    # the base (non-backbone) lr
                 scheduler.step()
+                if ema is not None:
+                    ema.update_parameters(model)
                 values = ddp.mean_over_ranks(values.cpu().double())
                 sums += values
                 history.append([epoch + 1, len(history) + 1, float(lr)] + [float(v) for v in values])
@@ -316,13 +346,14 @@ def train(cfg: TrainConfig, resume: bool = False,
             rng_states = ddp.gather_objects(rng_state())
             if info.is_main:
                 if on_epoch_end is not None:
-                    extra = on_epoch_end(model, epoch + 1)
+                    extra = on_epoch_end(model if ema is None else ema.module, epoch + 1)
                     if extra:
                         record.update({k: float(v) for k, v in extra.items()})
                     model.train()
                 epoch_log.append(record)
                 save_checkpoint(ckpt_path, {
                     "epoch": epoch + 1, "config": cfg_dict, "model": model.state_dict(),
+                    **({"ema": ema.state_dict()} if ema is not None else {}),
                     "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
                     "scaler": scaler.state_dict(), "rng": rng_states,
                     "history": torch.tensor(history, dtype=torch.float64), "epochs": epoch_log})
@@ -335,7 +366,8 @@ def train(cfg: TrainConfig, resume: bool = False,
                           f"{record['images_per_s']:.1f} images/s")
             ddp.barrier()
         if info.is_main:
-            save_torch(run / "model.pt", model.state_dict())
+            final = model if ema is None else ema.module
+            save_torch(run / "model.pt", final.state_dict())
             if start_epoch >= cfg.epochs and history:
                 write_step_log(run, history)
                 write_epoch_log(run, epoch_log)
