@@ -1,17 +1,26 @@
-"""PETS09-S2L1 benchmark: point- vs box-supervised training of the same detector.
+"""PETS09-S2L1 benchmark: point- vs box-supervised training of the same detector, per seed.
 
-Protocol (the MOT "half" split): train on frames 1-397, score on frames 398-795.
+Protocol (:mod:`pstrack.data.splits`): the training frames 1-397 are split into fit
+frames 1-317 (the detector trains on them) and validation frames 318-397 (the checkpoint
+and BYTE's thresholds are chosen there, by the pipeline); frames 398-795 are scored and
+read only for that. The scored model is the one fitted on 1-317 (not retrained on 1-397).
+
 - point-supervised: gt box centres of frames 1-397 -> TFP pseudo boxes (default offline
-  GrabCut backend) -> PEWA + UGL training;
-- box-supervised: the gt boxes of frames 1-397;
-same detector, schedule, resolution and seed for both. Prints HOTA, DetA, AssA, MOTA, IDF1
-of both on frames 398-795, the ratio HOTA_point / HOTA_box, tracking fps, the wall time of
-each step, and writes ``<work>/pets.json``. Rerunning with the same ``--work`` resumes
-(finished steps are skipped).
+  GrabCut backend) -> PEWA + UGL training; validated against its own pseudo boxes;
+- box-supervised: the gt boxes of frames 1-317; validated against the gt of 318-397;
+same detector, schedule, resolution and seed for both.
+
+Per seed and as mean and min-max over the finished seeds it prints HOTA, DetA, AssA, MOTA,
+IDF1 of both modes on frames 398-795, the ratio HOTA_point / HOTA_box, the thresholds
+chosen on validation, the detector's recall (IoU 0.5, score >= the chosen first-pass
+threshold) on fit vs scored frames, tracking fps; and, with ``--cross-video``, the
+PETS-trained models tracking TUD-Campus (all its frames; thresholds as chosen on PETS).
+Each seed runs in ``<work>/seed<N>`` and resumes there; seeds can run one at a time
+(``--seeds 0``, then ``--seeds 1``), the summary covers every finished seed in ``--work``.
 
 Usage::
 
-    .venv/bin/python bench/pets.py [--work runs/pets] [--epochs 30] [--input-size 288x384]
+    .venv/bin/python bench/pets.py --work /work/runs12/pets --seeds 0,1,2 [--cross-video]
 """
 
 from __future__ import annotations
@@ -22,62 +31,170 @@ import sys
 import time
 from pathlib import Path
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "PETS09-S2L1"
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
+DATA = SHARED / "PETS09-S2L1"
+TUD = SHARED / "TUD-Campus"
+KEYS = ("HOTA", "DetA", "AssA", "MOTA", "IDF1")
+
+# the detector recipe measured on the validation frames (docs/results.md, issue 12 log)
+RECIPE = {"epochs": 8, "batch_size": 8, "input_size": [288, 384], "backbone_lr_mult": 1.0,
+          "schedule": "cosine", "ema": 0.99, "mosaic_p": 0.5, "scale_range": [0.5, 2.0]}
+
+
+def cross_video(work: Path, data: Path, results: dict, device: str = "cpu") -> dict:
+    """HOTA etc. of each mode's chosen model tracking every frame of ``data`` (another
+    video), with the BYTE thresholds chosen on PETS' validation frames. Resumable
+    (``<work>/cross_<name>.json``)."""
+    from pstrack.data.groundtruth import read_gt
+    from pstrack.data.motio import read_mot
+    from pstrack.data.sequence import open_sequence
+    from pstrack.eval.metrics import score_sequence, summarise
+    from pstrack.track.dataset import track_dataset
+
+    seq = open_sequence(data)
+    done = work / f"cross_{seq.name}.json"
+    if done.is_file():
+        return json.loads(done.read_text())
+    out = {}
+    for mode, s in results["scores"].items():
+        weights = work / f"run_{mode}" / "val_best.pt"
+        res = track_dataset(work / f"run_{mode}", data, work / f"cross_{seq.name}_{mode}", device,
+                            association_params=s.get("association") or None, progress=False,
+                            sequences=[seq], weights=weights if weights.is_file() else None)
+        pred = read_mot(work / f"cross_{seq.name}_{mode}" / f"{seq.name}.txt")
+        out[mode] = {**summarise(score_sequence(read_gt(seq), pred, num_frames=seq.length)),
+                     "fps": res[seq.name].fps}
+    done.write_text(json.dumps(out, indent=1))
+    return out
+
+
+def _pct(v):
+    return f"{100 * v:.1f}"
+
+
+def summary(work: Path) -> str:
+    """Per-seed rows and mean / min-max of every finished seed under ``work``."""
+    import numpy as np
+
+    rows = []
+    for d in sorted(work.glob("seed*")):
+        f = d / "pets.json"
+        if f.is_file():
+            rows.append((int(d.name[4:]), json.loads(f.read_text())))
+    if not rows:
+        return "no finished seed"
+    lines = ["| seed | mode | " + " | ".join(KEYS) + " | thresholds (high / new) | val HOTA | epoch "
+             "| recall fit / scored | fps | TUD HOTA |",
+             "|---|---|" + "---|" * (len(KEYS) + 6)]
+    agg: dict[str, list] = {}
+    for seed, r in rows:
+        for mode, s in r["scores"].items():
+            c, v, rec = s["combined"], r["validation"].get(mode) or {}, s["recall"]
+            a = s["association"]
+            tud = (r.get("cross") or {}).get(mode, {}).get("HOTA")
+            lines.append(f"| {seed} | {mode} | " + " | ".join(_pct(c[k]) for k in KEYS)
+                         + f" | {a.get('high_score_threshold')} / {a.get('new_track_threshold')}"
+                         + f" | {_pct(v.get('HOTA', float('nan')))} | {v.get('epoch')}"
+                         + f" | {_pct(rec['fit'])} / {_pct(rec['scored'])} | {s['timing']['fps']:.1f}"
+                         + f" | {'-' if tud is None else _pct(tud)} |")
+            for k in KEYS:
+                agg.setdefault(f"{mode}:{k}", []).append(c[k])
+            agg.setdefault(f"{mode}:recall_gap", []).append(rec["fit"] - rec["scored"])
+            if tud is not None:
+                agg.setdefault(f"{mode}:TUD", []).append(tud)
+        if "ratio" in r:
+            agg.setdefault("ratio", []).append(r["ratio"]["HOTA"])
+    seeds = ",".join(str(s) for s, _ in rows)
+    lines.append("")
+    lines.append(f"mean [min-max] over seeds {seeds}:")
+    for key, vals in agg.items():
+        v = np.asarray(vals)
+        scale = 1 if key == "ratio" else 100
+        lines.append(f"  {key}: {scale * v.mean():.2f} [{scale * v.min():.2f}-{scale * v.max():.2f}] (n={len(v)})")
+    return "\n".join(lines)
 
 
 def main(argv=None) -> int:
-    from pstrack.pipeline import (
-        PipelineConfig,
-        results_table,
-        run_pipeline,
-    )
+    from pstrack.pipeline import PipelineConfig, results_table, run_pipeline
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", default=str(DATA), help="the PETS09-S2L1 sequence folder")
-    ap.add_argument("--work", default="runs/pets", help="output folder (resumable)")
-    ap.add_argument("--epochs", type=int, default=30)
+    ap.add_argument("--work", default="runs/pets", help="output folder (one seed<N> folder per seed; resumable)")
+    ap.add_argument("--train-frames", default="1-397")
+    ap.add_argument("--eval-frames", default="398-795")
+    ap.add_argument("--seeds", default="0", help="comma-separated seeds to run (e.g. 0,1,2)")
+    ap.add_argument("--epochs", type=int, default=RECIPE["epochs"])
     ap.add_argument("--input-size", default="288x384", help="H x W")
-    ap.add_argument("--batch-size", type=int, default=8)
+    ap.add_argument("--batch-size", type=int, default=RECIPE["batch_size"])
     ap.add_argument("--lr", type=float, default=None)
+    ap.add_argument("--set", nargs="*", default=[], help="more train settings key=value (YAML values)")
     ap.add_argument("--noise-sigma", type=float, default=0.0, help="px of noise on the training points")
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--modes", default="points,box",
+                    help="label modes; two processes may run one mode each in the same --work, then "
+                         "a run with both gathers them (finished steps are skipped)")
+    ap.add_argument("--val-every", type=int, default=3, help="epochs between validations (checkpoint choice)")
+    ap.add_argument("--cross-video", nargs="?", const=str(TUD), default=None,
+                    help="also track this other video (default TUD-Campus) with the PETS models")
     ap.add_argument("--render", action="store_true", help="also write mp4s of the tracks")
+    ap.add_argument("--summary-only", action="store_true", help="print the summary of finished seeds")
     ap.add_argument("--threads", type=int, default=1,
                     help="torch CPU threads (default 1: on a shared 2-core machine two threads "
                          "stall badly whenever another process runs; 0 = torch's default)")
     args = ap.parse_args(argv)
+    work = Path(args.work)
+    if args.summary_only:
+        print(summary(work))
+        return 0
     if not Path(args.data).is_dir():
         print(f"no PETS09-S2L1 at {args.data}", file=sys.stderr)
         return 2
+    import yaml
+
     h, w = (int(v) for v in args.input_size.lower().split("x"))
-    train = {"epochs": args.epochs, "input_size": [h, w], "batch_size": args.batch_size,
-             "threads": args.threads}
+    train = {**{k: v for k, v in RECIPE.items()}, "epochs": args.epochs, "input_size": [h, w],
+             "batch_size": args.batch_size, "threads": args.threads}
+    for item in args.set:
+        k, v = item.split("=", 1)
+        if k.startswith("model."):
+            train.setdefault("model", {})[k[6:]] = yaml.safe_load(v)
+        else:
+            train[k] = yaml.safe_load(v)
     if args.lr is not None:
         train["lr"] = args.lr
-    cfg = PipelineConfig(work=args.work, data=args.data, train_frames="1-397", eval_frames="398-795",
-                         noise_sigma=args.noise_sigma, seed=args.seed, train=train, render=args.render)
-    t0 = time.perf_counter()
-    results = run_pipeline(cfg)
-    total = time.perf_counter() - t0
+    for seed in (int(s) for s in args.seeds.split(",") if s.strip()):
+        sw = work / f"seed{seed}"
+        cfg = PipelineConfig(work=str(sw), data=args.data, train_frames=args.train_frames,
+                             eval_frames=args.eval_frames, noise_sigma=args.noise_sigma, seed=seed, train=train, render=args.render,
+                             modes=args.modes.split(","), device="cpu", val_every=args.val_every)
+        t0 = time.perf_counter()
+        results = run_pipeline(cfg)
+        if args.cross_video and Path(args.cross_video).is_dir():
+            results["cross"] = cross_video(sw, Path(args.cross_video), results)
+        total = time.perf_counter() - t0
+        print()
+        sp = results["split"]
+        print(f"seed {seed}: {Path(args.data).name}, fit {sp['fit']}, validate {sp['val']}, score "
+              f"{sp['score']}; {args.epochs} epochs at {h}x{w}, batch {args.batch_size}, train settings {train}")
+        print(results_table(results))
+        for name, q in results.get("pseudo_quality", {}).items():
+            print(f"pseudo boxes ({name}) vs gt on frames {args.train_frames}: mean IoU {q['mean_iou']:.3f}, "
+                  f">=0.5 {q['frac_iou50']:.3f}, Spearman(score, IoU) {q['spearman']:.3f}")
+        for mode, s in results["scores"].items():
+            t, rec, v = s["timing"], s["recall"], results["validation"].get(mode) or {}
+            print(f"{mode}: thresholds {s['association']} chosen on {sp['val']} (val HOTA "
+                  f"{_pct(v.get('HOTA', float('nan')))}, epoch {v.get('epoch')}); recall at "
+                  f"{rec['threshold']}: fit {_pct(rec['fit'])} / scored {_pct(rec['scored'])}; "
+                  f"{t['fps']:.1f} fps end to end (detector {t['detector_fps']:.1f})")
+            if "cross" in results:
+                c = results["cross"][mode]
+                print(f"{mode} on TUD-Campus: " + ", ".join(f"{k} {_pct(c[k])}" for k in KEYS))
+        print("wall time per step (s): " + ", ".join(f"{k} {v:.0f}" for k, v in results["timings"].items()))
+        print(f"this run: {total:.0f} s (finished steps of an earlier run are not counted again)")
+        out = sw / "pets.json"
+        out.write_text(json.dumps({"config": vars(args), "seed": seed, **results}, indent=1))
+        print(f"wrote {out}")
     print()
-    print(f"PETS09-S2L1, train frames 1-397, scored on frames 398-795; {args.epochs} epochs at "
-          f"{h}x{w}, batch {args.batch_size}, seed {args.seed}")
-    print(results_table(results))
-    s = results["scores"]
-    for name, q in results.get("pseudo_quality", {}).items():
-        print(f"pseudo boxes ({name}) vs gt on frames 1-397: mean IoU {q['mean_iou']:.3f}, "
-              f">=0.5 {q['frac_iou50']:.3f}, >=0.7 {q['frac_iou70']:.3f}, Spearman(score, IoU) {q['spearman']:.3f}")
-    for mode in s:
-        t = s[mode]["timing"]
-        print(f"{mode}: tracking {t['fps']:.1f} fps end to end (detector {t['detector_fps']:.1f} fps, "
-              f"association {t['association_fps']:.0f} fps), IDSW {s[mode]['combined']['IDSW']}")
-    print("wall time per step (s): " + ", ".join(f"{k} {v:.0f}" for k, v in results["timings"].items()))
-    print(f"this run: {total:.0f} s (finished steps of an earlier run are not counted again)")
-    if "ratio" in results:
-        print(f"ratio HOTA_point / HOTA_box = {results['ratio']['HOTA']:.3f}")
-    out = Path(args.work) / "pets.json"
-    out.write_text(json.dumps({"config": vars(args), **{k: v for k, v in results.items()}}, indent=1))
-    print(f"wrote {out}")
+    print(summary(work))
     return 0
 
 
