@@ -97,9 +97,9 @@ def spied_run(tmp_path_factory):
         reads.append((current["step"], int(k)))
         return original_frame(self, k)
 
-    def step(self, name, fn):
+    def step(self, name, fn, *args, **kwargs):
         current["step"] = name
-        return original_step(self, name, fn)
+        return original_step(self, name, fn, *args, **kwargs)
 
     n = torch.get_num_threads()
     mp = pytest.MonkeyPatch()
