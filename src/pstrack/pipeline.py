@@ -136,7 +136,7 @@ class PipelineConfig:
 # config keys that never change a step's output
 RUN_ONLY = ("work", "progress")
 _RUN_ONLY_NESTED = {"pseudo": ("workers",), "train": ("threads", "num_workers", "progress")}
-_DATA_STEP_KEYS = ("split", "train_sequences", "train_frames", "eval_frames", "val_frames", "noise_sigma", "seed")
+_DATA_STEP_KEYS = ("split", "train_sequences", "train_frames", "val_frames", "noise_sigma", "seed")
 
 
 class Pipeline:
@@ -258,6 +258,15 @@ class Pipeline:
             self._split = resolve_split(self.cfg.train_frames, self.cfg.eval_frames, self.cfg.val_frames,
                                         min(lengths) if lengths else None, same_sequences=bool(shared))
         return self._split
+
+    def _data_keys(self) -> tuple[str, ...]:
+        """Config keys the training side depends on: :data:`_DATA_STEP_KEYS`, plus
+        ``eval_frames`` when the training frames are derived from it (no ``train_frames``
+        and sequences that may be both trained and scored on)."""
+        c = self.cfg
+        disjoint = (c.train_sequences is not None and c.eval_sequences is not None
+                    and not set(c.train_sequences) & set(c.eval_sequences))
+        return _DATA_STEP_KEYS + (() if disjoint or c.train_frames is not None else ("eval_frames",))
 
     def _seqmap(self, names: list[str] | None) -> str | None:
         if names is None:
@@ -476,18 +485,18 @@ class Pipeline:
             points_dir = Path(self.cfg.points_dir)
         else:
             points_dir = self.work / "points"
-            self.step("points", self.make_points, keys=_DATA_STEP_KEYS, after=("synth",))
+            self.step("points", self.make_points, keys=self._data_keys(), after=("synth",))
         pseudo = {}
         if "points" in self.cfg.modes:
             pseudo["tfp"] = self.step("pseudo", lambda: self.make_pseudo(points_dir),
-                                      keys=("pseudo", *_DATA_STEP_KEYS), after=("synth", "points"))
+                                      keys=("pseudo", *self._data_keys()), after=("synth", "points"))
             picture = self.step("pseudo_picture", lambda: self.make_pseudo_picture(points_dir),
-                                keys=("pseudo", *_DATA_STEP_KEYS), after=("synth", "points", "pseudo"))
+                                keys=("pseudo", *self._data_keys()), after=("synth", "points", "pseudo"))
             pseudo["naive"] = (picture or {}).get("naive")
         scores, validation = {}, {}
         for mode in self.cfg.modes:
             trained = self.step(f"train_{mode}", lambda m=mode: self.train_mode(m, points_dir),
-                                keys=("train", "device", "val_every", *_DATA_STEP_KEYS),
+                                keys=("train", "device", "val_every", *self._data_keys()),
                                 after=("synth", "points", "pseudo") if mode == "points" else ("synth",))
             run_name = None
             if mode == "points":
