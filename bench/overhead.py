@@ -157,7 +157,7 @@ def measure(arm: str, size: str, pewa: bool, ugl: bool, args) -> dict:
     device = resolve_device(args.device)
     cuda = device.startswith("cuda")
     dtype = amp_dtype("auto", device)
-    s = setting(arm, size, args.smoke, args.paper_clip)
+    s = setting(arm, size, args.smoke, 0 if cuda else args.paper_clip)   # a GPU runs the 30 frames
     cfg = dataclasses.replace(s["cfg"], use_pewa=pewa, box_loss="ugl" if ugl else "l1")
     hw, batch = s["hw"], s["batch"]
     torch.manual_seed(0)
