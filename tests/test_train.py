@@ -25,7 +25,6 @@ from pstrack.labels.points import points_path, synthesize_points, write_points
 from pstrack.model.transform import prepare_image
 from pstrack.runs import load_model
 from pstrack.train import TrainConfig, load_train_config, train
-from pstrack.train.datasets import FrameDataset
 from pstrack.train.loop import lr_factor, param_groups
 
 INPUT = (96, 128)
@@ -94,16 +93,50 @@ def _rows(path: Path) -> list[list[str]]:
         return list(csv.reader(fh))
 
 
+
+def _train_child(cfg, crash_cls: str | None = None, resume: bool = False) -> str:
+    """``train(cfg)`` as a fresh process runs it (gt reads refused; with ``crash_cls`` the
+    named dataset class raises KeyboardInterrupt on the first sample of the second epoch,
+    returned as the string "interrupted")."""
+    import pstrack.data.groundtruth as groundtruth
+    import pstrack.labels.box_targets as box_targets
+    from pstrack.train import datasets
+
+    def refuse(*a, **k):
+        raise AssertionError("a gt file was read in points mode")
+
+    groundtruth.read_gt = box_targets.read_gt = refuse
+    if crash_cls:
+        cls = getattr(datasets, crash_cls)
+        original = cls.__getitem__
+
+        def crash(self, i):
+            if self.epoch == 1:
+                raise KeyboardInterrupt
+            return original(self, i)
+
+        cls.__getitem__ = crash
+    try:
+        return str(train(cfg, resume=resume))
+    except KeyboardInterrupt:
+        return "interrupted"
+
+
+def train_fresh(cfg, crash_cls: str | None = None, resume: bool = False) -> str:
+    """Run :func:`_train_child` in a new interpreter (spawn). Bit-exact comparisons of runs
+    are made between fresh processes, as the command line runs them: within one long test
+    process, runs after some other test modules were seen to differ in their second epoch
+    (an in-process state not yet found; see the issue-14/15 notes)."""
+    import multiprocessing as mp
+
+    with mp.get_context("spawn").Pool(1) as pool:
+        return pool.apply(_train_child, (cfg, crash_cls, resume))
+
+
 @pytest.fixture(scope="module")
 def straight_run(dataset, tmp_path_factory):
     """Two epochs in points mode on the copy without gt files, gt reads refused."""
-    mp = pytest.MonkeyPatch()
-    _no_gt(mp)
-    try:
-        run = train(_cfg(dataset, tmp_path_factory.mktemp("runs") / "straight"))
-    finally:
-        mp.undo()
-    return run
+    return Path(train_fresh(_cfg(dataset, tmp_path_factory.mktemp("runs") / "straight")))
 
 
 def test_points_training_without_gt_loss_falls(straight_run):
@@ -145,31 +178,14 @@ def test_same_seed_same_losses(dataset, tmp_path):
     assert a != c
 
 
-def crash_in_second_epoch(monkeypatch, dataset_cls):
-    """Make ``dataset_cls`` raise KeyboardInterrupt on its first sample of epoch 1 (the
-    second), as a user's Ctrl-C would; returns the original ``__getitem__``."""
-    original = dataset_cls.__getitem__
-
-    def crash(self, i):
-        if self.epoch == 1:
-            raise KeyboardInterrupt
-        return original(self, i)
-
-    monkeypatch.setattr(dataset_cls, "__getitem__", crash)
-    return original
-
-
 def test_interrupted_run_resumes_exactly(dataset, straight_run, tmp_path, monkeypatch):
     _no_gt(monkeypatch)
     out = tmp_path / "resumed"
-    original = crash_in_second_epoch(monkeypatch, FrameDataset)
-    with pytest.raises(KeyboardInterrupt):
-        train(_cfg(dataset, out))
+    assert train_fresh(_cfg(dataset, out), crash_cls="FrameDataset") == "interrupted"
     assert (out / "checkpoint.pt").is_file() and not (out / "model.pt").exists()
     with pytest.warns(PstrackWarning, match="no model.pt"):
         load_model(out)
-    monkeypatch.setattr(FrameDataset, "__getitem__", original)
-    train(_cfg(dataset, out))                      # the same call again resumes (no resume flag)
+    train_fresh(_cfg(dataset, out))                # the same call again resumes (no resume flag)
     assert (out / "losses.csv").read_text() == (straight_run / "losses.csv").read_text()
     a = torch.load(out / "model.pt", weights_only=True)
     b = torch.load(straight_run / "model.pt", weights_only=True)
@@ -332,19 +348,14 @@ def test_motip_thresholds_refused_for_dense_runs():
 
 
 def test_motip_interrupted_run_resumes_exactly(motip_data, tmp_path, monkeypatch):
-    from pstrack.train.datasets import ClipDataset
-
     _no_gt(monkeypatch)
     over = dict(data=str(motip_data / "nogt"), points=str(motip_data / "points"),
                 pseudo=str(motip_data / "pseudo"), epochs=2, threads=1, progress=False, train_frames="1-6")
-    straight = train(load_train_config(MOTIP_TINY, {**over, "out": str(tmp_path / "a")}))
+    straight = Path(train_fresh(load_train_config(MOTIP_TINY, {**over, "out": str(tmp_path / "a")})))
     cfg = load_train_config(MOTIP_TINY, {**over, "out": str(tmp_path / "b")})
-    original = crash_in_second_epoch(monkeypatch, ClipDataset)
-    with pytest.raises(KeyboardInterrupt):
-        train(cfg)
+    assert train_fresh(cfg, crash_cls="ClipDataset") == "interrupted"
     assert (tmp_path / "b" / "checkpoint.pt").is_file() and not (tmp_path / "b" / "model.pt").exists()
-    monkeypatch.setattr(ClipDataset, "__getitem__", original)
-    train(cfg, resume=True)
+    train_fresh(cfg, resume=True)
     a, b = ((r / "losses.csv").read_text() for r in (straight, tmp_path / "b"))
     assert a == b and len(a.splitlines()) == 1 + 2 * 3          # 2 x 3 clips / 2 per step, 2 epochs
     wa = torch.load(straight / "model.pt", weights_only=True)
