@@ -157,3 +157,12 @@ def test_track_dataset_uses_the_default_byte_thresholds(tmp_path, run_dir, monke
     assert len(made) == 1
     assert made[0].high_score_threshold == DETECTOR_BYTE_DEFAULTS["high_score_threshold"]
     assert made[0].new_track_threshold == DETECTOR_BYTE_DEFAULTS["new_track_threshold"]
+
+
+def test_track_command_bf16_writes_the_same_format(tmp_path, run_dir):
+    data = make_sequence(tmp_path / "data", frames=4, width=64, height=48)
+    out = tmp_path / "tracks"
+    assert main(["track", "--model", str(run_dir), "--data", str(data), "--out", str(out), "--bf16",
+                 "--device", "cpu"]) == 0
+    rows = (out / "seq01.txt").read_text().splitlines()
+    assert rows and all(r.endswith(",-1,-1,-1") and len(r.split(",")) == 10 for r in rows)

@@ -45,17 +45,20 @@ def make_association(name: str = "byte", frame_rate: float = 30.0, **params) -> 
     raise PstrackError(f"unknown association method {name!r} (known: byte)")
 
 
-def run_detector(model, run_cfg: dict, device: str = "cpu", batch_size: int = 8):
+def run_detector(model, run_cfg: dict, device: str = "cpu", batch_size: int = 8, bf16: bool = False):
     """The detector of a loaded run (:func:`pstrack.runs.load_model`) for tracking:
     :class:`~pstrack.model.inference.MotipInference` for ``arch: motip`` and
     :class:`~pstrack.model.armot.inference.ArmotInference` for ``armot`` (AMP on CUDA),
-    else :class:`~pstrack.model.inference.DenseInference` (traced on the CPU)."""
+    else :class:`~pstrack.model.inference.DenseInference` (traced on the CPU; ``bf16``: its
+    bf16 copy, for CPUs with bf16 units — opt-in, its scores differ from float32's by ~0.002)."""
     input_size = tuple(run_cfg["input_size"])
     if run_arch(run_cfg) in ("motip", "armot"):
         autocast = amp_dtype("auto", device) if str(device).startswith("cuda") else None
         wrapper = ArmotInference if run_arch(run_cfg) == "armot" else MotipInference
         return wrapper(model, input_size, device, autocast)
-    return DenseInference(model, input_size, device, batch_size=batch_size)
+    if bf16 and run_arch(run_cfg) != "dense":
+        raise PstrackError("--bf16 is for dense-detector runs (MOTIP and AR-MOT runs use AMP on CUDA)")
+    return DenseInference(model, input_size, device, batch_size=batch_size, bf16=bf16)
 
 
 def run_association(model, run_cfg: dict, frame_rate: float, association_params: dict | None = None,
@@ -92,7 +95,7 @@ def track_dataset(run_dir: str | Path, data: str | Path, out: str | Path, device
                   render: bool = False, association_params: dict | None = None,
                   use_embeddings: bool = False, batch_size: int = 8, progress: bool = True,
                   motip_thresholds: dict | None = None, sequences=None, weights: str | Path | None = None,
-                  keep_detections: bool = False) -> dict[str, TrackResult]:
+                  keep_detections: bool = False, bf16: bool = False) -> dict[str, TrackResult]:
     """Track every sequence of ``data`` (a dataset root, a video file or an image folder),
     or the given ``sequences`` (:class:`~pstrack.data.sequence.Sequence` objects), with the
     model in ``run_dir``; write ``<out>/<seq>.txt`` (MOT tracker format) and, with
@@ -103,14 +106,15 @@ def track_dataset(run_dir: str | Path, data: str | Path, out: str | Path, device
     with constrained decoding (:class:`~pstrack.track.armot_tracker.ArmotTracker`),
     ``motip_thresholds`` as in :func:`run_association` (one frame at a time). ``weights``: a
     state dict in place of the run's ``model.pt`` (e.g. the checkpoint chosen on validation
-    frames); ``keep_detections`` keeps each frame's detections in ``TrackResult.detections``."""
+    frames); ``keep_detections`` keeps each frame's detections in ``TrackResult.detections``;
+    ``bf16``: the dense detector's bf16 copy on the CPU (:func:`run_detector`)."""
     device = resolve_device(device)
     model, cfg = load_model(run_dir, device=device, weights=weights)
     motip = run_arch(cfg) in ("motip", "armot")
     if motip and (association_params or use_embeddings):
         raise PstrackError("a MOTIP run identifies objects with its ID decoder: BYTE association "
                            "options (--embeddings, association parameters) do not apply", run_dir)
-    detector = run_detector(model, cfg, device, batch_size)
+    detector = run_detector(model, cfg, device, batch_size, bf16=bf16)
     out = Path(out)
     results = {}
     seqs = list(sequences) if sequences is not None else find_sequences(data, split=split)
