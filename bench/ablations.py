@@ -1,6 +1,7 @@
 """Ablations of PS-Track on PETS09-S2L1 (issue 6): the paper's Table 7 (a-c), Table S1, S3.
 
-Protocol of bench/pets.py: train on frames 1-397, score on frames 398-795; every row is one
+Protocol of bench/pets.py: training frames 1-397 (fit on 1-317, checkpoint and BYTE
+thresholds chosen on 318-397), score on frames 398-795; every row is one
 point-supervised pipeline run (:func:`pstrack.pipeline.run_pipeline`) with the same
 detector, schedule, resolution and seed, in its own folder ``<work>/runs/<setting>``.
 Rows with the same setting (e.g. the full PS-Track row of the components table, sigma = 0

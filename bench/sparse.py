@@ -1,6 +1,7 @@
 """Points on keyframes only, propagated through time (issue 8), on PETS09-S2L1.
 
-Protocol of bench/pets.py (train on frames 1-397, score on frames 398-795). For each K in
+Protocol of bench/pets.py (training frames 1-397: fit on 1-317, choose on 318-397; score on
+frames 398-795). For each K in
 {1, 2, 5, 10}: the points a user would click on the keyframes 1, 1+K, ... of the training
 frames (gt box centres plus ``--noise-sigma`` px, the same noise draws for every K) ->
 ``pstrack propagate`` (``--method``, default kalman) fills the frames between -> TFP ->
