@@ -60,7 +60,7 @@ from pstrack.model.motip.criterion import (
     match_layer,
 )
 from pstrack.model.motip.deformable_detr import DeformableDETR
-from pstrack.model.motip.motip import motip_param_groups
+from pstrack.model.motip.motip import motip_param_groups, split_clip_batch
 
 EVAL_SCORE_FLOOR = 0.05
 NO_GRAD_CHUNK = 8
@@ -198,26 +198,10 @@ class ARMOT(DeformableDETR):
                     ) -> dict[str, torch.Tensor]:
         """``{'loss', 'loss_cls', 'loss_reg', 'loss_id'}`` of a batch of clips (module doc)."""
         cfg = self.cfg
-        check_images(clip_images, 5)
-        b, t = clip_images.shape[:2]
-        if len(clip_targets) != b or any(len(c) != t for c in clip_targets):
-            raise PstrackError(f"clip targets must be {b} lists of {t} frame dicts")
-        for c, clip in enumerate(clip_targets):
-            for k, target in enumerate(clip):
-                if "points" not in target:
-                    raise PstrackError(f"clip {c} frame {k}: target has no 'points'")
         dev = clip_images.device
-        image_size = (int(clip_images.shape[-2]), int(clip_images.shape[-1]))
-        frames = clip_images.flatten(0, 1)
-        targets = [target for clip in clip_targets for target in clip]
-        points = [torch.as_tensor(x["points"], dtype=torch.float32, device=dev).reshape(-1, 2)
-                  for x in targets]
-        g = cfg.grad_frames
-        grad_mask = torch.zeros(b, t, dtype=torch.bool)
-        for c in range(b):
-            grad_mask[c, torch.randperm(t)[:g] if 0 < g < t else slice(None)] = True
-        grad_idx = torch.nonzero(grad_mask.flatten()).flatten()
-        free_idx = torch.nonzero(~grad_mask.flatten()).flatten()
+        b, t = clip_images.shape[:2]
+        frames, targets, points, image_size, grad_idx, free_idx = split_clip_batch(
+            clip_images, clip_targets, cfg.grad_frames)
         out, every = self._run_frames(frames, points, grad_idx, free_idx)
         norm = frame_targets(targets, image_size, dev)
         matches = match_layer(every["pred_logits"], every["pred_boxes"], norm, self.costs)

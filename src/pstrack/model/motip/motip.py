@@ -50,6 +50,36 @@ EVAL_SCORE_FLOOR = 0.05          # eval-mode forward keeps detections at least t
 NO_GRAD_CHUNK = 8                # frames per detector call for the frames without gradients
 
 
+def split_clip_batch(clip_images: torch.Tensor, clip_targets: list[list[dict]], grad_frames: int):
+    """A batch of clips for the query-based arms' training step.
+
+    ``clip_images`` ``(B, T, 3, H, W)`` in [0, 1] and ``clip_targets`` ``[B][T]`` frame dicts
+    (input pixels) are checked and flattened; per clip ``grad_frames`` random frames (all when
+    0 or >= T) get gradients. Returns ``(frames (B*T, 3, H, W), targets (B*T dicts), points
+    (B*T tensors (N, 2), pixels), image_size (H, W), grad_idx, free_idx)``, the last two the
+    flat indices of the frames with and without gradients."""
+    check_images(clip_images, 5)
+    b, t = clip_images.shape[:2]
+    if len(clip_targets) != b or any(len(c) != t for c in clip_targets):
+        raise PstrackError(f"clip targets must be {b} lists of {t} frame dicts")
+    for c, clip in enumerate(clip_targets):
+        for k, target in enumerate(clip):
+            if "points" not in target:
+                raise PstrackError(f"clip {c} frame {k}: target has no 'points'")
+    dev = clip_images.device
+    image_size = (int(clip_images.shape[-2]), int(clip_images.shape[-1]))
+    frames = clip_images.flatten(0, 1)
+    targets = [target for clip in clip_targets for target in clip]
+    points = [torch.as_tensor(x["points"], dtype=torch.float32, device=dev).reshape(-1, 2)
+              for x in targets]
+    grad_mask = torch.zeros(b, t, dtype=torch.bool)
+    for c in range(b):
+        grad_mask[c, torch.randperm(t)[:grad_frames] if 0 < grad_frames < t else slice(None)] = True
+    grad_idx = torch.nonzero(grad_mask.flatten()).flatten()
+    free_idx = torch.nonzero(~grad_mask.flatten()).flatten()
+    return frames, targets, points, image_size, grad_idx, free_idx
+
+
 class MOTIP(DeformableDETR):
     """Deformable DETR with MOTIP's ID decoder (module doc for the contract). Parameter
     names: the detector's (``backbone.*``, ``pewa.*``, ``encoder.*`` ...) plus ``id_decoder.*``."""
@@ -121,26 +151,10 @@ class MOTIP(DeformableDETR):
                     ) -> dict[str, torch.Tensor]:
         """``{'loss', 'loss_cls', 'loss_reg', 'loss_id'}`` of a batch of clips (module doc)."""
         cfg = self.cfg
-        check_images(clip_images, 5)
-        b, t = clip_images.shape[:2]
-        if len(clip_targets) != b or any(len(c) != t for c in clip_targets):
-            raise PstrackError(f"clip targets must be {b} lists of {t} frame dicts")
-        for c, clip in enumerate(clip_targets):
-            for k, target in enumerate(clip):
-                if "points" not in target:
-                    raise PstrackError(f"clip {c} frame {k}: target has no 'points'")
         dev = clip_images.device
-        image_size = (int(clip_images.shape[-2]), int(clip_images.shape[-1]))
-        frames = clip_images.flatten(0, 1)
-        targets = [target for clip in clip_targets for target in clip]
-        points = [torch.as_tensor(x["points"], dtype=torch.float32, device=dev).reshape(-1, 2)
-                  for x in targets]
-        g = cfg.grad_frames
-        grad_mask = torch.zeros(b, t, dtype=torch.bool)
-        for c in range(b):
-            grad_mask[c, torch.randperm(t)[:g] if 0 < g < t else slice(None)] = True
-        grad_idx = torch.nonzero(grad_mask.flatten()).flatten()
-        free_idx = torch.nonzero(~grad_mask.flatten()).flatten()
+        b, t = clip_images.shape[:2]
+        frames, targets, points, image_size, grad_idx, free_idx = split_clip_batch(
+            clip_images, clip_targets, cfg.grad_frames)
 
         out = self.raw_outputs(frames[grad_idx.to(dev)], [points[i] for i in grad_idx.tolist()])
         emb_parts = [out["embeddings"]]
