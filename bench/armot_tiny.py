@@ -32,7 +32,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -42,64 +41,21 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "bench"))
 
-from motip_tiny import clip_batches
-
-
-def train_tiny(cfg, dataset, steps: int, seed: int, init_state: dict, lr: float, grad_clip: float,
-               batch: int) -> tuple[torch.nn.Module, float]:
-    """Train a tiny AR-MOT for ``steps`` steps; returns the model and training images/s."""
-    from pstrack.model.armot import armot_param_groups, build_armot
-
-    model = build_armot(cfg)
-    model.load_state_dict(init_state, strict=False)
-    model.train()
-    opt = torch.optim.AdamW(armot_param_groups(model, lr, 0.1, 5e-4), lr=lr)
-    torch.manual_seed(seed)
-    batches = clip_batches(dataset, batch, seed)
-    n_images, seconds = 0, 0.0
-    for step in range(steps):
-        images, targets = next(batches)
-        t0 = time.perf_counter()
-        losses = model(images, targets)
-        opt.zero_grad(set_to_none=True)
-        losses["loss"].backward()
-        if grad_clip > 0:
-            torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)
-        opt.step()
-        seconds += time.perf_counter() - t0
-        n_images += images.shape[0] * images.shape[1]
-        if step % 50 == 0 or step == steps - 1:
-            print(f"  step {step + 1}/{steps}: " + ", ".join(
-                f"{k} {float(v.detach()):.3f}" for k, v in losses.items()), flush=True)
-    return model.eval(), n_images / max(seconds, 1e-9)
+from motip_tiny import tiny_data, train_tiny  # noqa: E402
 
 
 def run_tiny(args) -> int:
     import yaml
 
-    from pstrack.commands.points import make_points
-    from pstrack.data.sequence import open_sequence
-    from pstrack.data.synthetic import generate_dataset
     from pstrack.eval.metrics import evaluate
-    from pstrack.model.armot import build_armot, load_armot_config
+    from pstrack.model.armot import armot_param_groups, build_armot, load_armot_config
     from pstrack.model.armot.inference import ArmotInference
-    from pstrack.pseudo.labelling import PseudoConfig, pseudo_label
     from pstrack.track.armot_tracker import ArmotTracker
     from pstrack.track.sequence import track_sequence
     from pstrack.train.config import load_train_config
     from pstrack.train.datasets import build_clip_dataset
 
-    work = Path(args.work or tempfile.mkdtemp(prefix="armot_tiny_"))
-    data, points, pseudo = work / "data", work / "points", work / "pseudo"
-    print(f"work folder: {work}")
-    dirs = generate_dataset(data, overwrite=True, num_seqs=4, num_frames=args.frames,
-                            num_objects=4, seed=args.seed)
-    make_points(data, points, seed=args.seed)
-    t0 = time.perf_counter()
-    pseudo_label(PseudoConfig(data=str(data), points=str(points), out=str(pseudo)), progress=False)
-    print(f"TFP pseudo boxes (GrabCut): {time.perf_counter() - t0:.0f} s")
-    seqs = [open_sequence(d) for d in dirs]
-    train_seqs, eval_seq = seqs[:3], seqs[3]
+    work, points, pseudo, train_seqs, eval_seq = tiny_data(args, "armot_tiny_")
     tiny = ROOT / "configs" / "armot_tiny.yaml"
     cfg = load_armot_config(tiny, {"raa": False} if args.no_raa else None)
     augment = load_train_config(tiny).augmentation()
@@ -118,8 +74,10 @@ def run_tiny(args) -> int:
                                 seed=args.seed, clip_length=cfg.clip_length,
                                 max_interval=cfg.clip_max_interval, include_empty=True, progress=False)
         print(f"{mode}: training {args.steps} steps ...", flush=True)
-        model, ips = train_tiny(mode_cfg, ds, args.steps, args.seed, init, lr,
-                                float(schedule["grad_clip"]), int(schedule["batch_size"]))
+        model = build_armot(mode_cfg)
+        model.load_state_dict(init, strict=False)
+        model, ips = train_tiny(model, armot_param_groups(model, lr, 0.1, 5e-4), ds, args.steps, args.seed,
+                                lr, float(schedule["grad_clip"]), int(schedule["batch_size"]))
         res = track_sequence(ArmotInference(model, input_size), ArmotTracker(model), eval_seq, batch_size=1)
         pred = work / f"tracks_{mode}"
         res.write(pred / f"{eval_seq.name}.txt")

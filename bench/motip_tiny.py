@@ -55,16 +55,12 @@ def clip_batches(dataset, batch: int, seed: int):
         epoch += 1
 
 
-def train_tiny(cfg, dataset, steps: int, seed: int, init_state: dict, lr: float, grad_clip: float,
-               batch: int) -> tuple[torch.nn.Module, float]:
-    """Train a tiny MOTIP for ``steps`` steps (AdamW, Deformable DETR's parameter groups);
-    returns the model and training images/s."""
-    from pstrack.model.motip import build_motip, motip_param_groups
-
-    model = build_motip(cfg)
-    model.load_state_dict(init_state, strict=False)
+def train_tiny(model: torch.nn.Module, groups: list[dict], dataset, steps: int, seed: int, lr: float,
+               grad_clip: float, batch: int) -> tuple[torch.nn.Module, float]:
+    """Train a tiny query-based model (MOTIP or AR-MOT, already built) for ``steps`` steps
+    with AdamW over its parameter ``groups``; returns the model and training images/s."""
     model.train()
-    opt = torch.optim.AdamW(motip_param_groups(model, lr, 0.1, 5e-4), lr=lr)
+    opt = torch.optim.AdamW(groups, lr=lr)
     torch.manual_seed(seed)
     batches = clip_batches(dataset, batch, seed)
     n_images, seconds = 0, 0.0
@@ -85,22 +81,16 @@ def train_tiny(cfg, dataset, steps: int, seed: int, init_state: dict, lr: float,
     return model.eval(), n_images / max(seconds, 1e-9)
 
 
-def run_tiny(args) -> int:
+def tiny_data(args, prefix: str):
+    """The tiny benches' data: 4 synthetic sequences of ``args.frames`` frames (3 to train,
+    1 held out), clicks at the box centres and their TFP pseudo boxes. Returns ``(work,
+    points_dir, pseudo_dir, train_sequences, held_out_sequence)``."""
     from pstrack.commands.points import make_points
     from pstrack.data.sequence import open_sequence
     from pstrack.data.synthetic import generate_dataset
-    from pstrack.eval.metrics import evaluate
-    from pstrack.model.motip import build_motip, load_motip_config
     from pstrack.pseudo.labelling import PseudoConfig, pseudo_label
-    from pstrack.model.inference import MotipInference
-    from pstrack.model.inference import MotipInference
-    from pstrack.track.base import Detections
-    from pstrack.track.motip_tracker import MotipTracker
-    from pstrack.track.sequence import track_sequence
-    from pstrack.train.config import load_train_config
-    from pstrack.train.datasets import build_clip_dataset
 
-    work = Path(args.work or tempfile.mkdtemp(prefix="motip_tiny_"))
+    work = Path(args.work or tempfile.mkdtemp(prefix=prefix))
     data, points, pseudo = work / "data", work / "points", work / "pseudo"
     print(f"work folder: {work}")
     dirs = generate_dataset(data, overwrite=True, num_seqs=4, num_frames=args.frames,
@@ -110,7 +100,19 @@ def run_tiny(args) -> int:
     pseudo_label(PseudoConfig(data=str(data), points=str(points), out=str(pseudo)), progress=False)
     print(f"TFP pseudo boxes (GrabCut): {time.perf_counter() - t0:.0f} s")
     seqs = [open_sequence(d) for d in dirs]
-    train_seqs, eval_seq = seqs[:3], seqs[3]
+    return work, points, pseudo, seqs[:3], seqs[3]
+
+
+def run_tiny(args) -> int:
+    from pstrack.eval.metrics import evaluate
+    from pstrack.model.inference import MotipInference
+    from pstrack.model.motip import build_motip, load_motip_config, motip_param_groups
+    from pstrack.track.motip_tracker import MotipTracker
+    from pstrack.track.sequence import track_sequence
+    from pstrack.train.config import load_train_config
+    from pstrack.train.datasets import build_clip_dataset
+
+    work, points, pseudo, train_seqs, eval_seq = tiny_data(args, "motip_tiny_")
     import yaml
 
     tiny = ROOT / "configs" / "motip_tiny.yaml"
@@ -131,8 +133,10 @@ def run_tiny(args) -> int:
                                 seed=args.seed, clip_length=cfg.clip_length,
                                 max_interval=cfg.clip_max_interval, include_empty=True, progress=False)
         print(f"{mode}: training {args.steps} steps ...", flush=True)
-        model, ips = train_tiny(mode_cfg, ds, args.steps, args.seed, init, lr,
-                                float(schedule["grad_clip"]), int(schedule["batch_size"]))
+        model = build_motip(mode_cfg)
+        model.load_state_dict(init, strict=False)
+        model, ips = train_tiny(model, motip_param_groups(model, lr, 0.1, 5e-4), ds, args.steps, args.seed,
+                                lr, float(schedule["grad_clip"]), int(schedule["batch_size"]))
         res = track_sequence(MotipInference(model, input_size), MotipTracker(model), eval_seq, batch_size=1)
         pred = work / f"tracks_{mode}"
         res.write(pred / f"{eval_seq.name}.txt")
