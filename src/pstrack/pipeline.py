@@ -428,7 +428,8 @@ class Pipeline:
             raw = score_sequence(read_gt(seq), read_mot(out / f"{seq.name}.txt"), frames=frames)
             raws.append(raw)
             per_seq[seq.name] = summarise(raw)
-            fps.append((res.frames, res.detector_seconds, res.association_seconds))
+            fps.append((res.frames, res.detector_seconds, res.association_seconds,
+                        res.wall_seconds or res.detector_seconds + res.association_seconds))
         combined = summarise(combine_scores(raws))
         thr = float(params.get("high_score_threshold", DETECTOR_BYTE_DEFAULTS["high_score_threshold"]))
         found = total = 0
@@ -440,10 +441,10 @@ class Pipeline:
             total += n_gt
         recall = {"threshold": thr, "scored": found / max(total, 1) if dense else None,
                   "fit": self.fit_recall(run_dir, thr, trained.get("weights")) if dense else None}
-        n = sum(f for f, _, _ in fps)
-        timing = {"frames": n, "detector_fps": n / max(sum(d for _, d, _ in fps), 1e-9),
-                  "association_fps": n / max(sum(a for _, _, a in fps), 1e-9),
-                  "fps": n / max(sum(d + a for _, d, a in fps), 1e-9)}
+        n = sum(f for f, _, _, _ in fps)
+        timing = {"frames": n, "detector_fps": n / max(sum(d for _, d, _, _ in fps), 1e-9),
+                  "association_fps": n / max(sum(a for _, _, a, _ in fps), 1e-9),
+                  "fps": n / max(sum(w for _, _, _, w in fps), 1e-9)}      # end to end, decoding included
         return {"combined": combined, "sequences": per_seq, "timing": timing, "association": params,
                 "recall": recall}
 
