@@ -3,7 +3,8 @@
 Protocol (:mod:`pstrack.data.splits`): the training frames 1-397 are split into fit
 frames 1-317 (the detector trains on them) and validation frames 318-397 (the checkpoint
 and BYTE's thresholds are chosen there, by the pipeline); frames 398-795 are scored and
-read only for that. The scored model is the one fitted on 1-317 (not retrained on 1-397).
+read only for that. The scored model is the one fitted on 1-317, or with ``--refit`` one
+trained again on 1-397 with the epoch and thresholds chosen on validation fixed.
 
 - point-supervised: gt box centres of frames 1-397 -> TFP pseudo boxes (default offline
   GrabCut backend) -> PEWA + UGL training; validated against its own pseudo boxes;
@@ -41,10 +42,10 @@ RECIPE = {"epochs": 8, "batch_size": 8, "input_size": [288, 384], "backbone_lr_m
           "schedule": "cosine", "ema": 0.99, "mosaic_p": 0.5, "scale_range": [0.5, 2.0]}
 
 
-def cross_video(work: Path, data: Path, results: dict, device: str = "cpu") -> dict:
-    """HOTA etc. of each mode's chosen model tracking every frame of ``data`` (another
-    video), with the BYTE thresholds chosen on PETS' validation frames. Resumable
-    (``<work>/cross_<name>.json``)."""
+def cross_video(work: Path, data: Path, results: dict, device: str = "cpu", refit: bool = False) -> dict:
+    """HOTA etc. of each mode's scored model (``refit``: the one refitted on fit + validation
+    frames) tracking every frame of ``data`` (another video), with the BYTE thresholds
+    chosen on PETS' validation frames. Resumable (``<work>/cross_<name>.json``)."""
     from pstrack.data.groundtruth import read_gt
     from pstrack.data.motio import read_mot
     from pstrack.data.sequence import open_sequence
@@ -57,8 +58,9 @@ def cross_video(work: Path, data: Path, results: dict, device: str = "cpu") -> d
         return json.loads(done.read_text())
     out = {}
     for mode, s in results["scores"].items():
-        weights = work / f"run_{mode}" / "val_best.pt"
-        res = track_dataset(work / f"run_{mode}", data, work / f"cross_{seq.name}_{mode}", device,
+        run = work / f"run_{mode}_refit" if refit else work / f"run_{mode}"
+        weights = run / ("chosen.pt" if refit else "val_best.pt")
+        res = track_dataset(run, data, work / f"cross_{seq.name}_{mode}", device,
                             association_params=s.get("association") or None, progress=False,
                             sequences=[seq], weights=weights if weights.is_file() else None)
         pred = read_mot(work / f"cross_{seq.name}_{mode}" / f"{seq.name}.txt")
@@ -136,6 +138,9 @@ def main(argv=None) -> int:
     ap.add_argument("--cross-video", nargs="?", const=str(TUD), default=None,
                     help="also track this other video (default TUD-Campus) with the PETS models")
     ap.add_argument("--render", action="store_true", help="also write mp4s of the tracks")
+    ap.add_argument("--refit", action="store_true",
+                    help="score detectors retrained on fit + validation frames (1-397) with the epoch and "
+                         "thresholds chosen on validation, instead of the ones fitted on 1-317")
     ap.add_argument("--summary-only", action="store_true", help="print the summary of finished seeds")
     ap.add_argument("--threads", type=int, default=1,
                     help="torch CPU threads (default 1: on a shared 2-core machine two threads "
@@ -165,11 +170,12 @@ def main(argv=None) -> int:
         sw = work / f"seed{seed}"
         cfg = PipelineConfig(work=str(sw), data=args.data, train_frames=args.train_frames,
                              eval_frames=args.eval_frames, noise_sigma=args.noise_sigma, seed=seed, train=train, render=args.render,
-                             modes=args.modes.split(","), device="cpu", val_every=args.val_every)
+                             modes=args.modes.split(","), device="cpu", val_every=args.val_every,
+                             refit=args.refit)
         t0 = time.perf_counter()
         results = run_pipeline(cfg)
         if args.cross_video and Path(args.cross_video).is_dir():
-            results["cross"] = cross_video(sw, Path(args.cross_video), results)
+            results["cross"] = cross_video(sw, Path(args.cross_video), results, refit=args.refit)
         total = time.perf_counter() - t0
         print()
         sp = results["split"]

@@ -158,3 +158,49 @@ def test_overlapping_ranges_refused_by_the_pipeline_and_the_commands(tmp_path, c
     assert main(["demo", "--data", str(seq), "--work", str(tmp_path / "d"),
                  "--train-frames", "1-12"]) == 2
     assert "leave no frames to score" in capsys.readouterr().err
+
+
+def test_refit_retrains_on_fit_and_validation_frames_with_the_choices_fixed(tmp_path):
+    from pstrack.data.sequence import Sequence
+    from pstrack.pipeline import Pipeline, PipelineConfig
+
+    work = tmp_path / "work"
+    cfg = PipelineConfig(work=str(work), synth={"num_seqs": 1, "num_frames": 14, "num_objects": 3,
+                                                "width": 128, "height": 96, "seed": 2},
+                         train_frames="1-10", eval_frames="11-14", val_every=1,
+                         train={**TINY, "epochs": 3}, modes=["box"], refit=True, render=False, progress=False)
+    reads: list[tuple[str, int]] = []
+    current = {"step": None}
+    original_frame, original_step = Sequence.frame, Pipeline.step
+
+    def frame(self, k):
+        reads.append((current["step"], int(k)))
+        return original_frame(self, k)
+
+    def step(self, name, fn, *args, **kwargs):
+        current["step"] = name
+        return original_step(self, name, fn, *args, **kwargs)
+
+    n = torch.get_num_threads()
+    mp = pytest.MonkeyPatch()
+    mp.setattr(Sequence, "frame", frame)
+    mp.setattr(Pipeline, "step", step)
+    try:
+        results = Pipeline(cfg, log=lambda *a: None).run()
+    finally:
+        mp.undo()
+        torch.set_num_threads(n)
+    chosen = results["validation"]["box"]
+    refit = work / "run_box_refit"
+    # the refit trains on fit + validation frames and stops at the epoch chosen on validation
+    assert {k for s, k in reads if s == "refit_box"} == set(range(1, 11))
+    epochs = (refit / "epochs.csv").read_text().splitlines()[1:]
+    assert len(epochs) == chosen["epoch"] and (refit / "chosen.pt").is_file()
+    saved = json.loads((work / "steps" / "refit_box.json").read_text())["result"]
+    assert saved["weights"] == str(refit / "chosen.pt") and saved["validation"]["refit_frames"] == "1-10"
+    # the thresholds chosen on validation are kept; scored frames are read only to score
+    assert results["scores"]["box"]["association"] == chosen["association"]
+    assert {s for s, k in reads if k >= 11} == {"track_box"}
+    # a rerun skips every finished step
+    again = Pipeline(cfg, log=lambda *a: None).run()
+    assert again["scores"]["box"]["combined"] == results["scores"]["box"]["combined"]

@@ -19,8 +19,10 @@ HOTA every ``val_every`` epochs, the best kept) and BYTE's score thresholds (a s
 every validation is a line of ``run_<mode>/validation.jsonl``). The validation reference of a label mode is its own
 labels: gt boxes for the box-supervised run, the TFP pseudo boxes (made from the
 points) for the point-supervised run, which so never sees a gt box. **The scored model
-is the one fitted on the fit frames** (it is not retrained on fit + validation). The
-scored frames are read only by the ``track_<mode>`` steps, after every choice is fixed.
+is the one fitted on the fit frames** unless ``refit``: then, with every choice fixed
+(settings, seed, the chosen epoch and thresholds), the detector is trained again on fit +
+validation frames (``run_<mode>_refit/``) and its weights at the chosen epoch are scored.
+The scored frames are read only by the ``track_<mode>`` steps, after every choice is fixed.
 """
 
 from __future__ import annotations
@@ -91,6 +93,8 @@ class PipelineConfig:
     many rounds of ``refine`` -> ``pseudo_round<N>/`` and training again from scratch ->
     ``run_points_round<N>/``; the last run is the one tracked), ``refine``
     (:class:`~pstrack.train.refine.RefineConfig` settings).
+    ``refit``: score a detector trained again on fit + validation frames with the choices
+    made on validation (module doc) instead of the one fitted on the fit frames.
     """
 
     work: str = "pstrack-demo"
@@ -112,6 +116,7 @@ class PipelineConfig:
     association: dict = field(default_factory=dict)
     rounds: int = 0
     refine: dict = field(default_factory=dict)
+    refit: bool = False
     render: bool = True
     device: str = "auto"
     progress: bool = True
@@ -383,6 +388,37 @@ class Pipeline:
                 "validation": {k: best[k] for k in ("epoch", "frames", "association", "HOTA", "recall")}}
 
 
+    def refit_mode(self, mode: str, points_dir: Path, trained: dict, pseudo: str = "pseudo",
+                   run_name: str | None = None) -> dict:
+        """Train ``mode``'s detector again, on fit + validation frames, with the same
+        settings and seed, and keep its weights at the epoch chosen on validation
+        (``<run>_refit/chosen.pt``); the thresholds chosen on validation are kept too.
+        Returns :meth:`train_mode`'s dict for the refitted run."""
+        chosen = (trained or {}).get("validation")
+        if not chosen:
+            raise PstrackError(f"refit: the {mode} run has no validation to take the epoch and "
+                               "thresholds from (val_every / validation frames)")
+        epoch = int(chosen["epoch"])
+        overrides = {k: v for k, v in self.cfg.train.items() if k != "model"}
+        name = f"{run_name or 'run_' + mode}_refit"
+        overrides.update(data=str(self.data_root), split=self.cfg.split, labels=mode,
+                         out=str(self.work / name), train_frames=range_text(self.split.train),
+                         seqmap=self._seqmap(self.cfg.train_sequences), seed=self.cfg.seed,
+                         device=self.cfg.device, progress=self.cfg.progress)
+        if mode == "points":
+            overrides.update(points=str(points_dir), pseudo=str(self.work / pseudo))
+        cfg = load_train_config(None, overrides, self.cfg.train.get("model"))
+        run = Path(cfg.out)
+
+        def on_epoch_end(model, e):
+            if e == epoch:
+                atomic_save(run / "chosen.pt", lambda tmp: torch.save(model.state_dict(), tmp))
+
+        train(cfg, resume=(run / "checkpoint.pt").is_file(), overwrite=self.overwrite,
+              on_epoch_end=on_epoch_end, stop_after=epoch)
+        return {"run": str(run), "weights": str(run / "chosen.pt"),
+                "validation": {**chosen, "refit_frames": range_text(self.split.train)}}
+
     def refine_round(self, r: int, points_dir: Path) -> dict:
         """Self-training round ``r``: the points run of round ``r - 1`` refines that round's
         pseudo boxes into ``pseudo_round<r>/``; returns their quality against gt on the
@@ -509,10 +545,19 @@ class Pipeline:
             if not isinstance(trained, dict):          # a run from before validation, or a dry pass
                 trained = {"run": trained, "validation": None}
             validation[mode] = trained.get("validation")
+            if self.cfg.refit:
+                fitted = trained
+                trained = self.step(f"refit_{mode}", lambda m=mode, t=fitted, n=run_name: self.refit_mode(
+                    m, points_dir, t, f"pseudo_round{self.cfg.rounds}" if m == "points" and self.cfg.rounds
+                    else "pseudo", n), keys=("train", "device", "val_every", "refit", *self._data_keys()))
+                if isinstance(trained, dict):
+                    run_name = Path(trained["run"]).name
+                else:
+                    trained = fitted
             scores[mode] = self.step(f"track_{mode}",
                                      lambda m=mode, n=run_name, t=trained: self.track_and_score(m, n, t),
                                      keys=("eval_sequences", "eval_frames", "association", "render",
-                                           "device", "split", "rounds"),
+                                           "device", "split", "rounds", *(("refit",) if self.cfg.refit else ())),
                                      after=("synth", f"train_{mode}") if run_name is None else None)
         if self._dry:
             return {}

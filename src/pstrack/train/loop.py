@@ -225,7 +225,7 @@ def build_model(cfg: TrainConfig, model_cfg) -> tuple[torch.nn.Module, list[dict
 
 def train(cfg: TrainConfig, resume: bool = False,
           on_epoch_end: Callable[[torch.nn.Module, int], dict | None] | None = None,
-          overwrite: bool = False) -> Path:
+          overwrite: bool = False, stop_after: int | None = None) -> Path:
     """Train the model of ``cfg.arch`` as ``cfg`` says; return the run folder (``cfg.out``).
 
     A folder that already holds a run made from the same settings and inputs (its
@@ -237,7 +237,9 @@ def train(cfg: TrainConfig, resume: bool = False,
     ``on_epoch_end(model, epoch)`` runs on rank 0 at the end of each epoch, before its
     checkpoint, with the (unwrapped) model and the 1-based epoch; a returned dict of numbers
     goes into ``epochs.csv`` (the hook for validation, e.g. HOTA on a val split). Under
-    ``torchrun`` each process calls this function.
+    ``torchrun`` each process calls this function. ``stop_after``: end after this 1-based
+    epoch, the learning-rate schedule still being that of ``cfg.epochs`` (a rerun with the
+    choices of an earlier one fixed, e.g. the epoch chosen on validation).
     """
     if cfg.out is None:
         raise PstrackError("no run folder: set out (--out RUN)")
@@ -317,7 +319,7 @@ def train(cfg: TrainConfig, resume: bool = False,
                 find_unused_parameters=bool(model_cfg.use_pewa and model_cfg.pewa_p < 1)
                 or cfg.include_empty or (cfg.arch in ("motip", "armot") and not model_cfg.aux_loss))
 
-        for epoch in range(start_epoch, cfg.epochs):
+        for epoch in range(start_epoch, min(cfg.epochs, stop_after or cfg.epochs)):
             sampler.set_epoch(epoch)
             dataset.set_epoch(epoch)
             loader_gen.manual_seed(cfg.seed * 100003 + epoch)
