@@ -1,6 +1,9 @@
 """``pstrack track``: run a trained model over sequences and write MOT tracks.
 
-A dense-detector run links its detections with BYTE; a MOTIP run (``pstrack train --arch
+A dense-detector run links its detections with BYTE, or with ``--associator sort|ocsort``
+(SORT / OC-SORT from roboflow ``trackers``, the optional extra ``pip install -e
+'.[trackers]'``); ``--association KEY=VALUE ...`` sets the associator's parameters (e.g.
+``high_score_threshold=0.3`` for BYTE, ``score_threshold=0.3 min_iou=0.1`` for SORT). A MOTIP run (``pstrack train --arch
 motip``) identifies them with its ID decoder, under the thresholds ``--det-thresh``,
 ``--newborn-thresh``, ``--id-thresh`` and ``--miss-tolerance`` (defaults: the run's config,
 the paper's 0.3 / 0.6 / 0.2 / 30 frames).
@@ -17,7 +20,8 @@ from pstrack.data.sequence import find_sequences
 from pstrack.data.shards import parse_shard, select_shard
 from pstrack.locks import refuse_input_as_output
 from pstrack.runs import read_run_config, run_arch
-from pstrack.track.dataset import MOTIP_THRESHOLDS, track_dataset
+from pstrack.errors import PstrackError
+from pstrack.track.dataset import ASSOCIATORS, MOTIP_THRESHOLDS, track_dataset
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -36,7 +40,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "shard's sequences (whole sequences, balanced by length) into --out")
     p.add_argument("--embeddings", action="store_true",
                    help="dense runs: fuse the detector's identity embeddings into association "
-                        "(re-find lost tracks)")
+                        "(re-find lost tracks; BYTE only)")
+    p.add_argument("--associator", default="byte", choices=list(ASSOCIATORS),
+                   help="dense runs: byte (pstrack's BYTE, default), sort or ocsort (roboflow "
+                        "`trackers`, optional extra: pip install -e '.[trackers]')")
+    p.add_argument("--association", nargs="+", default=[], metavar="KEY=VALUE",
+                   help="dense runs: the associator's parameters, e.g. high_score_threshold=0.3 "
+                        "new_track_threshold=0.4 (byte) or score_threshold=0.3 min_iou=0.1 (sort, "
+                        "ocsort); scores in [0, 1], IoU 0-1, buffers in frames at 30 fps")
     g = p.add_argument_group("MOTIP runs (defaults: the run's config; the paper's 0.3 / 0.6 / 0.2 / 30)")
     g.add_argument("--det-thresh", dest="det_thresh", type=float,
                    help="keep detections scoring above this")
@@ -46,6 +57,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="least ID-decoder probability to continue a track")
     g.add_argument("--miss-tolerance", dest="miss_tolerance", type=int,
                    help="frames a track may go unseen before it ends")
+
+
+def parse_association(items: list[str]) -> dict:
+    """``['min_iou=0.1', 'min_hits=2']`` -> ``{'min_iou': 0.1, 'min_hits': 2}`` (numbers,
+    ``true``/``false``); a malformed item is a :class:`PstrackError`."""
+    out = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise PstrackError(f"--association {item!r}: expected KEY=VALUE")
+        low = value.strip().lower()
+        if low in ("true", "false"):
+            out[key] = low == "true"
+            continue
+        try:
+            out[key] = int(value) if low.lstrip("+-").isdigit() else float(value)
+        except ValueError:
+            raise PstrackError(f"--association {item!r}: {value!r} is not a number") from None
+    return out
 
 
 def run(args: argparse.Namespace) -> int:
@@ -59,7 +89,9 @@ def run(args: argparse.Namespace) -> int:
         return 0
     results = track_dataset(args.model, args.data, args.out, args.device, args.split, frames,
                             args.render, use_embeddings=args.embeddings, motip_thresholds=thresholds,
-                            sequences=seqs, bf16=args.bf16)
+                            sequences=seqs, bf16=args.bf16,
+                            association_params=parse_association(getattr(args, "association", [])) or None,
+                            associator=getattr(args, "associator", "byte"))
     association = "ID decoder" if run_arch(read_run_config(args.model)) == "motip" else "association"
     for name, r in results.items():
         speed = (f"detector {r.detector_fps:.1f} fps, {association} {r.association_fps:.0f} fps, "

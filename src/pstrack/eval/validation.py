@@ -1,6 +1,7 @@
-"""Choices made on validation frames: detector recall, BYTE's thresholds, the checkpoint.
+"""Choices made on validation frames: detector recall, the association's thresholds, the checkpoint.
 
-Every choice a run makes (BYTE's score thresholds, the detector's checkpoint) is made on a
+Every choice a run makes (BYTE's score thresholds, or SORT's / OC-SORT's score cut and least
+IoU with ``associator``; the detector's checkpoint) is made on a
 **validation range** of frames carved from the training range (see
 :mod:`pstrack.data.splits`); the scored frames are opened only for the final score.
 
@@ -19,10 +20,16 @@ import numpy as np
 
 from pstrack.boxes import iou_matrix, xyxy_to_xywh
 from pstrack.data.motio import MotTable
+from pstrack.errors import PstrackError
 
 # (high_score_threshold, new_track_threshold) pairs of the default sweep: new-track >= high
 DEFAULT_HIGH = (0.2, 0.3, 0.4, 0.5)
 DEFAULT_NEW_OFFSET = (0.0, 0.1, 0.2)
+# SORT / OC-SORT: detection score cut (score in [0, 1]) x least IoU of a match (0-1); SORT
+# also a new-track threshold of cut + offset
+DEFAULT_SCORE = (0.2, 0.3, 0.4, 0.5)
+DEFAULT_MIN_IOU = (0.1, 0.3)
+DEFAULT_SORT_NEW_OFFSET = (0.0, 0.1)
 
 
 @dataclass
@@ -31,12 +38,13 @@ class Validation:
 
     Attributes:
         frames: ``(first, last)`` the validation frames (1-based, inclusive).
-        association: the chosen BYTE parameters (``high_score_threshold``,
-            ``new_track_threshold``).
+        association: the chosen parameters of the association method (BYTE:
+            ``high_score_threshold``, ``new_track_threshold``; see :func:`association_grid`).
         hota: HOTA (0-1) at the chosen parameters; ``summary``: all figures there.
         recall: detector recall at IoU 0.5 for detections scoring ``>= threshold``,
             keyed by the threshold as text (``'0.30'`` ...).
-        sweep: one row per tried pair: ``{'high_score_threshold', 'new_track_threshold', 'HOTA'}``.
+        sweep: one row per tried setting: its parameters and ``'HOTA'``.
+        associator: the association method swept (``byte``, ``sort``, ``ocsort``).
     """
 
     frames: tuple[int, int]
@@ -45,10 +53,12 @@ class Validation:
     summary: dict
     recall: dict
     sweep: list
+    associator: str = "byte"
 
     def to_dict(self) -> dict:
         return {"frames": list(self.frames), "association": self.association, "HOTA": self.hota,
-                "summary": self.summary, "recall": self.recall, "sweep": self.sweep}
+                "summary": self.summary, "recall": self.recall, "sweep": self.sweep,
+                "associator": self.associator}
 
 
 def detect_frames_of(model, seq, input_size, frames: tuple[int, int], device: str = "cpu",
@@ -88,12 +98,14 @@ def detection_recall(dets: dict[int, dict], gt: MotTable, threshold: float, iou:
     return found / max(total, 1)
 
 
-def link(dets: dict[int, dict], fps: float, params: dict) -> MotTable:
-    """BYTE over cached detections (frame order) -> tracker rows (xywh pixels)."""
+def link(dets: dict[int, dict], fps: float, params: dict, associator: str = "byte") -> MotTable:
+    """An association method (``byte``, ``sort``, ``ocsort``;
+    :func:`~pstrack.track.dataset.make_association`) over cached detections (frame order)
+    -> tracker rows (xywh pixels)."""
     from pstrack.track.base import Detections
     from pstrack.track.dataset import make_association
 
-    tracker = make_association("byte", fps, **params)
+    tracker = make_association(associator, fps, **params)
     tracker.reset()
     rows = []
     for k in sorted(dets):
@@ -116,29 +128,58 @@ def threshold_grid(high=DEFAULT_HIGH, offsets=DEFAULT_NEW_OFFSET) -> list[dict]:
     return [{"high_score_threshold": h, "new_track_threshold": n} for h, n in pairs]
 
 
-def validate(model, seq_gts: list[tuple], input_size, frames: tuple[int, int], device: str = "cpu",
-             grid: list[dict] | None = None, recall_thresholds=(0.3, 0.4, 0.5),
-             base_params: dict | None = None) -> Validation:
-    """Run the detector on the validation ``frames`` of each ``(sequence, gt table)`` in
-    ``seq_gts``, sweep BYTE's thresholds over ``grid`` (default :func:`threshold_grid`)
-    and return the pair of best combined HOTA (ties: the first in grid order) with the
-    detector's recall. Reads frames ``first..last`` only."""
+def association_grid(associator: str = "byte") -> list[dict]:
+    """The default validation sweep of an association method: BYTE's
+    :func:`threshold_grid`; SORT: ``score_threshold`` in :data:`DEFAULT_SCORE` x
+    ``new_track_threshold`` = score + :data:`DEFAULT_SORT_NEW_OFFSET` x ``min_iou`` in
+    :data:`DEFAULT_MIN_IOU` (16 settings); OC-SORT: ``score_threshold`` x ``min_iou`` (8)."""
+    if associator == "byte":
+        return threshold_grid()
+    if associator == "sort":
+        return [{"score_threshold": s, "new_track_threshold": round(min(s + o, 0.95), 4), "min_iou": m}
+                for s in DEFAULT_SCORE for o in DEFAULT_SORT_NEW_OFFSET for m in DEFAULT_MIN_IOU]
+    if associator == "ocsort":
+        return [{"score_threshold": s, "min_iou": m} for s in DEFAULT_SCORE for m in DEFAULT_MIN_IOU]
+    from pstrack.track.dataset import association_parameters
+
+    association_parameters(associator)          # unknown name: its error
+    raise PstrackError(f"no default validation grid for {associator!r}: pass grid=")
+
+
+def sweep(cached: list[tuple], frames: tuple[int, int], grid: list[dict], associator: str = "byte",
+          base_params: dict | None = None) -> tuple[dict, dict, list]:
+    """Link cached detections ``[(sequence, reference table, frame -> detections)]`` with
+    each setting of ``grid`` (over ``base_params``) and score them on ``frames``: returns
+    the setting of best combined HOTA (ties: the first in grid order), its summary and one
+    row per setting (its parameters and ``'HOTA'``)."""
     from pstrack.eval.metrics import combine_scores, score_sequence, summarise
 
-    grid = grid or threshold_grid()
-    cached = [(seq, gt, detect_frames_of(model, seq, input_size, frames, device)) for seq, gt in seq_gts]
     rows, best = [], None
     for params in grid:
         p = {**(base_params or {}), **params}
-        raws = [score_sequence(gt, link(d, seq.fps, p), frames=frames) for seq, gt, d in cached]
+        raws = [score_sequence(gt, link(d, seq.fps, p, associator), frames=frames) for seq, gt, d in cached]
         s = summarise(combine_scores(raws))
         rows.append({**params, "HOTA": s["HOTA"]})
         if best is None or s["HOTA"] > best[1]["HOTA"] + 1e-12:
             best = (params, s)
+    return dict(best[0]), best[1], rows
+
+
+def validate(model, seq_gts: list[tuple], input_size, frames: tuple[int, int], device: str = "cpu",
+             grid: list[dict] | None = None, recall_thresholds=(0.3, 0.4, 0.5),
+             base_params: dict | None = None, associator: str = "byte") -> Validation:
+    """Run the detector on the validation ``frames`` of each ``(sequence, gt table)`` in
+    ``seq_gts``, sweep the thresholds of ``associator`` (``byte``, ``sort``, ``ocsort``)
+    over ``grid`` (default :func:`association_grid`) and return the setting of best
+    combined HOTA (ties: the first in grid order) with the detector's recall. Reads frames
+    ``first..last`` only."""
+    grid = grid or association_grid(associator)
+    cached = [(seq, gt, detect_frames_of(model, seq, input_size, frames, device)) for seq, gt in seq_gts]
+    chosen, summary, rows = sweep(cached, frames, grid, associator, base_params)
     recall = {}
     for thr in recall_thresholds:
         found = [detection_recall(d, gt, thr) * max(1, int(np.isin(gt.frame, list(d)).sum()))
                  for _, gt, d in cached]
         total = sum(max(1, int(np.isin(gt.frame, list(d)).sum())) for _, gt, d in cached)
         recall[f"{thr:.2f}"] = float(sum(found) / total)
-    return Validation(tuple(frames), dict(best[0]), float(best[1]["HOTA"]), best[1], recall, rows)
+    return Validation(tuple(frames), chosen, float(summary["HOTA"]), summary, recall, rows, associator)

@@ -2,13 +2,15 @@
 
 :func:`track_dataset` loads a run folder (:func:`pstrack.runs.load_model`), builds the
 detector (:func:`run_detector`) and, per sequence, the association method the run's arch
-calls for (:func:`run_association`: BYTE for a dense run, the ID decoder for ``arch:
+calls for (:func:`run_association`: BYTE, or SORT / OC-SORT with ``associator``, for a
+dense run; the ID decoder for ``arch:
 motip``, the LM's constrained decoding for ``arch: armot``), and runs the one loop
 (:func:`~pstrack.track.sequence.track_sequence`).
 """
 
 from __future__ import annotations
 
+import inspect
 from pathlib import Path
 
 from tqdm import tqdm
@@ -23,6 +25,7 @@ from pstrack.track.armot_tracker import ArmotTracker
 from pstrack.track.base import Tracker
 from pstrack.track.byte import ByteTracker
 from pstrack.track.motip_tracker import MotipTracker
+from pstrack.track.roboflow import OcSortTracker, SortTracker
 from pstrack.track.sequence import TrackResult, track_sequence
 from pstrack.viz.tracks import render_tracks
 
@@ -37,12 +40,40 @@ MOTIP_THRESHOLDS = ("det_thresh", "newborn_thresh", "id_thresh", "miss_tolerance
 DETECTOR_BYTE_DEFAULTS = {"high_score_threshold": 0.4, "new_track_threshold": 0.5}
 
 
+# SORT's and OC-SORT's score cut for the dense detector, for the same reason as BYTE's: the
+# package defaults (0.25 / 0.6) suit YOLOX-style scores, the heat-map's peaks run lower
+DETECTOR_SORT_DEFAULTS = {"score_threshold": 0.4, "new_track_threshold": 0.5}
+DETECTOR_OCSORT_DEFAULTS = {"score_threshold": 0.4}
+
+# --associator NAME -> (class, the dense detector's defaults); all sit behind Tracker
+ASSOCIATORS = {"byte": (ByteTracker, DETECTOR_BYTE_DEFAULTS),
+               "sort": (SortTracker, DETECTOR_SORT_DEFAULTS),
+               "ocsort": (OcSortTracker, DETECTOR_OCSORT_DEFAULTS)}
+
+
+def association_parameters(name: str) -> tuple[str, ...]:
+    """The parameters association method ``name`` accepts (its constructor's arguments
+    but ``frame_rate``, which comes from the sequence)."""
+    if name not in ASSOCIATORS:
+        raise PstrackError(f"unknown association method {name!r} (known: {', '.join(ASSOCIATORS)})")
+    sig = inspect.signature(ASSOCIATORS[name][0].__init__)
+    return tuple(p for p in sig.parameters if p not in ("self", "frame_rate", "kalman"))
+
+
 def make_association(name: str = "byte", frame_rate: float = 30.0, **params) -> Tracker:
-    """An association method by name (``byte``), with its parameters; BYTE's score
-    thresholds default to :data:`DETECTOR_BYTE_DEFAULTS`."""
-    if name == "byte":
-        return ByteTracker(frame_rate=frame_rate, **{**DETECTOR_BYTE_DEFAULTS, **params})
-    raise PstrackError(f"unknown association method {name!r} (known: byte)")
+    """An association method by name (``byte``: :class:`~pstrack.track.byte.ByteTracker`;
+    ``sort`` / ``ocsort``: :class:`~pstrack.track.roboflow.SortTracker` /
+    :class:`~pstrack.track.roboflow.OcSortTracker`, from the optional ``trackers`` package)
+    with its parameters over the dense detector's defaults (:data:`DETECTOR_BYTE_DEFAULTS`,
+    :data:`DETECTOR_SORT_DEFAULTS`, :data:`DETECTOR_OCSORT_DEFAULTS`); an unknown name or
+    parameter raises :class:`PstrackError`."""
+    known = association_parameters(name)
+    unknown = sorted(set(params) - set(known))
+    if unknown:
+        raise PstrackError(f"{name}: unknown association parameter(s) {', '.join(unknown)} "
+                           f"(known: {', '.join(known)})")
+    cls, defaults = ASSOCIATORS[name]
+    return cls(frame_rate=frame_rate, **{**defaults, **params})
 
 
 def run_detector(model, run_cfg: dict, device: str = "cpu", batch_size: int = 8, bf16: bool = False):
@@ -62,10 +93,12 @@ def run_detector(model, run_cfg: dict, device: str = "cpu", batch_size: int = 8,
 
 
 def run_association(model, run_cfg: dict, frame_rate: float, association_params: dict | None = None,
-                    use_embeddings: bool = False, motip_thresholds: dict | None = None) -> Tracker:
+                    use_embeddings: bool = False, motip_thresholds: dict | None = None,
+                    associator: str = "byte") -> Tracker:
     """A fresh association method for one sequence of a loaded run: BYTE at ``frame_rate``
     with ``association_params`` (``use_embeddings``: appearance weight 0.5 unless given) for
-    a dense run; the ID decoder (:class:`~pstrack.track.motip_tracker.MotipTracker`), or for
+    a dense run (or ``associator`` ``sort`` / ``ocsort``, :func:`make_association`, with
+    ``association_params`` theirs); the ID decoder (:class:`~pstrack.track.motip_tracker.MotipTracker`), or for
     ``arch: armot`` the LM's decoding (:class:`~pstrack.track.armot_tracker.ArmotTracker`), with
     ``motip_thresholds`` (keys :data:`MOTIP_THRESHOLDS`; ``None`` values and missing keys
     take the run's config) for a MOTIP run. Options that do not apply to the run's arch
@@ -76,6 +109,9 @@ def run_association(model, run_cfg: dict, frame_rate: float, association_params:
         raise PstrackError(f"unknown MOTIP thresholds: {', '.join(unknown)} "
                            f"(known: {', '.join(MOTIP_THRESHOLDS)})")
     if run_arch(run_cfg) in ("motip", "armot"):
+        if associator != "byte":
+            raise PstrackError(f"--associator {associator}: a MOTIP or AR-MOT run links objects with its "
+                               "own ID decoder (or LM); the associator is for dense-detector runs")
         if use_embeddings or association_params:
             raise PstrackError("a MOTIP or AR-MOT run identifies objects with its ID decoder (or LM): "
                                "BYTE association options (embeddings, association parameters) do not apply")
@@ -86,8 +122,10 @@ def run_association(model, run_cfg: dict, frame_rate: float, association_params:
                            "dense-detector run (its association is BYTE)")
     params = dict(association_params or {})
     if use_embeddings:
+        if associator != "byte":
+            raise PstrackError(f"--embeddings: appearance is fused by BYTE only, not by {associator}")
         params.setdefault("embedding_weight", 0.5)
-    return make_association("byte", frame_rate, **params)
+    return make_association(associator, frame_rate, **params)
 
 
 def track_dataset(run_dir: str | Path, data: str | Path, out: str | Path, device: str = "auto",
@@ -95,13 +133,16 @@ def track_dataset(run_dir: str | Path, data: str | Path, out: str | Path, device
                   render: bool = False, association_params: dict | None = None,
                   use_embeddings: bool = False, batch_size: int = 8, progress: bool = True,
                   motip_thresholds: dict | None = None, sequences=None, weights: str | Path | None = None,
-                  keep_detections: bool = False, bf16: bool = False) -> dict[str, TrackResult]:
+                  keep_detections: bool = False, bf16: bool = False,
+                  associator: str = "byte") -> dict[str, TrackResult]:
     """Track every sequence of ``data`` (a dataset root, a video file or an image folder),
     or the given ``sequences`` (:class:`~pstrack.data.sequence.Sequence` objects), with the
     model in ``run_dir``; write ``<out>/<seq>.txt`` (MOT tracker format) and, with
     ``render``, ``<out>/<seq>.mp4``. Returns the results by sequence name.
 
-    Dense runs link detections with BYTE (``association_params``, ``use_embeddings``);
+    Dense runs link detections with BYTE (``association_params``, ``use_embeddings``), or
+    with ``associator`` ``sort`` / ``ocsort`` (:func:`make_association`; ``association_params``
+    are then theirs);
     MOTIP runs (``arch: motip``) with their ID decoder and AR-MOT runs (``arch: armot``)
     with constrained decoding (:class:`~pstrack.track.armot_tracker.ArmotTracker`),
     ``motip_thresholds`` as in :func:`run_association` (one frame at a time). ``weights``: a
@@ -114,12 +155,15 @@ def track_dataset(run_dir: str | Path, data: str | Path, out: str | Path, device
     if motip and (association_params or use_embeddings):
         raise PstrackError("a MOTIP run identifies objects with its ID decoder: BYTE association "
                            "options (--embeddings, association parameters) do not apply", run_dir)
+    if not motip:
+        make_association(associator, 30.0, **(association_params or {}))   # bad name/parameter/extra: now
     detector = run_detector(model, cfg, device, batch_size, bf16=bf16)
     out = Path(out)
     results = {}
     seqs = list(sequences) if sequences is not None else find_sequences(data, split=split)
     for seq in tqdm(seqs, desc="track", unit="seq", disable=not progress or len(seqs) < 2):
-        tracker = run_association(model, cfg, seq.fps, association_params, use_embeddings, motip_thresholds)
+        tracker = run_association(model, cfg, seq.fps, association_params, use_embeddings, motip_thresholds,
+                                  associator)
         res = track_sequence(detector, tracker, seq, frames, batch_size=1 if motip else batch_size,
                              keep_detections=keep_detections)
         res.write(out / f"{seq.name}.txt")
