@@ -25,7 +25,7 @@ from pstrack.track.armot_tracker import ArmotTracker
 from pstrack.track.base import Tracker
 from pstrack.track.byte import ByteTracker
 from pstrack.track.motip_tracker import MotipTracker
-from pstrack.track.roboflow import OcSortTracker, SortTracker
+from pstrack.track.roboflow import OcSortTracker, SortTracker, import_trackers
 from pstrack.track.sequence import TrackResult, track_sequence
 from pstrack.viz.tracks import render_tracks
 
@@ -60,6 +60,18 @@ def association_parameters(name: str) -> tuple[str, ...]:
     return tuple(p for p in sig.parameters if p not in ("self", "frame_rate", "kalman"))
 
 
+def check_association(name: str, params: dict | None = None) -> None:
+    """Raise the :class:`PstrackError` :func:`make_association` would for an unknown name,
+    an unknown parameter or a missing optional package, without building a tracker."""
+    known = association_parameters(name)
+    unknown = sorted(set(params or {}) - set(known))
+    if unknown:
+        raise PstrackError(f"{name}: unknown association parameter(s) {', '.join(unknown)} "
+                           f"(known: {', '.join(known)})")
+    if name in ("sort", "ocsort"):
+        import_trackers()
+
+
 def make_association(name: str = "byte", frame_rate: float = 30.0, **params) -> Tracker:
     """An association method by name (``byte``: :class:`~pstrack.track.byte.ByteTracker`;
     ``sort`` / ``ocsort``: :class:`~pstrack.track.roboflow.SortTracker` /
@@ -67,11 +79,7 @@ def make_association(name: str = "byte", frame_rate: float = 30.0, **params) -> 
     with its parameters over the dense detector's defaults (:data:`DETECTOR_BYTE_DEFAULTS`,
     :data:`DETECTOR_SORT_DEFAULTS`, :data:`DETECTOR_OCSORT_DEFAULTS`); an unknown name or
     parameter raises :class:`PstrackError`."""
-    known = association_parameters(name)
-    unknown = sorted(set(params) - set(known))
-    if unknown:
-        raise PstrackError(f"{name}: unknown association parameter(s) {', '.join(unknown)} "
-                           f"(known: {', '.join(known)})")
+    check_association(name, params)
     cls, defaults = ASSOCIATORS[name]
     return cls(frame_rate=frame_rate, **{**defaults, **params})
 
@@ -156,7 +164,7 @@ def track_dataset(run_dir: str | Path, data: str | Path, out: str | Path, device
         raise PstrackError("a MOTIP run identifies objects with its ID decoder: BYTE association "
                            "options (--embeddings, association parameters) do not apply", run_dir)
     if not motip:
-        make_association(associator, 30.0, **(association_params or {}))   # bad name/parameter/extra: now
+        check_association(associator, association_params)   # a bad name, parameter or extra: now
     detector = run_detector(model, cfg, device, batch_size, bf16=bf16)
     out = Path(out)
     results = {}
