@@ -42,10 +42,18 @@ RECIPE = {"epochs": 8, "batch_size": 8, "input_size": [288, 384], "backbone_lr_m
           "schedule": "cosine", "ema": 0.99, "mosaic_p": 0.5, "scale_range": [0.5, 2.0]}
 
 
-def cross_video(work: Path, data: Path, results: dict, device: str = "cpu", refit: bool = False) -> dict:
-    """HOTA etc. of each mode's scored model (``refit``: the one refitted on fit + validation
-    frames) tracking every frame of ``data`` (another video), with the BYTE thresholds
-    chosen on PETS' validation frames. Resumable (``<work>/cross_<name>.json``)."""
+def _scored_model(work: Path, mode: str, refit: bool) -> tuple[Path, Path]:
+    """(run folder, weights) of the model a seed scores for ``mode``."""
+    run = work / (f"run_{mode}_refit" if refit else f"run_{mode}")
+    return run, run / ("chosen.pt" if refit else "val_best.pt")
+
+
+def score_models(work: Path, data: Path, results: dict, tag: str, refit: bool,
+                 frames: tuple[int, int] | None = None, device: str = "cpu") -> dict:
+    """HOTA etc. per mode of the seed's fitted model (``refit``: the one trained again on fit
+    + validation frames) tracking ``frames`` of the sequence ``data`` (None: all its frames),
+    with the BYTE thresholds chosen on PETS' validation frames. Resumable
+    (``<work>/<tag>.json``; tracks in ``<work>/<tag>_<mode>/``)."""
     from pstrack.data.groundtruth import read_gt
     from pstrack.data.motio import read_mot
     from pstrack.data.sequence import open_sequence
@@ -53,19 +61,19 @@ def cross_video(work: Path, data: Path, results: dict, device: str = "cpu", refi
     from pstrack.track.dataset import track_dataset
 
     seq = open_sequence(data)
-    done = work / f"cross_{seq.name}.json"
+    done = work / f"{tag}.json"
     if done.is_file():
         return json.loads(done.read_text())
     out = {}
     for mode, s in results["scores"].items():
-        run = work / f"run_{mode}_refit" if refit else work / f"run_{mode}"
-        weights = run / ("chosen.pt" if refit else "val_best.pt")
-        res = track_dataset(run, data, work / f"cross_{seq.name}_{mode}", device,
+        run, weights = _scored_model(work, mode, refit)
+        res = track_dataset(run, data, work / f"{tag}_{mode}", device, frames=frames,
                             association_params=s.get("association") or None, progress=False,
                             sequences=[seq], weights=weights if weights.is_file() else None)
-        pred = read_mot(work / f"cross_{seq.name}_{mode}" / f"{seq.name}.txt")
-        out[mode] = {**summarise(score_sequence(read_gt(seq), pred, num_frames=seq.length)),
-                     "fps": res[seq.name].fps}
+        pred = read_mot(work / f"{tag}_{mode}" / f"{seq.name}.txt")
+        raw = (score_sequence(read_gt(seq), pred, frames=frames) if frames
+               else score_sequence(read_gt(seq), pred, num_frames=seq.length))
+        out[mode] = {**summarise(raw), "fps": res[seq.name].fps}
     done.write_text(json.dumps(out, indent=1))
     return out
 
@@ -86,24 +94,28 @@ def summary(work: Path) -> str:
     if not rows:
         return "no finished seed"
     lines = ["| seed | mode | " + " | ".join(KEYS) + " | thresholds (high / new) | val HOTA | epoch "
-             "| recall fit / scored | fps | TUD HOTA |",
-             "|---|---|" + "---|" * (len(KEYS) + 6)]
+             "| recall fit / scored | fps | TUD HOTA | fitted on 1-317 only: HOTA |",
+             "|---|---|" + "---|" * (len(KEYS) + 7)]
     agg: dict[str, list] = {}
     for seed, r in rows:
         for mode, s in r["scores"].items():
             c, v, rec = s["combined"], r["validation"].get(mode) or {}, s["recall"]
             a = s["association"]
             tud = (r.get("cross") or {}).get(mode, {}).get("HOTA")
+            fit_only = (r.get("fit_only") or {}).get(mode, {}).get("HOTA")
             lines.append(f"| {seed} | {mode} | " + " | ".join(_pct(c[k]) for k in KEYS)
                          + f" | {a.get('high_score_threshold')} / {a.get('new_track_threshold')}"
                          + f" | {_pct(v.get('HOTA', float('nan')))} | {v.get('epoch')}"
                          + f" | {_pct(rec['fit'])} / {_pct(rec['scored'])} | {s['timing']['fps']:.1f}"
-                         + f" | {'-' if tud is None else _pct(tud)} |")
+                         + f" | {'-' if tud is None else _pct(tud)}"
+                         + f" | {'- (this is it)' if fit_only is None else _pct(fit_only)} |")
             for k in KEYS:
                 agg.setdefault(f"{mode}:{k}", []).append(c[k])
             agg.setdefault(f"{mode}:recall_gap", []).append(rec["fit"] - rec["scored"])
             if tud is not None:
                 agg.setdefault(f"{mode}:TUD", []).append(tud)
+            if fit_only is not None:
+                agg.setdefault(f"{mode}:HOTA_fit_only", []).append(fit_only)
         if "ratio" in r:
             agg.setdefault("ratio", []).append(r["ratio"]["HOTA"])
     seeds = ",".join(str(s) for s, _ in rows)
@@ -175,7 +187,11 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         results = run_pipeline(cfg)
         if args.cross_video and Path(args.cross_video).is_dir():
-            results["cross"] = cross_video(sw, Path(args.cross_video), results, refit=args.refit)
+            results["cross"] = score_models(sw, Path(args.cross_video), results,
+                                            f"cross_{Path(args.cross_video).name}", args.refit)
+        if args.refit:     # the model fitted on 1-317 alone, scored on the same frames, beside it
+            a, b = (int(v) for v in args.eval_frames.split("-"))
+            results["fit_only"] = score_models(sw, Path(args.data), results, "fit_only", False, (a, b))
         total = time.perf_counter() - t0
         print()
         sp = results["split"]
