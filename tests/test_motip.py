@@ -12,7 +12,10 @@ import numpy as np
 import pytest
 import torch
 
+from torchvision.ops import box_convert
+
 from pstrack.errors import PstrackError
+from pstrack.model.losses import l1_box_loss
 from pstrack.model.motip import (
     MotipConfig,
     build_motip,
@@ -224,6 +227,40 @@ def test_failed_pseudo_box_is_matched_by_its_point_and_not_regressed():
     cls_b, reg_b = detection_losses(logits[None, :, None], boxes[None], [garbage], [norm], [(qi, tj)], (h, w), cfg)
     assert float(reg_a) == float(reg_b) and float(cls_a) == float(cls_b)
     assert float(reg_a) != 0.0
+
+
+def test_box_baseline_l1_is_deformable_detrs_image_normalised_l1():
+    # The box-supervised baseline's L1 must be Deformable DETR's: |cxcywh / image size|, not
+    # the dense detector's error over the target box's size (5-8x larger for small boxes,
+    # which under lambda_reg = 5 kept the baseline's scores under the newborn threshold).
+    h, w = 128, 160
+    boxes = torch.tensor([[[0.30, 0.40, 0.10, 0.20], [0.8, 0.8, 0.1, 0.1]]])   # cxcywh, normalised
+    target = {"points": torch.tensor([[56.0, 51.2]]),
+              "boxes": torch.tensor([[40.0, 38.4, 60.0, 70.4]]),            # 20 x 32 px box
+              "box_scores": torch.tensor([1.0])}
+    norm = normalise_targets(target, (h, w), "cpu")
+    match = [(torch.tensor([0]), torch.tensor([0]))]
+    cfg = tiny_config(box_loss="l1", lambda_giou=0.0)
+    _, reg = detection_losses(torch.zeros(1, 2, 1), boxes, [target], [norm], match, (h, w), cfg)
+    expected = (boxes[0, 0] - norm["boxes"][0]).abs().sum()
+    assert float(reg) == pytest.approx(float(expected), rel=1e-5)
+    pixels = box_convert(boxes[0, :1], "cxcywh", "xyxy") * torch.tensor([w, h, w, h])
+    assert float(reg) < 0.3 * float(l1_box_loss(pixels, target["boxes"]))     # the old term
+
+
+def test_initial_boxes_take_the_size_bias_once():
+    # Deformable DETR's refinement: only the first layer's size bias is -2, each later layer
+    # adds its (zero-initialised) delta to the box before it, so every layer starts at
+    # sigmoid(-2) of the image, not sigmoid(-2 * layers)
+    torch.manual_seed(0)
+    cfg = tiny_config(dec_layers=3)
+    model = build_motip(cfg).eval()
+    with torch.no_grad():
+        out = model.raw_outputs(torch.rand(1, 3, 64, 64))
+    expected = 1 / (1 + math.exp(2.0))
+    for layer in out["aux"] + [out]:
+        assert torch.allclose(layer["pred_boxes"][..., 2:], torch.full_like(layer["pred_boxes"][..., 2:], expected),
+                              atol=1e-5)
 
 
 def test_id_tokens_newborn_and_augmentation():

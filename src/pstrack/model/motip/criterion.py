@@ -3,9 +3,9 @@ matching, and identity (L_id) over clips with trajectory augmentation.
 
 **Detection** (per decoder layer, summed over layers when ``aux_loss``): sigmoid focal loss
 on every query (target 1 for matched queries, 0 otherwise), summed and divided by the
-number of objects = ``L_cls``; ``L_reg`` = ``box_loss`` (``ugl`` / ``l1`` / ``giou``, see
-:mod:`pstrack.model.losses`; boxes converted to xyxy pixels of the input, S_joint from
-``box_scores``) over matched objects that have a box, plus ``lambda_giou`` times the GIoU
+number of objects = ``L_cls``; ``L_reg`` = ``box_loss`` (``ugl`` / ``giou``, see :mod:`pstrack.model.losses`; boxes
+converted to xyxy pixels of the input, S_joint from ``box_scores``; ``l1`` is Deformable
+DETR's L1 on image-normalised cxcywh, :func:`detr_l1_loss`) over matched objects that have a box, plus ``lambda_giou`` times the GIoU
 loss. Objects whose pseudo box failed (score <= 0) are matched by their point and count as
 positives for L_cls, with no box regression.
 
@@ -36,6 +36,22 @@ from pstrack.errors import PstrackError
 from pstrack.model.losses import box_loss, giou_box_loss
 from pstrack.model.motip.config import MotipConfig
 from pstrack.model.motip.matcher import MatchCosts, hungarian_match, normalise_targets
+
+
+def detr_l1_loss(pred: torch.Tensor, target: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
+    """Deformable DETR's (and MOTIP's) box L1: ``mean_i sum_k |b_ik - B_ik|`` over ``(N, 4)``
+    boxes given as xyxy pixels, compared as cxcywh normalised by the image size ``scale =
+    (W, H, W, H)``; float32 scalar (0, still connected to the graph, when N == 0).
+
+    Not :func:`pstrack.model.losses.l1_box_loss`, which divides by the target box's own size
+    (the dense detector's convention): for a 20 x 35 pixel box in a 160 x 128 input that term
+    is 5-8 times this one, and under ``lambda_reg = 5`` it drowned the classification
+    gradient of the box-supervised baseline (scores stayed below the newborn threshold)."""
+    if pred.shape[0] == 0:
+        return pred.float().sum() * 0.0
+    p = box_convert(pred.float(), "xyxy", "cxcywh") / scale
+    t = box_convert(target.float(), "xyxy", "cxcywh") / scale
+    return (p - t).abs().sum(dim=1).mean()
 
 
 def match_costs(cfg: MotipConfig) -> MatchCosts:
@@ -89,7 +105,10 @@ def detection_losses(logits: torch.Tensor, boxes: torch.Tensor, targets: list[di
     else:
         pb = boxes.reshape(-1, 4)[:0].float()
         tb, sc = pb.detach(), pb.detach()[:, 0]
-    loss_reg = box_loss(cfg.box_loss, pb, tb, sc, cfg.ugl_eps)
+    if cfg.box_loss == "l1":
+        loss_reg = detr_l1_loss(pb, tb, scale)
+    else:
+        loss_reg = box_loss(cfg.box_loss, pb, tb, sc, cfg.ugl_eps)
     if cfg.lambda_giou > 0:
         loss_reg = loss_reg + cfg.lambda_giou * giou_box_loss(pb, tb)
     return loss_cls, loss_reg

@@ -152,6 +152,11 @@ class DeformableDETR(nn.Module):
         self._init_parameters(class_embed, bbox_embed)
         self.class_embed = nn.ModuleList(copy.deepcopy(class_embed) for _ in range(cfg.dec_layers))
         self.bbox_embed = nn.ModuleList(copy.deepcopy(bbox_embed) for _ in range(cfg.dec_layers))
+        with torch.no_grad():
+            # small initial boxes: the first layer's size bias only, as Deformable DETR's box
+            # refinement does; later layers add their delta to the box before them, so a -2
+            # in every layer shrank the initial boxes to sigmoid(-2 * dec_layers) of the image
+            self.bbox_embed[0].layers[-1].bias[2:] = -2.0
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
         self.pewa_applied = False
@@ -174,8 +179,6 @@ class DeformableDETR(nn.Module):
         nn.init.constant_(class_embed.bias, -math.log((1 - prior) / prior))
         nn.init.zeros_(bbox_embed.layers[-1].weight)
         nn.init.zeros_(bbox_embed.layers[-1].bias)
-        with torch.no_grad():
-            bbox_embed.layers[-1].bias[2:] = -2.0          # small initial boxes
 
     # ------------------------------------------------------------------ stages
     def features(self, images: torch.Tensor, points: list[torch.Tensor] | None = None
