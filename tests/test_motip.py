@@ -11,7 +11,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-
 from torchvision.ops import box_convert
 
 from pstrack.errors import PstrackError
