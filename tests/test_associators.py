@@ -90,6 +90,9 @@ def test_validation_sweeps_each_associator():
 
     assert {"score_threshold", "min_iou"} <= set(association_grid("ocsort")[0])
     assert len(association_grid("sort")) == 16
+    byte = association_grid("byte")                       # the pipeline's sweep is unchanged
+    gated = association_grid("byte", iou_gate=True)
+    assert all("match_max_cost" not in g for g in byte) and len(gated) == 3 * len(byte)
     dets = {}
     for f, d in enumerate(two_walkers(30), start=1):
         dets[f] = {"boxes": d.xyxy, "scores": d.scores, "embeddings": None}
@@ -154,3 +157,18 @@ def test_fixed_size_boxes_take_the_median_tfp_size(tmp_path):
     assert made["seq"] == {"w": 30.0, "h": 60.0, "boxes": 2}         # frames 2-3 only
     with pytest.raises(PstrackError, match="no TFP pseudo boxes for sequence seq"):
         fixed_size_boxes(tmp_path / "p", tmp_path / "nothing", tmp_path / "out3")
+
+
+def test_pseudo_cli_method_fixed(tmp_path, capsys):
+    from pstrack.cli import main
+    from pstrack.labels.points import PointTable, write_points
+    from pstrack.labels.pseudo_boxes import PseudoTable, read_pseudo, write_pseudo
+
+    write_points(tmp_path / "p" / "seq.txt", PointTable.make([1, 2], [1, 1], [[50, 60], [52, 61]]))
+    write_pseudo(tmp_path / "tfp" / "seq.txt",
+                 PseudoTable.make([1, 2], [1, 1], [[0, 0, 10, 40], [0, 0, 30, 60]], [0.9, 0.5], [1, 1], [1, 1]))
+    assert main(["pseudo", "--method", "fixed", "--points", str(tmp_path / "p"), "--size-from",
+                 str(tmp_path / "tfp"), "--out", str(tmp_path / "out")]) == 0
+    np.testing.assert_allclose(read_pseudo(tmp_path / "out" / "seq.txt").xywh[1], [42, 36, 20, 50])
+    assert "20.0 x 50.0 px" in capsys.readouterr().out
+    assert main(["pseudo", "--method", "fixed", "--points", str(tmp_path / "p"), "--out", str(tmp_path / "o")]) == 2

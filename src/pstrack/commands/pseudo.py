@@ -1,6 +1,9 @@
 """``pstrack pseudo``: point labels -> pseudo boxes with quality scores (TFP).
 
-Flags only; the work is :func:`pstrack.pseudo.labelling.pseudo_label`.
+Flags only; the work is :func:`pstrack.pseudo.labelling.pseudo_label`. ``--method fixed
+--size-from TFP_DIR`` writes the naive baseline's labels instead (the paper's Table 6): a
+fixed-size box centred on every point, the size the median of the sequence's TFP pseudo
+boxes in ``TFP_DIR`` (:func:`pstrack.pseudo.fixed.fixed_size_boxes`).
 """
 
 from __future__ import annotations
@@ -21,6 +24,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", help="dataset root (MOTChallenge layout, video files or image folders)")
     p.add_argument("--points", help="points folder (<sequence>.txt per sequence)")
     p.add_argument("--out", help="output folder for the pseudo-box files")
+    p.add_argument("--method", choices=("tfp", "fixed"), default="tfp",
+                   help="tfp (default) or fixed: the naive baseline, a box of the median TFP size "
+                        "(--size-from) centred on every point, S_joint 1")
+    p.add_argument("--size-from", dest="size_from", default=None,
+                   help="--method fixed: the TFP pseudo-box folder whose median box (w, h px) is used")
     p.add_argument("--segmenter", choices=SEGMENTERS, default=None,
                    help="promptable segmenter (default grabcut: offline, no weights)")
     p.add_argument("--checkpoint", help="weights file for sam / sam2 / sam3 (sam3.pt)")
@@ -54,7 +62,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="merge <out>/shards/*-of-N/ into <out> (the bytes of one unsharded run)")
 
 
+def run_fixed(args: argparse.Namespace) -> int:
+    """``--method fixed``: fixed-size boxes on the points (no frame read)."""
+    from pstrack.locks import refuse_input_as_output
+    from pstrack.pseudo.fixed import fixed_size_boxes
+
+    if not (args.points and args.out and args.size_from):
+        raise PstrackError("pstrack pseudo --method fixed needs --points, --size-from (TFP boxes) and --out")
+    refuse_input_as_output(args.out, {"points": args.points, "size-from": args.size_from})
+    made = fixed_size_boxes(args.points, args.size_from, args.out)
+    for name, m in made.items():
+        print(f"{name}: {m['boxes']} fixed boxes of {m['w']:.1f} x {m['h']:.1f} px -> {args.out}/{name}.txt")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
+    if getattr(args, "method", "tfp") == "fixed":
+        return run_fixed(args)
     overrides = {k: getattr(args, k, None) for k in
                  ("data", "points", "out", "segmenter", "checkpoint", "workers", "mode", "negatives",
                   "prior", "tau_dist", "max_negatives", "motion", "denoise", "click_noise_px", "scene_prior",
