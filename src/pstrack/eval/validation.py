@@ -30,6 +30,10 @@ DEFAULT_NEW_OFFSET = (0.0, 0.1, 0.2)
 DEFAULT_SCORE = (0.2, 0.3, 0.4, 0.5)
 DEFAULT_MIN_IOU = (0.1, 0.3)
 DEFAULT_SORT_NEW_OFFSET = (0.0, 0.1)
+# BYTE's IoU gate, for a sweep that frees it as SORT's and OC-SORT's least IoU are
+# (``iou_gate=True``): first-pass ``match_max_cost``, a match needs ``IoU * score > 1 - cost``
+# (0.8 is ByteTrack's: IoU * score > 0.2)
+DEFAULT_BYTE_MATCH_MAX_COST = (0.8, 0.9, 0.95)
 
 
 @dataclass
@@ -128,13 +132,17 @@ def threshold_grid(high=DEFAULT_HIGH, offsets=DEFAULT_NEW_OFFSET) -> list[dict]:
     return [{"high_score_threshold": h, "new_track_threshold": n} for h, n in pairs]
 
 
-def association_grid(associator: str = "byte") -> list[dict]:
+def association_grid(associator: str = "byte", iou_gate: bool = False) -> list[dict]:
     """The default validation sweep of an association method: BYTE's
-    :func:`threshold_grid`; SORT: ``score_threshold`` in :data:`DEFAULT_SCORE` x
+    :func:`threshold_grid` (the pipeline's; with ``iou_gate`` also ``match_max_cost`` in
+    :data:`DEFAULT_BYTE_MATCH_MAX_COST`, 36 settings); SORT: ``score_threshold`` in :data:`DEFAULT_SCORE` x
     ``new_track_threshold`` = score + :data:`DEFAULT_SORT_NEW_OFFSET` x ``min_iou`` in
     :data:`DEFAULT_MIN_IOU` (16 settings); OC-SORT: ``score_threshold`` x ``min_iou`` (8)."""
     if associator == "byte":
-        return threshold_grid()
+        grid = threshold_grid()
+        if iou_gate:
+            grid = [{**g, "match_max_cost": c} for g in grid for c in DEFAULT_BYTE_MATCH_MAX_COST]
+        return grid
     if associator == "sort":
         return [{"score_threshold": s, "new_track_threshold": round(min(s + o, 0.95), 4), "min_iou": m}
                 for s in DEFAULT_SCORE for o in DEFAULT_SORT_NEW_OFFSET for m in DEFAULT_MIN_IOU]
