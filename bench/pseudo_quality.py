@@ -91,16 +91,22 @@ CANDIDATES = {
         OLD_DEFAULT, size_window=20, scene_prior="auto", keyframe_denoise=True, motion_min_clicks=0.25),
     "new defaults + centres smoothed, resegment, 2nd fusion": dict(OLD_DEFAULT, size_window=20,
                                                                     scene_prior="auto", **CENTRES),
+    # size template (fitted on the default TFP boxes of the groups not scored, see template_sources)
+    "defaults + size template, auto": dict(_template=True, size_source="auto"),
+    "defaults + size template everywhere": dict(_template=True, size_source="template"),
+    "defaults + centres smoothed where the masks follow the scene line": dict(centre_fusion="auto"),
 }
+TEMPLATE_FRAMES = 160     # frames per group the template's positives are taken from (evenly spread)
 
 
 _BACKGROUNDS: dict = {}
 
 
-def run_tfp(seq, pts, over: dict):
+def run_tfp(seq, pts, over: dict, template=None):
     """TFP of one sequence with the config ``PseudoConfig(**over)`` (the background, when the
-    config uses one, cached per sequence). Returns the pseudo table and the TFP object."""
-    cfg = PseudoConfig(**over)
+    config uses one, cached per sequence) and an optional size template. Returns the pseudo
+    table and the TFP object."""
+    cfg = PseudoConfig(**{k: v for k, v in over.items() if not k.startswith("_")})
     key = (str(seq.path), cfg.background_samples, cfg.motion_threshold)
     if cfg.motion == "off":
         bg = None
@@ -111,8 +117,63 @@ def run_tfp(seq, pts, over: dict):
     bg, _ = gate_background(cfg, seq.frame, pts, bg)
     seg = make_segmenter(cfg)
     seg.set_background(bg)
-    tfp = TFP(seg, tfp_config(cfg))
+    tfp = TFP(seg, tfp_config(cfg), template)
     return tfp.run(seq.frame, pts, seq.width, seq.height), tfp
+
+
+def template_sources(scored: str, held: str, groups=GROUPS) -> tuple[str, ...]:
+    """The groups whose pseudo boxes fit the size template used on group ``scored`` in the
+    rotation that leaves ``held`` out: the two others when ``scored`` is the left-out group,
+    else the third group alone (neither the scored nor the left-out group)."""
+    return tuple(g for g in groups if g not in (scored, held))
+
+
+def group_pseudo(group: str, noise: float, work: Path) -> dict:
+    """``{sequence: (sequence, pseudo table)}``: the default TFP's boxes of a group's
+    sequences from the synthetic clicks (cached as pseudo files under ``work``; no gt box)."""
+    from pstrack.labels.pseudo_boxes import pseudo_path, read_pseudo, write_pseudo
+
+    folder = work / f"default-pseudo-noise{noise:g}" / group
+    out = {}
+    for seq in group_sequences(group):
+        path = pseudo_path(folder, seq.name)
+        if not path.is_file():
+            gt = read_gt(seq)
+            pts = synthesize_points(gt, seq.width, seq.height, noise, np.random.default_rng(0))
+            table, _ = run_tfp(seq, pts, {})
+            path.parent.mkdir(parents=True, exist_ok=True)
+            write_pseudo(path, table)
+        out[seq.name] = (seq, read_pseudo(path))
+    return out
+
+
+def group_template(sources: tuple[str, ...], noise: float, work: Path):
+    """The size template fitted on the default TFP boxes of the ``sources`` groups (each
+    box weighted by its ``S_joint``, at most :data:`TEMPLATE_FRAMES` frames per group), cached
+    in ``work``."""
+    from pstrack.pseudo.size_template import fit_size_template, load_size_template
+
+    path = work / f"template-noise{noise:g}-{'+'.join(sources)}.npz"
+    if path.is_file():
+        return load_size_template(path)
+    samples, aspects = [], []
+    for g in sources:
+        tables = group_pseudo(g, noise, work)
+        frames = [(seq, table, int(k)) for seq, table in tables.values() for k in np.unique(table.frame)]
+        pick = np.unique(np.linspace(0, len(frames) - 1, min(TEMPLATE_FRAMES, len(frames))).round().astype(int))
+        for i in pick:
+            seq, table, k = frames[i]
+            m = (table.frame == k) & (table.score > 0)
+            if m.any():
+                b = table.xyxy[m]
+                samples.append((seq.frame(k), (b[:, :2] + b[:, 2:]) / 2, b[:, 3] - b[:, 1], table.score[m]))
+                aspects.extend(((b[:, 2] - b[:, 0]) / np.maximum(b[:, 3] - b[:, 1], 1e-6)).tolist())
+    t0 = time.perf_counter()
+    template = fit_size_template(samples, aspects=np.asarray(aspects))
+    template.save(path)
+    print(f"size template from {' + '.join(sources)}: {template.n_positives} positives, aspect "
+          f"{template.aspect:.3f}, {time.perf_counter() - t0:.0f} s", flush=True)
+    return template
 
 
 def group_sequences(group: str):
@@ -125,24 +186,28 @@ def _figures(q: dict) -> dict:
     return {k: q[k] for k in ("n_gt", "mean_iou", "frac_iou50", "frac_iou70", "spearman")}
 
 
-def score_group(group: str, label: str, over: dict, noise: float, cache: dict, cache_file: Path) -> dict:
-    """Pooled quality of one candidate on one group (cached per sequence in ``cache_file``)."""
+def score_group(group: str, label: str, over: dict, noise: float, cache: dict, cache_file: Path,
+                sources: tuple[str, ...] = ()) -> dict:
+    """Pooled quality of one candidate on one group (cached per sequence in ``cache_file``);
+    a candidate with ``_template`` uses the size template fitted on the ``sources`` groups."""
     import json
 
     from pstrack.eval.pseudo_quality import summarise
 
     per = {}
+    uses = bool(over.get("_template"))
     for seq in group_sequences(group):
-        key = json.dumps([label, over, noise, seq.name], sort_keys=True)
+        key = json.dumps([label, over, noise, seq.name] + ([list(sources)] if uses else []), sort_keys=True)
         if key not in cache:
+            template = group_template(sources, noise, cache_file.parent) if uses else None
             gt = read_gt(seq)
             pts = synthesize_points(gt, seq.width, seq.height, noise, np.random.default_rng(0))
             t0 = time.perf_counter()
-            table, tfp = run_tfp(seq, pts, over)
+            table, tfp = run_tfp(seq, pts, over, template)
             q = pseudo_quality(table, gt)
             cache[key] = {**_figures(q), "iou": q["iou"].tolist(), "score": q["score"].tolist(),
                           "seconds": time.perf_counter() - t0,
-                          "scene_used": tfp.scene_used,
+                          "scene_used": tfp.scene_used, "size_source": tfp.size_source_used,
                           "scene": tfp.scene.to_dict() if tfp.scene is not None else None}
             cache_file.write_text(json.dumps(cache))
         c = cache[key]
@@ -151,19 +216,25 @@ def score_group(group: str, label: str, over: dict, noise: float, cache: dict, c
     return summarise(per)
 
 
-def leave_one_out(table: dict[tuple[str, str], dict], groups=GROUPS, candidates=None) -> list[dict]:
-    """Rotations of the leave-one-out protocol from ``{(candidate, group): figures}``: for each
-    left-out group the candidate with the best mean IoU averaged over the other groups (equal
-    weight per group; ties: the first candidate), its figures there and on the left-out group,
-    and those of the first candidate (the baseline) on the left-out group."""
-    candidates = list(candidates or dict.fromkeys(c for c, _ in table))
+def leave_one_out(table: dict[tuple, dict], groups=GROUPS, candidates=None) -> list[dict]:
+    """Rotations of the leave-one-out protocol from ``{(candidate, group): figures}`` or
+    ``{(candidate, group, left-out group): figures}`` (figures that depend on the rotation,
+    e.g. a size template fitted on other groups): for each left-out group the candidate with
+    the best mean IoU averaged over the other groups (equal weight per group; ties: the first
+    candidate), its figures there and on the left-out group, and those of the first candidate
+    (the baseline) on the left-out group."""
+    candidates = list(candidates or dict.fromkeys(k[0] for k in table))
+
+    def get(c, g, held):
+        return table[(c, g, held)] if (c, g, held) in table else table[(c, g)]
+
     rows = []
     for held in groups:
         train = [g for g in groups if g != held]
-        sel = {c: float(np.mean([table[(c, g)]["mean_iou"] for g in train])) for c in candidates}
+        sel = {c: float(np.mean([get(c, g, held)["mean_iou"] for g in train])) for c in candidates}
         best = max(candidates, key=lambda c: (sel[c], -candidates.index(c)))
         rows.append({"left_out": held, "chosen_on": train, "chosen": best, "train_mean_iou": sel[best],
-                     "held": table[(best, held)], "baseline": table[(candidates[0], held)]})
+                     "held": get(best, held, held), "baseline": get(candidates[0], held, held)})
     return rows
 
 
@@ -177,16 +248,27 @@ def main_loo(args) -> int:
     names = [c for c in CANDIDATES if not args.candidates or c in args.candidates.split(";")]
     table = {}
     for c in names:
+        over = CANDIDATES[c]
         for g in GROUPS:
-            q = score_group(g, c, CANDIDATES[c], args.noise, cache, cache_file)
-            table[(c, g)] = q
-            print(f"{c:<30} {g:<12} meanIoU {q['mean_iou']:.3f}  >=0.7 {q['frac_iou70']:.3f}  "
-                  f"Spearman {q['spearman']:.3f}", flush=True)
+            # a template candidate's figures depend on the rotation (which groups fit the template)
+            for held in (GROUPS if over.get("_template") else (None,)):
+                src = template_sources(g, held or g)
+                q = score_group(g, c, over, args.noise, cache, cache_file, src)
+                table[(c, g) if held is None else (c, g, held)] = q
+                print(f"{c:<30} {g:<12} " + (f"template from {'+'.join(src)}  " if held else "")
+                      + f"meanIoU {q['mean_iou']:.3f}  >=0.7 {q['frac_iou70']:.3f}  "
+                      f"Spearman {q['spearman']:.3f}", flush=True)
+
+    def left_out_figures(c, g):
+        return table[(c, g, g)] if (c, g, g) in table else table[(c, g)]
+
+    print("\n(template candidates: the figures of the group scored with the template fitted on the two others)")
     print("\n| candidate | " + " | ".join(f"{g} mean IoU / >=0.7 / Spearman" for g in GROUPS) + " |")
     print("|---|" + "---|" * len(GROUPS))
     for c in names:
-        print(f"| {c} | " + " | ".join(f"{table[(c, g)]['mean_iou']:.3f} / {table[(c, g)]['frac_iou70']:.3f} / "
-                                       f"{table[(c, g)]['spearman']:.3f}" for g in GROUPS) + " |")
+        print(f"| {c} | " + " | ".join(
+            f"{left_out_figures(c, g)['mean_iou']:.3f} / {left_out_figures(c, g)['frac_iou70']:.3f} / "
+            f"{left_out_figures(c, g)['spearman']:.3f}" for g in GROUPS) + " |")
     rows = leave_one_out(table, GROUPS, names)
     print(f"\nLeave one out (clicks at gt centres + {args.noise:g} px; chosen by mean IoU averaged over "
           "the two other groups):\n")

@@ -49,6 +49,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="the clicks' noise std in pixels (default: estimated from the clicks)")
     p.add_argument("--scene-prior", dest="scene_prior", choices=("auto", "on", "off"), default=None,
                    help="box height against image row pooled across tracks (auto: where the fit holds)")
+    p.add_argument("--size-template", dest="size_template", default=None,
+                   help="person-size template (.npz) fitted on other footage's pseudo boxes: box "
+                        "sizes from it where the masks' heights do not follow the scene line")
     p.add_argument("--device", default=None, help="auto | cpu | cuda (sam / sam2)")
     p.add_argument("--config", help="YAML file with any of the config keys")
     p.add_argument("--overwrite", action="store_true",
@@ -82,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
     overrides = {k: getattr(args, k, None) for k in
                  ("data", "points", "out", "segmenter", "checkpoint", "workers", "mode", "negatives",
                   "prior", "tau_dist", "max_negatives", "motion", "denoise", "click_noise_px", "scene_prior",
-                  "device")}
+                  "size_template", "device")}
     cfg = resolve_config(PseudoConfig, args.config, overrides)
     shard = parse_shard(getattr(args, "shard", None))
     if getattr(args, "merge", False):

@@ -82,6 +82,10 @@ class PseudoConfig(TFPConfig):
         grabcut_*: :class:`~pstrack.pseudo.segmenters.grabcut.GrabCutSegmenter` settings.
         sam_model_type: SAM v1 ``vit_h`` / ``vit_l`` / ``vit_b`` (default: from the file name).
         sam2_config: sam2 model config name (default: from the file name).
+        size_template: a person-size template file (``.npz``,
+            :mod:`pstrack.pseudo.size_template`) fitted on pseudo boxes of other footage;
+            with it ``size_source`` decides per sequence whether the priors' sizes come from
+            the masks or from the template (``None``: the masks).
     """
 
     data: str = ""
@@ -104,6 +108,7 @@ class PseudoConfig(TFPConfig):
     grabcut_motion_gate: float = 0.0
     sam_model_type: str | None = None
     sam2_config: str | None = None
+    size_template: str | None = None
 
     def __post_init__(self):
         super().__post_init__()
@@ -165,6 +170,8 @@ def sequence_record(cfg: PseudoConfig, seq) -> dict:
     if cfg.checkpoint:
         ck = Path(cfg.checkpoint)
         settings["checkpoint"] = [ck.name, ck.stat().st_size if ck.is_file() else None]
+    if cfg.size_template:
+        settings["size_template"] = file_digest(cfg.size_template)
     return {"settings": settings,
             "inputs": {f"points file {seq.name}.txt": file_digest(points_path(cfg.points, seq.name)),
                        f"frames of {seq.name}": frames_digest(seq)}}
@@ -190,11 +197,24 @@ def process_sequence(cfg: PseudoConfig, seq, segmenter=None, progress=None) -> P
                 warn(f"{seq.name}: the camera does not look static; GrabCut runs without motion cue")
             bg, on_motion = gate_background(cfg, seq.frame, points, bg)
         seg.set_background(bg)
-    tfp = TFP(seg, tfp_config(cfg))
+    tfp = TFP(seg, tfp_config(cfg), load_template(cfg))
     table = tfp.run(seq.frame, points, seq.width, seq.height, progress)
     path = write_pseudo(pseudo_path(cfg.out, seq.name), table)
     logger.info(f"pseudo {seq.name}: " + summary_line(tfp_summary(tfp, bg, on_motion)))
     return path
+
+
+def load_template(cfg: PseudoConfig):
+    """The config's size template (:class:`~pstrack.pseudo.size_template.SizeTemplate`) or
+    ``None``; a file that is not one stops with :class:`PstrackError` naming it."""
+    if not cfg.size_template:
+        return None
+    from pstrack.pseudo.size_template import load_size_template
+
+    try:
+        return load_size_template(cfg.size_template)
+    except ValueError as e:
+        raise PstrackError(str(e), cfg.size_template) from None
 
 
 def gate_background(cfg: PseudoConfig, frame, points, bg):
@@ -222,7 +242,8 @@ def summary_line(summary: dict) -> str:
             f"background: {summary['background']}"
             + (f" ({summary['clicks_on_motion']:.2f} of the clicks on motion)"
                if summary.get("clicks_on_motion") is not None else "")
-            + f"; scene prior {scene}")
+            + f"; scene prior {scene}"
+            + (f"; box sizes from the {summary['size_source']}" if summary.get("size_source") else ""))
 
 
 def tfp_summary(tfp: TFP, background=None, clicks_on_motion_share: float = float("nan")) -> dict:
@@ -235,7 +256,9 @@ def tfp_summary(tfp: TFP, background=None, clicks_on_motion_share: float = float
             "clicks_smoothed": bool(tfp.denoised), "background": background is not None,
             "clicks_on_motion": num(clicks_on_motion_share),
             "scene_prior_used": bool(tfp.scene_used),
-            "scene_prior": tfp.scene.to_dict() if tfp.scene is not None else None}
+            "scene_prior": tfp.scene.to_dict() if tfp.scene is not None else None,
+            "size_source": (getattr(tfp, "size_source_used", "mask")
+                            if getattr(tfp, "size_template", None) is not None else None)}
 
 
 def _init_worker(parent: int) -> None:

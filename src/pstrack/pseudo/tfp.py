@@ -92,6 +92,7 @@ MODES = ("offline", "causal")
 SCENE = ("auto", "on", "off")
 FUSE = ("prior", "segment", "mean")
 DENOISE = ("auto", "on", "off")
+SIZE_SOURCES = ("auto", "mask", "template")
 
 
 @dataclass
@@ -125,7 +126,10 @@ class TFPConfig:
         centre_fusion: how denoised clicks meet the first pass's mask centres: ``mean``
             (smoothed clicks and mask centres averaged per row by their variances) or
             ``smooth`` (one smoother per track over both kinds of measurement,
-            :func:`~pstrack.motion.click_noise.smooth_with_centres`).
+            :func:`~pstrack.motion.click_noise.smooth_with_centres`) or ``auto`` (``smooth``
+            with ``resegment`` and ``second_fusion`` where the first pass's mask heights follow
+            the scene line, :attr:`ScenePrior.holds`: there the masks measure the people;
+            ``mean`` elsewhere).
         resegment: after denoising, run the first (prior-free) pass again at the corrected
             centres before the priors are made (one more pass of the segmenter).
         second_fusion: with ``centre_fusion="smooth"``, smooth the clicks once more with
@@ -137,6 +141,12 @@ class TFPConfig:
         scene_score: weight of the scene term in ``S_joint``: the score is multiplied by
             ``1 - scene_score + scene_score * exp(-z^2 / 2)``, ``z`` the log ratio of the
             second-pass mask height to the scene height over the fit's residual spread.
+        size_source: where the priors' sizes come from when TFP has a size template
+            (:mod:`pstrack.pseudo.size_template`; without one: always the masks): ``mask``
+            (the first pass's mask boxes), ``template`` (the template's height at each click,
+            width ``template.aspect`` times it) or ``auto`` (the masks where their heights
+            follow the scene line, :attr:`ScenePrior.holds`, as standing people's do; the
+            template elsewhere).
     """
 
     mode: str = "offline"
@@ -168,10 +178,13 @@ class TFPConfig:
     scene_prior: str = "auto"
     scene_min_explained: float = 0.3
     scene_score: float = 0.0
+    size_source: str = "auto"
 
     def __post_init__(self):
-        if self.centre_fusion not in ("mean", "smooth"):
-            raise ValueError(f"centre_fusion must be mean or smooth, not {self.centre_fusion!r}")
+        if self.size_source not in SIZE_SOURCES:
+            raise ValueError(f"size_source must be one of {SIZE_SOURCES}, not {self.size_source!r}")
+        if self.centre_fusion not in ("mean", "smooth", "auto"):
+            raise ValueError(f"centre_fusion must be mean, smooth or auto, not {self.centre_fusion!r}")
         if self.scene_prior not in SCENE:
             raise ValueError(f"scene_prior must be one of {SCENE}, not {self.scene_prior!r}")
         if not 0.0 <= self.scene_score <= 1.0:
@@ -230,9 +243,13 @@ class TFP:
         config: :class:`TFPConfig`.
     """
 
-    def __init__(self, segmenter: Segmenter, config: TFPConfig | None = None):
+    def __init__(self, segmenter: Segmenter, config: TFPConfig | None = None, size_template=None):
         self.segmenter = segmenter
         self.cfg = config or TFPConfig()
+        self.size_template = size_template       # a SizeTemplate, or None
+        self.size_source_used: str = "mask"      # of the last run: where the priors' sizes came from
+        self.mask_scene = None                   # of the last run with a template: the masks' scene fit
+        self.centre_fusion_used = None           # of the last run with denoised clicks: mean / smooth
         self.kf = KalmanBoxFilter(std_position=self.cfg.kalman_std_position,
                                   std_velocity=self.cfg.kalman_std_velocity)
         self.click_noise: float = float("nan")   # of the last run: estimated (or given) px
@@ -362,12 +379,21 @@ class TFP:
     def _offline(self, frame, pts, progress) -> PseudoTable:
         groups = _frame_groups(pts)
         boxes, s_seg = self._segment_all(frame, pts, groups, None, progress)
+        self.centre_fusion_used = None
+        smooth, resegment, second = False, self.cfg.resegment, self.cfg.second_fusion
         if self.denoised:
             # smoothed noisy clicks are still a few pixels off; the masks' centres are a
             # second, independent estimate: weigh the two by their variances
             ok = np.all(np.isfinite(boxes), axis=1)
             centres = np.where(ok[:, None], (boxes[:, :2] + boxes[:, 2:]) / 2, pts.xy)
-            if self.cfg.centre_fusion == "smooth":
+            smooth = self.cfg.centre_fusion == "smooth"
+            if self.cfg.centre_fusion == "auto":
+                # the masks measure the people where their heights follow the scene line
+                fit = fit_scene_prior(pts.xy[ok, 1], boxes[ok, 3] - boxes[ok, 1], pts.id[ok], pts.frame[ok],
+                                      min_explained=self.cfg.scene_min_explained)
+                smooth = resegment = second = bool(fit.holds)
+            self.centre_fusion_used = "smooth" if smooth else "mean"
+            if smooth:
                 raw = self._raw
                 observed = raw.conf >= 1.0 if self.click_spacing > 1 else None
                 xy, self.centre_std = smooth_with_centres(raw.frame, raw.id, raw.xy, self.click_noise, centres, ok,
@@ -379,16 +405,17 @@ class TFP:
                 xy, self.click_weight = fuse_centres(pts.xy, self._smoothed_var, centres, ok,
                                                      per_row=self.click_spacing > 1)
             pts = PointTable(pts.frame, pts.id, xy, pts.conf, pts.line, pts.path)
-            if self.cfg.resegment:
+            if resegment:
                 # the first pass was prompted at the noisy clicks: segment again at the
                 # corrected centres, so that the sizes the priors are made of fit them
                 boxes, s_seg = self._segment_all(frame, pts, groups, None, progress)
         if not self.cfg.prior:
             return self._finish(pts, boxes, s_seg, np.full_like(boxes, np.nan), "segment")
-        self._fit_scene(pts, boxes)
-        priors = self.track_priors(pts, boxes)
+        sizes = self._size_boxes(frame, pts, groups, boxes)
+        self._fit_scene(pts, sizes)
+        priors = self.track_priors(pts, sizes)
         boxes2, s_seg2 = self._segment_all(frame, pts, groups, priors, progress)
-        if self.denoised and self.cfg.centre_fusion == "smooth" and self.cfg.second_fusion:
+        if self.denoised and smooth and second:
             # the second pass's masks (prompted with the prior) are a better measurement of
             # the centres than the first's: smooth the clicks with them once more
             raw = self._raw
@@ -409,6 +436,29 @@ class TFP:
         if self.scene_used and self.cfg.scene_score > 0:
             table.score[:] = table.score * self.scene_agreement(pts, boxes2)
         return table
+
+    def _size_boxes(self, frame, pts: PointTable, groups, boxes: np.ndarray) -> np.ndarray:
+        """The boxes (xyxy pixels, NaN: none) whose sizes make the priors: the first pass's
+        masks, or the size template's click-centred boxes (see ``size_source``); sets
+        :attr:`size_source_used` and :attr:`mask_scene`."""
+        cfg = self.cfg
+        self.size_source_used, self.mask_scene = "mask", None
+        if self.size_template is None or cfg.size_source == "mask":
+            return boxes
+        if cfg.size_source == "auto":
+            ok = np.all(np.isfinite(boxes), axis=1)
+            self.mask_scene = fit_scene_prior(pts.xy[ok, 1], boxes[ok, 3] - boxes[ok, 1], pts.id[ok],
+                                              pts.frame[ok], min_explained=cfg.scene_min_explained)
+            if self.mask_scene.holds:
+                return boxes
+        from pstrack.pseudo.size_template import estimate_heights
+
+        h = np.full(len(pts), np.nan)
+        for k, rows in groups:
+            h[rows] = estimate_heights(self.size_template, frame(int(k)), pts.xy[rows])
+        half = np.stack([self.size_template.aspect * h, h], axis=1) / 2
+        self.size_source_used = "template"
+        return np.concatenate([pts.xy - half, pts.xy + half], axis=1).astype(np.float32)
 
     def _fit_scene(self, pts: PointTable, boxes: np.ndarray) -> None:
         """Fit the scene prior to the first-pass mask heights at the clicks' rows; sets
