@@ -95,6 +95,8 @@ CANDIDATES = {
     "defaults + size template, auto": dict(_template=True, size_source="auto"),
     "defaults + size template everywhere": dict(_template=True, size_source="template"),
     "defaults + centres smoothed where the masks follow the scene line": dict(centre_fusion="auto"),
+    "defaults + centres smoothed where the masks follow the scene line, 2 rounds": dict(centre_fusion="auto",
+                                                                                       fusion_rounds=2),
 }
 TEMPLATE_FRAMES = 160     # frames per group the template's positives are taken from (evenly spread)
 
@@ -151,7 +153,7 @@ def group_template(sources: tuple[str, ...], noise: float, work: Path):
     """The size template fitted on the default TFP boxes of the ``sources`` groups (each
     box weighted by its ``S_joint``, at most :data:`TEMPLATE_FRAMES` frames per group), cached
     in ``work``."""
-    from pstrack.pseudo.size_template import fit_size_template, load_size_template
+    from pstrack.pseudo.size_template import fit_size_template, load_size_template, pseudo_samples
 
     path = work / f"template-noise{noise:g}-{'+'.join(sources)}.npz"
     if path.is_file():
@@ -159,15 +161,9 @@ def group_template(sources: tuple[str, ...], noise: float, work: Path):
     samples, aspects = [], []
     for g in sources:
         tables = group_pseudo(g, noise, work)
-        frames = [(seq, table, int(k)) for seq, table in tables.values() for k in np.unique(table.frame)]
-        pick = np.unique(np.linspace(0, len(frames) - 1, min(TEMPLATE_FRAMES, len(frames))).round().astype(int))
-        for i in pick:
-            seq, table, k = frames[i]
-            m = (table.frame == k) & (table.score > 0)
-            if m.any():
-                b = table.xyxy[m]
-                samples.append((seq.frame(k), (b[:, :2] + b[:, 2:]) / 2, b[:, 3] - b[:, 1], table.score[m]))
-                aspects.extend(((b[:, 2] - b[:, 0]) / np.maximum(b[:, 3] - b[:, 1], 1e-6)).tolist())
+        got, asp = pseudo_samples([(seq.frame, table) for seq, table in tables.values()], TEMPLATE_FRAMES)
+        samples += got
+        aspects += asp.tolist()
     t0 = time.perf_counter()
     template = fit_size_template(samples, aspects=np.asarray(aspects))
     template.save(path)

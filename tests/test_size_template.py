@@ -145,3 +145,29 @@ def test_pseudo_config_refuses_a_file_that_is_not_a_template(tmp_path):
     with pytest.raises(PstrackError, match="not a size template"):
         load_template(PseudoConfig(size_template=str(bad)))
     assert load_template(PseudoConfig()) is None
+
+
+def test_cli_fits_a_template_on_pseudo_boxes_and_pseudo_uses_it(tmp_path, capsys):
+    from pstrack.cli import main
+    from pstrack.data.groundtruth import read_gt
+    from pstrack.data.sequence import find_sequences
+    from pstrack.data.synthetic import generate_dataset
+    from pstrack.labels.points import points_path, synthesize_points, write_points
+
+    generate_dataset(tmp_path / "data", num_seqs=1, num_frames=6, num_objects=3, width=160, height=120, seed=1)
+    for seq in find_sequences(tmp_path / "data"):
+        write_points(points_path(tmp_path / "points", seq.name), synthesize_points(read_gt(seq), seq.width, seq.height))
+    d, p = str(tmp_path / "data"), str(tmp_path / "points")
+    assert main(["pseudo", "--data", d, "--points", p, "--out", str(tmp_path / "pseudo"), "--quiet"]) == 0
+    assert main(["size-template", "--data", d, "--pseudo", str(tmp_path / "pseudo"),
+                 "--out", str(tmp_path / "t.npz"), "--frames", "4"]) == 0
+    t = st.load_size_template(tmp_path / "t.npz")
+    assert t.n_positives > 0 and 0.1 < t.aspect < 2
+    capsys.readouterr()
+    assert main(["pseudo", "--data", d, "--points", p, "--out", str(tmp_path / "pseudo2"), "--quiet",
+                 "--size-template", str(tmp_path / "t.npz")]) == 0
+    assert "box sizes from the" in capsys.readouterr().out
+    # a folder without pseudo boxes: one line naming it, exit 2
+    assert main(["size-template", "--data", d, "--pseudo", str(tmp_path / "none"), "--out",
+                 str(tmp_path / "u.npz")]) == 2
+    assert "no sequence of the dataset has a pseudo-box file" in capsys.readouterr().err

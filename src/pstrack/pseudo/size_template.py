@@ -249,3 +249,33 @@ def estimate_heights(template: SizeTemplate, image: np.ndarray, centres: np.ndar
         if den < 0:
             out[i] += 0.5 * (a - c) / den * (lg[1] - lg[0])
     return np.exp(out)
+
+
+def pseudo_samples(pairs, max_frames: int = 160) -> tuple[list, np.ndarray]:
+    """Training samples for :func:`fit_size_template` from pseudo boxes.
+
+    Args:
+        pairs: ``(frame, table)`` per sequence: ``frame(k)`` -> RGB image of 1-based frame
+            ``k``, ``table`` a :class:`~pstrack.labels.pseudo_boxes.PseudoTable` (xywh
+            pixels, ``score`` = ``S_joint``).
+        max_frames: at most this many frames, spread evenly over all the sequences' labelled
+            frames (only those are read).
+
+    Returns:
+        ``(samples, aspects)``: ``(image, centres, heights, weights)`` per picked frame (boxes
+        with ``score > 0``, weighted by it) and the width / height of those boxes.
+    """
+    frames = [(frame, table, int(k)) for frame, table in pairs for k in np.unique(table.frame)]
+    if not frames:
+        return [], np.zeros(0)
+    pick = np.unique(np.linspace(0, len(frames) - 1, min(max_frames, len(frames))).round().astype(int))
+    samples, aspects = [], []
+    for i in pick:
+        frame, table, k = frames[i]
+        m = (table.frame == k) & (table.score > 0)
+        if not m.any():
+            continue
+        b = table.xyxy[m]
+        samples.append((frame(k), (b[:, :2] + b[:, 2:]) / 2, b[:, 3] - b[:, 1], table.score[m]))
+        aspects.extend(((b[:, 2] - b[:, 0]) / np.maximum(b[:, 3] - b[:, 1], 1e-6)).tolist())
+    return samples, np.asarray(aspects)
