@@ -78,9 +78,9 @@ class Table6:
 
         self.work, self.out, self.log = work, out, log
         cfg_path = work / "config.yaml"
-        if not cfg_path.is_file() or not (work / "run_points").is_dir():
-            raise SystemExit(f"{work}: not a finished bench/pets.py work folder (needs config.yaml, "
-                             "run_points/, points/, pseudo/)")
+        if not cfg_path.is_file() or not (work / "points").is_dir() or not (work / "pseudo").is_dir():
+            raise SystemExit(f"{work}: not a bench/pets.py work folder (needs config.yaml, points/, "
+                             "pseudo/; and run_points/val_best.pt for the PS-Track rows)")
         self.cfg = yaml.safe_load(cfg_path.read_text())
         self.data = Path(data or self.cfg["data"])
         self.seqs = find_sequences(self.data)
