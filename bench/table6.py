@@ -139,6 +139,9 @@ class Table6:
         weights = run / "val_best.pt"
         if not weights.is_file():
             raise SystemExit(f"{weights}: missing (the validation-chosen checkpoint)")
+        if name == "ps-track" and not (self.work / "steps" / "train_points.json").is_file():
+            raise SystemExit(f"{self.work}: its points training has not finished (no steps/train_points.json); "
+                             "val_best.pt may still change")
         return run, weights, ref
 
     def detections(self, name: str, part: str) -> dict:
