@@ -29,7 +29,8 @@ Resumable: each part (fixed boxes, naive training, detections, sweeps, scores) i
 
 Usage::
 
-    .venv/bin/python bench/table6.py --work /work/runs12/pets/seed0
+    .venv/bin/python bench/table6.py --work /work/runs12/pets/seed0 [--out DIR]
+    .venv/bin/python bench/table6.py --spread OUT_SEED0 OUT_SEED1 ...   # mean [min-max]
 """
 
 from __future__ import annotations
@@ -259,9 +260,30 @@ def table(rows: dict, pets: dict | None) -> str:
     return "\n".join(lines)
 
 
+def spread(outs: list[Path]) -> str:
+    """Mean [min-max] of every row over the finished ``table6.json`` of ``outs`` (one per
+    seed), and how many seeds each row has."""
+    import numpy as np
+
+    runs = [(o, _load_json(o / "table6.json")) for o in outs]
+    runs = [(o, r) for o, r in runs if r]
+    if not runs:
+        return "no finished table6.json"
+    keys = list(dict.fromkeys(k for _, r in runs for k in r))
+    lines = ["| row | seeds | " + " | ".join(KEYS) + " |", "|---|---|" + "---|" * len(KEYS)]
+    for k in keys:
+        vals = [r[k]["combined"] for _, r in runs if k in r]
+        cells = []
+        for m in KEYS:
+            v = 100 * np.array([c[m] for c in vals])
+            cells.append(f"{v.mean():.1f} [{v.min():.1f}-{v.max():.1f}]")
+        lines.append(f"| {k} | {len(vals)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--work", required=True, help="a finished bench/pets.py seed folder (e.g. runs/pets/seed0)")
+    ap.add_argument("--work", help="a finished bench/pets.py seed folder (e.g. runs/pets/seed0)")
     ap.add_argument("--out", default=None, help="output folder (default <work>/table6; resumable)")
     ap.add_argument("--data", default=None, help="the sequence folder (default: the work folder's data)")
     ap.add_argument("--associators", default=",".join(ASSOCIATORS))
@@ -269,7 +291,14 @@ def main(argv=None) -> int:
     ap.add_argument("--epochs", type=int, default=None,
                     help="naive detector's epochs (default: the work folder's, i.e. bench/pets.py's RECIPE)")
     ap.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
+    ap.add_argument("--spread", nargs="+", default=None, metavar="OUT",
+                    help="only print mean [min-max] per row over these finished --out folders (one per seed)")
     args = ap.parse_args(argv)
+    if args.spread:
+        print(spread([Path(o) for o in args.spread]))
+        return 0
+    if not args.work:
+        ap.error("--work is required (or --spread OUT ...)")
     import torch
 
     torch.set_num_threads(args.threads)
