@@ -95,8 +95,6 @@ CANDIDATES = {
     "defaults + size template, auto": dict(_template=True, size_source="auto"),
     "defaults + size template everywhere": dict(_template=True, size_source="template"),
     "defaults + centres smoothed where the masks follow the scene line": dict(centre_fusion="auto"),
-    "defaults + centres smoothed where the masks follow the scene line, 2 rounds": dict(centre_fusion="auto",
-                                                                                       fusion_rounds=2),
 }
 TEMPLATE_FRAMES = 160     # frames per group the template's positives are taken from (evenly spread)
 

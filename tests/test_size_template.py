@@ -171,3 +171,31 @@ def test_cli_fits_a_template_on_pseudo_boxes_and_pseudo_uses_it(tmp_path, capsys
     assert main(["size-template", "--data", d, "--pseudo", str(tmp_path / "none"), "--out",
                  str(tmp_path / "u.npz")]) == 2
     assert "no sequence of the dataset has a pseudo-box file" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("scene,expect", [(True, "smooth"), (False, "mean")])
+def test_centre_fusion_auto_smooths_with_the_masks_only_where_they_follow_the_scene(scene, expect):
+    rng = np.random.default_rng(0)
+    pts = _people(frames=20)
+    noisy = PointTable.make(pts.frame, pts.id, pts.xy + rng.normal(0, 6, pts.xy.shape))
+    img = lambda k: np.zeros((600, 800, 3), np.uint8)
+    tfp = TFP(HalfHeightSegmenter(scene), TFPConfig(negatives=False, centre_fusion="auto"))
+    tfp.run(img, noisy, 800, 600)
+    assert tfp.denoised and tfp.centre_fusion_used == expect
+    exact = TFP(HalfHeightSegmenter(scene), TFPConfig(negatives=False, centre_fusion="auto"))
+    exact.run(img, pts, 800, 600)
+    assert not exact.denoised and exact.centre_fusion_used is None
+
+
+def test_records_without_a_template_do_not_name_the_size_settings(tmp_path):
+    from pstrack.data.sequence import find_sequences
+    from pstrack.data.synthetic import generate_dataset
+    from pstrack.pseudo.labelling import PseudoConfig, sequence_record
+
+    generate_dataset(tmp_path / "data", num_seqs=1, num_frames=3, num_objects=2, width=64, height=48, seed=1)
+    seq = find_sequences(tmp_path / "data")[0]
+    plain = sequence_record(PseudoConfig(points=str(tmp_path)), seq)["settings"]
+    assert "size_source" not in plain and "size_template" not in plain
+    t = st.SizeTemplate(np.zeros(st.feature_size(), np.float32), 0.0).save(tmp_path / "t.npz")
+    with_t = sequence_record(PseudoConfig(points=str(tmp_path), size_template=str(t)), seq)["settings"]
+    assert with_t["size_source"] == "auto" and len(with_t["size_template"]) == 64      # the file's sha256

@@ -172,6 +172,11 @@ def sequence_record(cfg: PseudoConfig, seq) -> dict:
         settings["checkpoint"] = [ck.name, ck.stat().st_size if ck.is_file() else None]
     if cfg.size_template:
         settings["size_template"] = file_digest(cfg.size_template)
+    else:
+        # without a template the size settings change nothing: keep the records of runs
+        # made before they existed valid
+        settings.pop("size_template", None)
+        settings.pop("size_source", None)
     return {"settings": settings,
             "inputs": {f"points file {seq.name}.txt": file_digest(points_path(cfg.points, seq.name)),
                        f"frames of {seq.name}": frames_digest(seq)}}

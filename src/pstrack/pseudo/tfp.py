@@ -143,8 +143,6 @@ class TFPConfig:
             centres before the priors are made (one more pass of the segmenter).
         second_fusion: with ``centre_fusion="smooth"``, smooth the clicks once more with
             the second pass's mask centres and centre the written boxes there.
-        fusion_rounds: with ``second_fusion``, how many times: each round after the first
-            segments again (prompted with the recentred priors) and smooths again.
         scene_prior: the height-against-row prior pooled across tracks
             (:mod:`pstrack.pseudo.scene_prior`, offline mode): ``auto`` (where its fit
             says the relation holds), ``on`` (whenever a line could be fitted) or ``off``.
@@ -190,11 +188,8 @@ class TFPConfig:
     scene_min_explained: float = 0.3
     scene_score: float = 0.0
     size_source: str = "auto"
-    fusion_rounds: int = 1
 
     def __post_init__(self):
-        if self.fusion_rounds < 1:
-            raise ValueError(f"fusion_rounds must be at least 1, not {self.fusion_rounds!r}")
         if self.size_source not in SIZE_SOURCES:
             raise ValueError(f"size_source must be one of {SIZE_SOURCES}, not {self.size_source!r}")
         if self.centre_fusion not in ("mean", "smooth", "auto"):
@@ -430,26 +425,22 @@ class TFP:
         priors = self.track_priors(pts, sizes)
         boxes2, s_seg2 = self._segment_all(frame, pts, groups, priors, progress)
         if self.denoised and smooth and second:
-            for r in range(self.cfg.fusion_rounds):
-                if r > 0:
-                    # another pass at the corrected centres and priors, then smooth again
-                    boxes2, s_seg2 = self._segment_all(frame, pts, groups, priors, progress)
-                # the second pass's masks (prompted with the prior) are a better measurement of
-                # the centres than the first's: smooth the clicks with them once more
-                raw = self._raw
-                ok2 = np.all(np.isfinite(boxes2), axis=1)
-                c2 = np.where(ok2[:, None], (boxes2[:, :2] + boxes2[:, 2:]) / 2, pts.xy)
-                observed = raw.conf >= 1.0 if self.click_spacing > 1 else None
-                xy2, self.centre_std = smooth_with_centres(raw.frame, raw.id, raw.xy, self.click_noise, c2, ok2,
-                                                           self.cfg.denoise_accel_px, self.cfg.max_gap, observed)
-                W, H = self._size
-                np.clip(xy2[:, 0], 0, W - 1, out=xy2[:, 0])
-                np.clip(xy2[:, 1], 0, H - 1, out=xy2[:, 1])
-                pts = PointTable(pts.frame, pts.id, xy2, pts.conf, pts.line, pts.path)
-                if self.cfg.recentre:
-                    has = np.all(np.isfinite(priors), axis=1)
-                    priors[has] = np.stack([centre_on(b, p) for b, p in zip(priors[has], xy2[has])]) \
-                        if has.any() else priors[has]
+            # the second pass's masks (prompted with the prior) are a better measurement of
+            # the centres than the first's: smooth the clicks with them once more
+            raw = self._raw
+            ok2 = np.all(np.isfinite(boxes2), axis=1)
+            c2 = np.where(ok2[:, None], (boxes2[:, :2] + boxes2[:, 2:]) / 2, pts.xy)
+            observed = raw.conf >= 1.0 if self.click_spacing > 1 else None
+            xy2, self.centre_std = smooth_with_centres(raw.frame, raw.id, raw.xy, self.click_noise, c2, ok2,
+                                                       self.cfg.denoise_accel_px, self.cfg.max_gap, observed)
+            W, H = self._size
+            np.clip(xy2[:, 0], 0, W - 1, out=xy2[:, 0])
+            np.clip(xy2[:, 1], 0, H - 1, out=xy2[:, 1])
+            pts = PointTable(pts.frame, pts.id, xy2, pts.conf, pts.line, pts.path)
+            if self.cfg.recentre:
+                has = np.all(np.isfinite(priors), axis=1)
+                priors[has] = np.stack([centre_on(b, p) for b, p in zip(priors[has], xy2[has])]) \
+                    if has.any() else priors[has]
         table = self._finish(pts, boxes2, s_seg2, priors, self.cfg.fuse)
         if self.scene_used and self.cfg.scene_score > 0:
             table.score[:] = table.score * self.scene_agreement(pts, boxes2)
