@@ -146,8 +146,9 @@ def fit_size_template(samples: Iterable[tuple[np.ndarray, np.ndarray, np.ndarray
     Returns:
         the fitted :class:`SizeTemplate`. ``ValueError`` without positives.
     """
+    samples = list(samples)
     feats, labels, weights, boxes = [], [], [], []
-    for image, centres, heights, w in samples:
+    for n, (image, centres, heights, w) in enumerate(samples):
         frame = _Padded(np.asarray(image))
         for (cx, cy), h, wt in zip(np.asarray(centres, float).reshape(-1, 2), np.ravel(heights), np.ravel(w)):
             if not (wt > 0 and h >= 4):
@@ -157,7 +158,7 @@ def fit_size_template(samples: Iterable[tuple[np.ndarray, np.ndarray, np.ndarray
                 feats.append(hog_features(np.ascontiguousarray(p)))
                 labels.append(1.0)
                 weights.append(float(wt))
-            boxes.append((frame, cx, cy, h, float(wt)))
+            boxes.append((n, cx, cy, h, float(wt)))
             for s in neg_scales:
                 feats.append(hog_features(frame.window(cx, cy, margin * h * s)))
                 labels.append(0.0)
@@ -167,8 +168,10 @@ def fit_size_template(samples: Iterable[tuple[np.ndarray, np.ndarray, np.ndarray
     aspect = float(np.median(aspects)) if aspects is not None and len(aspects) else 0.4
     template = _fit_logistic(feats, labels, weights, l2, margin, aspect)
     for _ in range(mining_rounds):
-        added = 0
-        for frame, cx, cy, h, wt in boxes:
+        added, frame, at = 0, None, -1
+        for n, cx, cy, h, wt in boxes:
+            if n != at:                 # one padded frame in memory at a time
+                frame, at = _Padded(np.asarray(samples[n][0])), n
             grid = height_grid(frame.h)
             f = np.stack([hog_features(frame.window(cx, cy, margin * g)) for g in np.append(grid, h)])
             s = f @ template.weights + template.bias
@@ -262,8 +265,8 @@ def pseudo_samples(pairs, max_frames: int = 160) -> tuple[list, np.ndarray]:
             frames (only those are read).
 
     Returns:
-        ``(samples, aspects)``: ``(image, centres, heights, weights)`` per picked frame (boxes
-        with ``score > 0``, weighted by it) and the width / height of those boxes.
+        ``(samples, aspects)``: ``(grey image, centres, heights, weights)`` per picked frame
+        (boxes with ``score > 0``, weighted by it) and the width / height of those boxes.
     """
     frames = [(frame, table, int(k)) for frame, table in pairs for k in np.unique(table.frame)]
     if not frames:
@@ -276,6 +279,7 @@ def pseudo_samples(pairs, max_frames: int = 160) -> tuple[list, np.ndarray]:
         if not m.any():
             continue
         b = table.xyxy[m]
-        samples.append((frame(k), (b[:, :2] + b[:, 2:]) / 2, b[:, 3] - b[:, 1], table.score[m]))
+        gray = cv2.cvtColor(np.ascontiguousarray(frame(k)), cv2.COLOR_RGB2GRAY)     # a third of the memory
+        samples.append((gray, (b[:, :2] + b[:, 2:]) / 2, b[:, 3] - b[:, 1], table.score[m]))
         aspects.extend(((b[:, 2] - b[:, 0]) / np.maximum(b[:, 3] - b[:, 1], 1e-6)).tolist())
     return samples, np.asarray(aspects)
