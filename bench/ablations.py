@@ -1,14 +1,16 @@
 """Ablations of PS-Track on PETS09-S2L1 (issue 6): the paper's Table 7 (a-c), Table S1, S3.
 
-Protocol of bench/pets.py: training frames 1-397 (fit on 1-317, checkpoint and BYTE
-thresholds chosen on 318-397), score on frames 398-795; every row is one
+Protocol and detector recipe (``RECIPE``) of bench/pets.py: training frames 1-397 (fit on
+1-317, checkpoint and BYTE thresholds chosen on 318-397; ``--refit``: then retrained on
+1-397 with those choices fixed), score on frames 398-795; every row is one
 point-supervised pipeline run (:func:`pstrack.pipeline.run_pipeline`) with the same
 detector, schedule, resolution and seed, in its own folder ``<work>/runs/<setting>``.
 Rows with the same setting (e.g. the full PS-Track row of the components table, sigma = 0
 of the noise table and p = 1 of the PEWA table) share one run. Tables:
 
 1. ``components`` (Table 7a): naive pseudo boxes (TFP's negatives and prior off) + L1 loss,
-   no PEWA / + TFP / + TFP + UGL / + TFP + UGL + PEWA, and PS-Track with L1 in place of UGL;
+   no PEWA / + TFP / + TFP + UGL / + TFP + UGL + PEWA, and PS-Track with L1 or with
+   UGL-Laplace (the same weighting, a Laplace likelihood) in place of UGL;
 2. ``noise`` (Table 7b): sigma = 0, 8, 16, 32, 48 px of Gaussian noise on the training points;
 3. ``lambda_reg`` (Table 7c): lambda_reg in {1, 2, 3} (and the detector's default);
 4. ``pewa_p`` (Table S1): PEWA activation probability p in {0, 0.5, 1} (p = 0: no PEWA);
@@ -42,7 +44,11 @@ import traceback
 from dataclasses import dataclass
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from pets import RECIPE  # noqa: E402  (the detector recipe of the headline benchmark)
+
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "PETS09-S2L1"
+VAL_EVERY = 3            # epochs between validations, as bench/pets.py
 TRAIN_FRAMES, EVAL_FRAMES = "1-397", "398-795"
 METRICS = ("HOTA", "DetA", "AssA", "MOTA", "IDF1")
 
@@ -108,13 +114,14 @@ def protocol(args) -> dict:
         frames = SMOKE_FRAMES
     else:
         data = str(Path(args.data))
-        train = {"epochs": args.epochs, "input_size": parse_size(args.input_size),
+        train = {**RECIPE, "epochs": args.epochs, "input_size": parse_size(args.input_size),
                  "batch_size": args.batch_size}
         model = {}
         frames = (TRAIN_FRAMES, EVAL_FRAMES)
     train["threads"] = args.threads
     return {"data": data, "train_frames": frames[0], "eval_frames": frames[1], "train": train,
-            "model": model, "seed": args.seed}
+            "model": model, "seed": args.seed, "refit": bool(getattr(args, "refit", False)),
+            "val_every": VAL_EVERY}
 
 
 def _comparable(cfg_dict: dict) -> dict:
@@ -219,7 +226,7 @@ class Setting:
     """What one ablation run changes against full PS-Track.
 
     ``tfp``: TFP pseudo boxes (negatives and Kalman prior) or naive ones (point-only
-    prompt); ``box_loss``: ``ugl`` | ``l1``; ``pewa_p``: PEWA activation probability
+    prompt); ``box_loss``: ``ugl`` | ``ugl-laplace`` | ``l1``; ``pewa_p``: PEWA activation probability
     (0 = no PEWA module at all); ``lambda_reg``: box-loss weight (``None`` = the detector's
     default); ``noise_sigma``: pixels of noise on the training points; ``segmenter`` and
     ``checkpoint``: TFP's promptable segmenter.
@@ -266,6 +273,7 @@ class Setting:
                               train_frames=proto["train_frames"], eval_frames=proto["eval_frames"],
                               noise_sigma=s.noise_sigma, seed=proto["seed"], pseudo=pseudo,
                               train={**proto["train"], "model": model}, modes=["points"],
+                              val_every=proto.get("val_every", VAL_EVERY), refit=proto.get("refit", False),
                               render=False, device=device, progress=progress)
 
 
@@ -275,6 +283,7 @@ COMPONENTS = (
     ("(3) + TFP + UGL", Setting(tfp=True, box_loss="ugl", pewa_p=0.0)),
     ("(4) + TFP + UGL + PEWA (PS-Track)", Setting()),
     ("(5) PS-Track with L1 for UGL", Setting(tfp=True, box_loss="l1", pewa_p=1.0)),
+    ("(6) PS-Track with UGL-Laplace for UGL", Setting(tfp=True, box_loss="ugl-laplace", pewa_p=1.0)),
 )
 
 
@@ -446,6 +455,9 @@ def add_schedule_arguments(ap: argparse.ArgumentParser, unit: str) -> None:
     ap.add_argument("--input-size", default="288x384", help="H x W pixels")
     ap.add_argument("--batch-size", type=int, default=8)
     ap.add_argument("--seed", type=int, default=0, help="seed of the point noise and of training")
+    ap.add_argument("--refit", action="store_true",
+                    help="score each row's detector retrained on fit + validation frames with its "
+                         "validation choices fixed (as bench/pets.py --refit)")
     ap.add_argument("--device", default="auto", help="auto | cpu | cuda")
     ap.add_argument("--threads", type=int, default=1,
                     help="torch CPU threads (default 1: on a shared 2-core machine two threads stall "

@@ -67,7 +67,7 @@ def test_ablations_every_table_has_every_row(ablations, ablation_run):
     expected = {name: rows for name, rows in ablations.table_rows(
         ablations.build_parser().parse_args(["--smoke"])).items() if rows}
     assert set(tables) == set(expected) == {"components", "noise", "lambda_reg", "pewa_p", "pseudo"}
-    assert [len(tables[t]) for t in ("components", "noise", "lambda_reg", "pewa_p", "pseudo")] == [5, 5, 4, 3, 10]
+    assert [len(tables[t]) for t in ("components", "noise", "lambda_reg", "pewa_p", "pseudo")] == [6, 5, 4, 3, 11]
     text = (work / "ablations.md").read_text()
     for name, rows in tables.items():
         assert ablations.TITLES[name] in text
