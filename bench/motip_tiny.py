@@ -1,23 +1,28 @@
-"""The MOTIP arm at its tiny size: point- vs box-supervised HOTA on synthetic data with the
-same training budget, and training images/s; or (``--gpu-check``) one training step and an
+"""The MOTIP arm at its tiny size: point- vs box-supervised tracking on synthetic data with
+the same training budget, and training images/s; or (``--gpu-check``) one training step and an
 inference pass at the paper's size.
 
 Usage::
 
-    .venv/bin/python bench/motip_tiny.py [--steps 300] [--frames 60] [--seed 0] [--work DIR]
-        [--threads 0]
+    .venv/bin/python bench/motip_tiny.py [--steps 600] [--frames 60] [--seed 0] [--work DIR]
+        [--threads 1] [--modes points,box]
     .venv/bin/python bench/motip_tiny.py --gpu-check [--clip 30] [--infer-frames 50]
 
-Default mode: writes a synthetic dataset (3 sequences to train on, 1 held out), points from
-the gt box centres, TFP pseudo boxes (GrabCut segmenter), then trains the tiny config
-(``configs/motip_tiny.yaml``: model, input size, lr, clipping, clips per step) from the same
-initial weights twice, once on points +
-pseudo boxes (UGL, PEWA) and once on gt boxes, for ``--steps`` steps of the same clips
-(fixed seed; the trainer's clips, :func:`pstrack.train.datasets.build_clip_dataset`: a random
+Default mode: writes a synthetic dataset (``--train-seqs`` sequences to train, 2 to validate, 2 held out),
+points from the gt box centres, TFP pseudo boxes (GrabCut segmenter), then trains the tiny
+config (``configs/motip_tiny.yaml``: model, input size, lr with its warm-up and drops,
+clipping, clips per step) from the same initial weights once per label mode, on points +
+pseudo boxes (UGL, PEWA) and on gt boxes, for ``--steps`` steps of the same clips (fixed
+seed; the trainer's clips, :func:`pstrack.train.datasets.build_clip_dataset`: a random
 interval and one augmentation draw per clip, as the tiny config says; the box baseline uses
-MOTIP's L1 + GIoU, no PEWA), tracks the held-out sequence with
-:class:`~pstrack.track.motip_tracker.MotipTracker` and scores it (HOTA, DetA, AssA, MOTA,
-IDF1). Prints the table, the point / box HOTA ratio and the training images/s.
+MOTIP's L1 (5, on image-normalised cxcywh) + GIoU (2), no PEWA). The tracker's
+``det_thresh`` / ``newborn_thresh`` are chosen per mode on the validation sequence
+(:data:`THRESHOLD_GRID`, best HOTA); the held-out sequence is tracked once with them by
+:class:`~pstrack.track.motip_tracker.MotipTracker` and scored. Per mode it prints HOTA, DetA,
+AssA, MOTA, IDF1, detections per frame above ``det_thresh``, training images/s, tracking fps,
+the chosen thresholds, and the mean of each loss over the last 20 steps; then the point /
+box HOTA ratio. Each finished mode is kept in ``--work`` (``result_<mode>.json``,
+``model_<mode>.pt``): a rerun with the same settings skips it.
 
 ``--gpu-check``: the paper's config (ResNet-50 without ImageNet weights, 300 queries,
 6 + 6 layers, 30-frame clips with 4 frames under gradients) at 800 x 1440 with AMP on a
@@ -56,11 +61,20 @@ def clip_batches(dataset, batch: int, seed: int):
 
 
 def train_tiny(model: torch.nn.Module, groups: list[dict], dataset, steps: int, seed: int, lr: float,
-               grad_clip: float, batch: int) -> tuple[torch.nn.Module, float]:
+               grad_clip: float, batch: int, warmup: float = 0.0, drops: tuple[float, ...] = (),
+               gamma: float = 0.1, history: list | None = None) -> tuple[torch.nn.Module, float]:
     """Train a tiny query-based model (MOTIP or AR-MOT, already built) for ``steps`` steps
-    with AdamW over its parameter ``groups``; returns the model and training images/s."""
+    with AdamW over its parameter ``groups``: a linear warm-up over ``warmup`` of the steps,
+    then the learning rate times ``gamma`` at each fraction of ``drops`` (the trainer's
+    :func:`pstrack.train.loop.lr_factor`; the defaults keep it constant). Each step's losses
+    go to ``history`` (a list of dicts of floats) when given. Returns the model and training
+    images/s."""
+    from pstrack.train.loop import lr_factor
+
     model.train()
     opt = torch.optim.AdamW(groups, lr=lr)
+    sched = torch.optim.lr_scheduler.LambdaLR(
+        opt, lambda s: lr_factor(s, steps, warmup, tuple(drops), gamma, "step"))
     torch.manual_seed(seed)
     batches = clip_batches(dataset, batch, seed)
     n_images, seconds = 0, 0.0
@@ -73,18 +87,19 @@ def train_tiny(model: torch.nn.Module, groups: list[dict], dataset, steps: int, 
         if grad_clip > 0:
             torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)
         opt.step()
+        sched.step()
         seconds += time.perf_counter() - t0
         n_images += images.shape[0] * images.shape[1]
+        if history is not None:
+            history.append({k: float(v.detach()) for k, v in losses.items()})
         if step % 50 == 0 or step == steps - 1:
             print(f"  step {step + 1}/{steps}: " + ", ".join(
-                f"{k} {float(v.detach()):.3f}" for k, v in losses.items()), flush=True)
+                f"{k} {float(v.detach()):.3f}" for k, v in losses.items())
+                + f" ({n_images / max(seconds, 1e-9):.1f} img/s)", flush=True)
     return model.eval(), n_images / max(seconds, 1e-9)
 
 
-def tiny_data(args, prefix: str):
-    """The tiny benches' data: 4 synthetic sequences of ``args.frames`` frames (3 to train,
-    1 held out), clicks at the box centres and their TFP pseudo boxes. Returns ``(work,
-    points_dir, pseudo_dir, train_sequences, held_out_sequence)``."""
+def _tiny_sequences(args, prefix: str, num_seqs: int):
     from pstrack.commands.points import make_points
     from pstrack.data.sequence import open_sequence
     from pstrack.data.synthetic import generate_dataset
@@ -93,38 +108,120 @@ def tiny_data(args, prefix: str):
     work = Path(args.work or tempfile.mkdtemp(prefix=prefix))
     data, points, pseudo = work / "data", work / "points", work / "pseudo"
     print(f"work folder: {work}")
-    dirs = generate_dataset(data, overwrite=True, num_seqs=4, num_frames=args.frames,
+    dirs = generate_dataset(data, overwrite=True, num_seqs=num_seqs, num_frames=args.frames,
                             num_objects=4, seed=args.seed)
     make_points(data, points, seed=args.seed)
     t0 = time.perf_counter()
     pseudo_label(PseudoConfig(data=str(data), points=str(points), out=str(pseudo)), progress=False)
     print(f"TFP pseudo boxes (GrabCut): {time.perf_counter() - t0:.0f} s")
-    seqs = [open_sequence(d) for d in dirs]
+    return work, points, pseudo, [open_sequence(d) for d in dirs]
+
+
+def tiny_data(args, prefix: str):
+    """The tiny benches' data: 4 synthetic sequences of ``args.frames`` frames (3 to train,
+    1 held out), clicks at the box centres and their TFP pseudo boxes. Returns ``(work,
+    points_dir, pseudo_dir, train_sequences, held_out_sequence)``."""
+    work, points, pseudo, seqs = _tiny_sequences(args, prefix, 4)
     return work, points, pseudo, seqs[:3], seqs[3]
 
 
-def run_tiny(args) -> int:
+def tiny_data_with_validation(args, prefix: str):
+    """The MOTIP bench's data: ``args.train_seqs`` synthetic training sequences, then 2 to
+    choose the tracker's thresholds on and 2 held out and only scored (each ``args.frames``
+    frames, clicks at the box centres, TFP pseudo boxes). Returns ``(work, points_dir,
+    pseudo_dir, train_sequences, validation_root, held_out_root)``, the two roots folders of
+    links to their sequences (what :func:`pstrack.eval.metrics.evaluate` scores together)."""
+    n = args.train_seqs
+    work, points, pseudo, seqs = _tiny_sequences(args, prefix, n + 4)
+    roots = []
+    for name, part in (("validation", seqs[n:n + 2]), ("held_out", seqs[n + 2:])):
+        root = work / name
+        root.mkdir(exist_ok=True)
+        for seq in part:
+            link = root / seq.name
+            if not link.exists():
+                link.symlink_to(seq.path.resolve(), target_is_directory=True)
+        roots.append(root)
+    return work, points, pseudo, seqs[:n], roots[0], roots[1]
+
+
+class CountingDetector:
+    """A detector wrapper counting the detections scored above ``threshold`` per frame."""
+
+    def __init__(self, detector, threshold: float):
+        self.detector, self.threshold = detector, threshold
+        self.frames = self.above = 0
+
+    def _count(self, dets):
+        self.frames += len(dets)
+        self.above += sum(int((d["scores"] > self.threshold).sum()) for d in dets)
+        return dets
+
+    def prepare_frames(self, frames):
+        return self.detector.prepare_frames(frames)
+
+    def detect_prepared(self, prepared):
+        return self._count(self.detector.detect_prepared(prepared))
+
+    def detect_frames(self, frames):
+        return self._count(self.detector.detect_frames(frames))
+
+
+# the tracker thresholds the validation sequence chooses from (det_thresh, newborn_thresh)
+THRESHOLD_GRID = [(d, n) for d in (0.2, 0.3, 0.4) for n in (0.3, 0.4, 0.5, 0.6) if n >= d]
+FIGURES = ("HOTA", "DetA", "AssA", "MOTA", "IDF1")
+
+
+def track_and_score(model, input_size, root: Path, out: Path, det_thresh: float, newborn_thresh: float):
+    """Track every sequence under ``root`` with the MOTIP tracker at the given thresholds and
+    score them together: ``(figures, detections per frame above det_thresh, tracking fps)``."""
+    from pstrack.data.sequence import find_sequences
     from pstrack.eval.metrics import evaluate
     from pstrack.model.inference import MotipInference
-    from pstrack.model.motip import build_motip, load_motip_config, motip_param_groups
     from pstrack.track.motip_tracker import MotipTracker
     from pstrack.track.sequence import track_sequence
+
+    det = CountingDetector(MotipInference(model, input_size), det_thresh)
+    frames = seconds = 0.0
+    for seq in find_sequences(root):
+        res = track_sequence(det, MotipTracker(model, det_thresh=det_thresh, newborn_thresh=newborn_thresh),
+                             seq, batch_size=1)
+        res.write(out / f"{seq.name}.txt")
+        frames += seq.num_frames
+        seconds += seq.num_frames / max(res.fps, 1e-9)
+    figures = evaluate(root, out)["combined"]
+    return {k: float(figures[k]) for k in FIGURES}, det.above / max(det.frames, 1), frames / max(seconds, 1e-9)
+
+
+def run_tiny(args) -> int:
+    import json
+
+    import yaml
+
+    from pstrack.model.motip import build_motip, load_motip_config, motip_param_groups
     from pstrack.train.config import load_train_config
     from pstrack.train.datasets import build_clip_dataset
 
-    work, points, pseudo, train_seqs, eval_seq = tiny_data(args, "motip_tiny_")
-    import yaml
-
+    work, points, pseudo, train_seqs, val_seq, eval_seq = tiny_data_with_validation(args, "motip_tiny_")
     tiny = ROOT / "configs" / "motip_tiny.yaml"
     cfg = load_motip_config(tiny)
     augment = load_train_config(tiny).augmentation()
     schedule = yaml.safe_load(tiny.read_text())
     input_size = tuple(schedule["input_size"])
     lr = args.lr if args.lr is not None else float(schedule["lr"])
+    warmup, drops = float(schedule["warmup"]), tuple(schedule["lr_drops"])
+    settings = {"steps": args.steps, "frames": args.frames, "seed": args.seed, "lr": lr,
+                "train_seqs": args.train_seqs,
+                "warmup": warmup, "drops": list(drops), "config": tiny.read_text()}
     torch.manual_seed(args.seed)
     init = build_motip(cfg).state_dict()
     rows = {}
-    for mode in ("points", "box"):
+    for mode in args.modes.split(","):
+        done = work / f"result_{mode}.json"
+        if done.exists() and json.loads(done.read_text())["settings"] == settings:
+            rows[mode] = json.loads(done.read_text())["row"]
+            print(f"{mode}: kept from {done}")
+            continue
         # PS-Track: UGL + PEWA on pseudo boxes; baseline: MOTIP's L1 (5) + GIoU (2) on gt boxes
         mode_cfg = dataclasses.replace(cfg, box_loss="ugl" if mode == "points" else "l1",
                                        lambda_giou=0.0 if mode == "points" else 0.4,
@@ -132,22 +229,43 @@ def run_tiny(args) -> int:
         ds = build_clip_dataset(train_seqs, mode, input_size, points, pseudo, augment=augment,
                                 seed=args.seed, clip_length=cfg.clip_length,
                                 max_interval=cfg.clip_max_interval, include_empty=True, progress=False)
-        print(f"{mode}: training {args.steps} steps ...", flush=True)
+        print(f"{mode}: training {args.steps} steps (lr {lr}, warm-up {warmup}, drops {drops}) ...",
+              flush=True)
         model = build_motip(mode_cfg)
         model.load_state_dict(init, strict=False)
-        model, ips = train_tiny(model, motip_param_groups(model, lr, 0.1, 5e-4), ds, args.steps, args.seed,
-                                lr, float(schedule["grad_clip"]), int(schedule["batch_size"]))
-        res = track_sequence(MotipInference(model, input_size), MotipTracker(model), eval_seq, batch_size=1)
-        pred = work / f"tracks_{mode}"
-        res.write(pred / f"{eval_seq.name}.txt")
-        figures = evaluate(eval_seq.path, pred)["combined"]
-        rows[mode] = {**{k: figures[k] for k in ("HOTA", "DetA", "AssA", "MOTA", "IDF1")},
-                      "train img/s": ips, "track fps": res.fps}
+        history: list[dict] = []
+        model, ips = train_tiny(model, motip_param_groups(model, lr, float(schedule["backbone_lr_mult"]),
+                                                          float(schedule["weight_decay"])),
+                                ds, args.steps, args.seed, lr, float(schedule["grad_clip"]),
+                                int(schedule["batch_size"]), warmup, drops, float(schedule["lr_gamma"]),
+                                history)
+        torch.save(model.state_dict(), work / f"model_{mode}.pt")
+        # thresholds chosen on the validation sequence, never on the scored one
+        best = None
+        for d, n in THRESHOLD_GRID:
+            fig, _, _ = track_and_score(model, input_size, val_seq, work / f"val_{mode}_{d}_{n}", d, n)
+            print(f"  validation det {d} newborn {n}: HOTA {fig['HOTA']:.3f}")
+            if best is None or fig["HOTA"] > best[0]:
+                best = (fig["HOTA"], d, n)
+        _, d, n = best
+        figures, per_frame, fps = track_and_score(model, input_size, eval_seq, work / f"tracks_{mode}", d, n)
+        last = history[-20:]
+        rows[mode] = {**figures, "det/frame": per_frame, "train img/s": ips, "track fps": fps,
+                      "det_thresh": d, "newborn_thresh": n, "val HOTA": best[0],
+                      "last losses": {k: float(np.mean([h[k] for h in last])) for k in last[0]}}
+        done.write_text(json.dumps({"settings": settings, "row": rows[mode]}, indent=1))
     print()
-    print(f"{'labels':8s}" + "".join(f"{k:>13s}" for k in rows["box"]))
+    print(f"MOTIP tiny, {args.steps} steps, seed {args.seed}, {args.frames} frames per sequence; "
+          f"{args.train_seqs} training sequences; thresholds chosen on {', '.join(sorted(x.name for x in val_seq.iterdir()))}, "
+          f"scored on {', '.join(sorted(x.name for x in eval_seq.iterdir()))}")
+    keys = (*FIGURES, "det/frame", "train img/s", "track fps", "det_thresh", "newborn_thresh", "val HOTA")
+    print(f"{'labels':8s}" + "".join(f"{k:>15s}" for k in keys))
     for mode, r in rows.items():
-        print(f"{mode:8s}" + "".join(f"{v:13.3f}" for v in r.values()))
-    if rows["box"]["HOTA"] > 0:
+        print(f"{mode:8s}" + "".join(f"{r[k]:15.3f}" for k in keys))
+    for mode, r in rows.items():
+        print(f"{mode} last losses (mean of the last 20 steps): "
+              + ", ".join(f"{k} {v:.3f}" for k, v in r["last losses"].items()))
+    if "box" in rows and "points" in rows and rows["box"]["HOTA"] > 0:
         print(f"point / box HOTA: {rows['points']['HOTA'] / rows['box']['HOTA']:.3f}")
     return 0
 
@@ -159,8 +277,10 @@ def run_gpu_check(args) -> int:
     from pstrack.track.motip_tracker import MotipTracker
 
     if not torch.cuda.is_available():
-        print("--gpu-check needs a CUDA device")
-        return 1
+        print(f"motip_tiny.py --gpu-check: error: no CUDA device (torch {torch.__version__}, built "
+              f"for CUDA {torch.version.cuda or 'none'}); it runs the paper-size step on a GPU only",
+              file=sys.stderr)
+        return 2
     dev = "cuda"
     cfg = dataclasses.replace(load_motip_config(ROOT / "configs" / "motip_dancetrack.yaml"),
                               pretrained=None, clip_length=args.clip)
@@ -232,7 +352,11 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--gpu-check", action="store_true", help="paper-size step + inference on CUDA")
     p.add_argument("--steps", type=int, default=300, help="training steps per label mode")
+    p.add_argument("--modes", default="points,box", help="label modes to run (comma separated); "
+                   "a mode already finished in --work with the same settings is kept")
     p.add_argument("--frames", type=int, default=60, help="frames per synthetic sequence")
+    p.add_argument("--train-seqs", type=int, default=10, help="synthetic training sequences "
+                   "(2 more validate, 2 more are held out)")
     p.add_argument("--lr", type=float, default=None, help="default: configs/motip_tiny.yaml's")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--work", default=None, help="output folder (default: a new temporary one)")
