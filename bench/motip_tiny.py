@@ -204,14 +204,15 @@ def run_tiny(args) -> int:
 
     work, points, pseudo, train_seqs, val_seq, eval_seq = tiny_data_with_validation(args, "motip_tiny_")
     tiny = ROOT / "configs" / "motip_tiny.yaml"
-    cfg = load_motip_config(tiny)
+    overrides = {k: yaml.safe_load(v) for k, v in (x.split("=", 1) for x in args.set)}
+    cfg = load_motip_config(tiny, overrides)
     augment = load_train_config(tiny).augmentation()
     schedule = yaml.safe_load(tiny.read_text())
     input_size = tuple(schedule["input_size"])
     lr = args.lr if args.lr is not None else float(schedule["lr"])
     warmup, drops = float(schedule["warmup"]), tuple(schedule["lr_drops"])
     settings = {"steps": args.steps, "frames": args.frames, "seed": args.seed, "lr": lr,
-                "train_seqs": args.train_seqs,
+                "train_seqs": args.train_seqs, "set": sorted(args.set),
                 "warmup": warmup, "drops": list(drops), "config": tiny.read_text()}
     torch.manual_seed(args.seed)
     init = build_motip(cfg).state_dict()
@@ -359,6 +360,8 @@ def main(argv=None) -> int:
                    "(2 more validate, 2 more are held out)")
     p.add_argument("--lr", type=float, default=None, help="default: configs/motip_tiny.yaml's")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                   help="override a MotipConfig field of the tiny config (repeatable), e.g. d_model=64")
     p.add_argument("--work", default=None, help="output folder (default: a new temporary one)")
     p.add_argument("--threads", type=int, default=0,
                    help="torch CPU threads (0: torch's default; 1 is faster on a busy machine)")

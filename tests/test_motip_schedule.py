@@ -1,0 +1,101 @@
+"""The tiny MOTIP schedule's first steps (issue 20): with ``configs/motip_tiny.yaml``'s
+learning rate, warm-up, clipping and parameter groups, the box baseline's loss falls and
+detections above the tracker's threshold appear on its objects within 60 steps.
+
+Before the box baseline's L1 was Deformable DETR's (image-normalised), its regression term
+drowned the classification: its scores stayed under the thresholds and it never started a
+track (with the old L1 this test fails: best score 0.29 after 60 steps). Points mode runs the
+same loop (``mode`` parameter); it is left out to keep the suite's time."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import yaml
+from torchvision.ops import box_iou
+
+from pstrack.model.motip import build_motip, load_motip_config, motip_param_groups
+from pstrack.train.loop import lr_factor
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ROOT / "configs" / "motip_tiny.yaml"
+SIZE = 64
+STEPS = 60
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+
+def square_clips(num_clips: int, length: int = 2, objects: int = 2, seed: int = 0):
+    """``(num_clips, T, 3, SIZE, SIZE)`` frames in [0, 1] of bright squares moving on grey,
+    and per clip ``T`` target dicts (pixels: centres, xyxy boxes, S_joint 0.8)."""
+    rng = np.random.default_rng(seed)
+    clips, targets = [], []
+    for c in range(num_clips):
+        pos = rng.uniform(16, SIZE - 16, (objects, 2))
+        vel = rng.uniform(-3, 3, (objects, 2))
+        half = rng.uniform(6, 9, objects)
+        frames, clip_t = [], []
+        for t in range(length):
+            img = np.full((SIZE, SIZE, 3), 90, np.uint8)
+            centre = np.clip(pos + vel * t, 10, SIZE - 10)
+            boxes = np.concatenate([centre - half[:, None], centre + half[:, None]], 1)
+            for i, (x0, y0, x1, y1) in enumerate(np.round(boxes).astype(int)):
+                img[y0:y1, x0:x1] = (230, 60 + 120 * i, 40)
+            frames.append(torch.from_numpy(img).permute(2, 0, 1).float() / 255.0)
+            clip_t.append({"points": torch.tensor(centre, dtype=torch.float32),
+                           "ids": torch.arange(objects) + 10 * c,
+                           "boxes": torch.tensor(boxes, dtype=torch.float32),
+                           "box_scores": torch.full((objects,), 0.8)})
+        clips.append(torch.stack(frames))
+        targets.append(clip_t)
+    return torch.stack(clips), targets
+
+
+@pytest.mark.parametrize("mode", ["box"])     # points mode: the same loop (kept out for time)
+def test_tiny_schedule_first_steps_loss_falls_and_detections_appear(mode):
+    schedule = yaml.safe_load(TINY.read_text())
+    cfg = load_motip_config(TINY)
+    cfg = dataclasses.replace(
+        cfg, box_loss="ugl" if mode == "points" else "l1", lambda_giou=0.0 if mode == "points" else 0.4,
+        use_pewa=mode == "points", id_groups=1, traj_occlusion_p=0.0, traj_switch_p=0.0)
+    torch.manual_seed(0)
+    model = build_motip(cfg).train()
+    lr = float(schedule["lr"])
+    opt = torch.optim.AdamW(motip_param_groups(model, lr, float(schedule["backbone_lr_mult"]),
+                                               float(schedule["weight_decay"])), lr=lr)
+    total = 4 * STEPS       # the first quarter of a schedule: warm-up done, no drop yet
+    sched = torch.optim.lr_scheduler.LambdaLR(
+        opt, lambda s: lr_factor(s, total, float(schedule["warmup"]), tuple(schedule["lr_drops"]),
+                                 float(schedule["lr_gamma"]), "step"))
+    clips, targets = square_clips(num_clips=1, length=3)
+    if mode == "box":
+        for clip in targets:
+            for t in clip:
+                t["box_scores"] = torch.ones_like(t["box_scores"])
+    losses = []
+    for _ in range(STEPS):
+        out = model(clips, targets)
+        opt.zero_grad(set_to_none=True)
+        out["loss"].backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), float(schedule["grad_clip"]))
+        opt.step()
+        sched.step()
+        losses.append({k: float(v.detach()) for k, v in out.items()})
+    first = np.mean([x["loss"] for x in losses[:3]])
+    last = np.mean([x["loss"] for x in losses[-3:]])
+    assert last < 0.6 * first, (mode, first, last)
+    assert np.mean([x["loss_cls"] for x in losses[-3:]]) < 0.5 * losses[0]["loss_cls"]
+
+    model.eval()
+    dets = model(clips.flatten(0, 1))
+    frames = [t for clip in targets for t in clip]
+    found = 0
+    for det, target in zip(dets, frames):
+        keep = det["scores"] > cfg.det_thresh
+        assert int(keep.sum()) >= 1, (mode, det["scores"][:5])
+        found += int((box_iou(det["boxes"][keep], target["boxes"]).max(0).values > 0.3).sum())
+    assert found >= len(frames)      # on average one object a frame found by a confident query
