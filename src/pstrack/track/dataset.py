@@ -40,8 +40,10 @@ MOTIP_THRESHOLDS = ("det_thresh", "newborn_thresh", "id_thresh", "miss_tolerance
 DETECTOR_BYTE_DEFAULTS = {"high_score_threshold": 0.4, "new_track_threshold": 0.5}
 
 
-# SORT's and OC-SORT's score cut for the dense detector, for the same reason as BYTE's: the
-# package defaults (0.25 / 0.6) suit YOLOX-style scores, the heat-map's peaks run lower
+# SORT's and OC-SORT's score cut for the dense detector: BYTE's first-pass and new-track
+# thresholds above, so the three associators start from one operating point of the heat-map
+# (the package defaults, SORT 0.25 / 0.25 and OC-SORT 0.6, were set for YOLOX-style scores);
+# a run's own values are chosen on validation frames (pstrack.eval.validation.association_grid)
 DETECTOR_SORT_DEFAULTS = {"score_threshold": 0.4, "new_track_threshold": 0.5}
 DETECTOR_OCSORT_DEFAULTS = {"score_threshold": 0.4}
 
