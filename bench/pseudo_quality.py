@@ -15,7 +15,9 @@ Leave one out (``--loo``, issue 13): every setting of :data:`CANDIDATES` is run 
 groups PETS09-S2L1, TUD-Campus and MOT17-mini (its seven sequences as one group); for each
 rotation the setting with the best mean IoU averaged over the two other groups is chosen and
 measured on the left-out one (mean IoU, share >= 0.7, Spearman). Results per (setting,
-sequence) are cached in ``--work`` so a rerun resumes.
+sequence) are cached in ``--work`` so a rerun resumes. A candidate with a size template
+(``_template``) uses one fitted on the default TFP boxes (no gt) of the groups that are neither
+scored nor left out (:func:`template_sources`), so its figures depend on the rotation.
 
     .venv/bin/python bench/pseudo_quality.py --loo [--noise SIGMA] [--work DIR] [--candidates 'A;B']
 
