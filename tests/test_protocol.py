@@ -79,16 +79,12 @@ def test_sweep_picks_thresholds_that_keep_the_weak_true_detections():
 
 
 # -- the whole pipeline under a frame-access spy --------------------------------------------
-@pytest.fixture(scope="module")
-def spied_run(tmp_path_factory):
+def run_spied(cfg):
+    """Run the pipeline of ``cfg`` with every frame read recorded as ``(step, frame)``;
+    returns ``(results, reads)``."""
     from pstrack.data.sequence import Sequence
-    from pstrack.pipeline import Pipeline, PipelineConfig
+    from pstrack.pipeline import Pipeline
 
-    work = tmp_path_factory.mktemp("proto") / "work"
-    cfg = PipelineConfig(work=str(work), synth={"num_seqs": 1, "num_frames": 14, "num_objects": 3,
-                                                "width": 128, "height": 96, "seed": 2},
-                         train_frames="1-10", eval_frames="11-14", val_every=1, train=dict(TINY),
-                         render=False, progress=False)
     reads: list[tuple[str, int]] = []
     current = {"step": None}
     original_frame, original_step = Sequence.frame, Pipeline.step
@@ -110,6 +106,19 @@ def spied_run(tmp_path_factory):
     finally:
         mp.undo()
         torch.set_num_threads(n)
+    return results, reads
+
+
+@pytest.fixture(scope="module")
+def spied_run(tmp_path_factory):
+    from pstrack.pipeline import PipelineConfig
+
+    work = tmp_path_factory.mktemp("proto") / "work"
+    cfg = PipelineConfig(work=str(work), synth={"num_seqs": 1, "num_frames": 14, "num_objects": 3,
+                                                "width": 128, "height": 96, "seed": 2},
+                         train_frames="1-10", eval_frames="11-14", val_every=1, train=dict(TINY),
+                         render=False, progress=False)
+    results, reads = run_spied(cfg)
     return work, results, reads
 
 
@@ -161,7 +170,6 @@ def test_overlapping_ranges_refused_by_the_pipeline_and_the_commands(tmp_path, c
 
 
 def test_refit_retrains_on_fit_and_validation_frames_with_the_choices_fixed(tmp_path):
-    from pstrack.data.sequence import Sequence
     from pstrack.pipeline import Pipeline, PipelineConfig
 
     work = tmp_path / "work"
@@ -169,27 +177,7 @@ def test_refit_retrains_on_fit_and_validation_frames_with_the_choices_fixed(tmp_
                                                 "width": 128, "height": 96, "seed": 2},
                          train_frames="1-10", eval_frames="11-14", val_every=1,
                          train={**TINY, "epochs": 3}, modes=["box"], refit=True, render=False, progress=False)
-    reads: list[tuple[str, int]] = []
-    current = {"step": None}
-    original_frame, original_step = Sequence.frame, Pipeline.step
-
-    def frame(self, k):
-        reads.append((current["step"], int(k)))
-        return original_frame(self, k)
-
-    def step(self, name, fn, *args, **kwargs):
-        current["step"] = name
-        return original_step(self, name, fn, *args, **kwargs)
-
-    n = torch.get_num_threads()
-    mp = pytest.MonkeyPatch()
-    mp.setattr(Sequence, "frame", frame)
-    mp.setattr(Pipeline, "step", step)
-    try:
-        results = Pipeline(cfg, log=lambda *a: None).run()
-    finally:
-        mp.undo()
-        torch.set_num_threads(n)
+    results, reads = run_spied(cfg)
     chosen = results["validation"]["box"]
     refit = work / "run_box_refit"
     # the refit trains on fit + validation frames and stops at the epoch chosen on validation

@@ -347,20 +347,27 @@ class Pipeline:
             out.append((seq, ref.select((ref.frame >= a) & (ref.frame <= b))))
         return out
 
+    def _train_config(self, mode: str, points_dir: Path, pseudo: str, run_name: str,
+                      frames: tuple[int, int] | None) -> TrainConfig:
+        """The :class:`TrainConfig` of label ``mode`` trained into ``work/<run_name>`` on
+        ``frames`` (1-based, inclusive) of the training sequences: the config's shared
+        ``train`` settings plus the run's data, labels, seed and device."""
+        overrides = {k: v for k, v in self.cfg.train.items() if k != "model"}
+        overrides.update(data=str(self.data_root), split=self.cfg.split, labels=mode,
+                         out=str(self.work / run_name), train_frames=range_text(frames),
+                         seqmap=self._seqmap(self.cfg.train_sequences), seed=self.cfg.seed,
+                         device=self.cfg.device, progress=self.cfg.progress)
+        if mode == "points":
+            overrides.update(points=str(points_dir), pseudo=str(self.work / pseudo))
+        return load_train_config(None, overrides, self.cfg.train.get("model"))
+
     def train_mode(self, mode: str, points_dir: Path, pseudo: str = "pseudo", run_name: str | None = None):
         """Fit the detector of ``mode`` on the fit frames; validate every ``val_every``
         epochs (and at the last) on the validation frames; keep the best checkpoint as
         ``<run>/val_best.pt`` and its BYTE thresholds. Returns the run folder, the chosen
         weights and the validation (chosen epoch, thresholds, HOTA and recall there)."""
         split = self.split
-        overrides = {k: v for k, v in self.cfg.train.items() if k != "model"}
-        overrides.update(data=str(self.data_root), split=self.cfg.split, labels=mode,
-                         out=str(self.work / (run_name or f"run_{mode}")), train_frames=range_text(split.fit),
-                         seqmap=self._seqmap(self.cfg.train_sequences), seed=self.cfg.seed,
-                         device=self.cfg.device, progress=self.cfg.progress)
-        if mode == "points":
-            overrides.update(points=str(points_dir), pseudo=str(self.work / pseudo))
-        cfg = load_train_config(None, overrides, self.cfg.train.get("model"))
+        cfg = self._train_config(mode, points_dir, pseudo, run_name or f"run_{mode}", split.fit)
         run = Path(cfg.out)
         ref = self.validation_reference(mode, pseudo)
         log_path = run / "validation.jsonl"
@@ -399,15 +406,8 @@ class Pipeline:
             raise PstrackError(f"refit: the {mode} run has no validation to take the epoch and "
                                "thresholds from (val_every / validation frames)")
         epoch = int(chosen["epoch"])
-        overrides = {k: v for k, v in self.cfg.train.items() if k != "model"}
-        name = f"{run_name or 'run_' + mode}_refit"
-        overrides.update(data=str(self.data_root), split=self.cfg.split, labels=mode,
-                         out=str(self.work / name), train_frames=range_text(self.split.train),
-                         seqmap=self._seqmap(self.cfg.train_sequences), seed=self.cfg.seed,
-                         device=self.cfg.device, progress=self.cfg.progress)
-        if mode == "points":
-            overrides.update(points=str(points_dir), pseudo=str(self.work / pseudo))
-        cfg = load_train_config(None, overrides, self.cfg.train.get("model"))
+        cfg = self._train_config(mode, points_dir, pseudo, f"{run_name or 'run_' + mode}_refit",
+                                 self.split.train)
         run = Path(cfg.out)
 
         def on_epoch_end(model, e):
