@@ -117,6 +117,20 @@ def test_track_a_bare_video(tmp_path, run_dir):
     assert (tmp_path / "t" / "seq01.txt").is_file()
 
 
+def test_track_weights_flag_tracks_with_the_given_state_dict(tmp_path, run_dir, capsys):
+    data = make_sequence(tmp_path / "data", frames=3, width=64, height=48)
+    silent = torch.load(run_dir / "model.pt")
+    silent["heads.heatmap.2.bias"] = torch.full_like(silent["heads.heatmap.2.bias"], -20.0)
+    torch.save(silent, run_dir / "val_best.pt")           # a chosen checkpoint that detects nothing
+    args = ["track", "--model", str(run_dir), "--data", str(data), "--device", "cpu"]
+    assert main(args + ["--out", str(tmp_path / "a")]) == 0
+    assert (tmp_path / "a" / "seq01.txt").read_text().strip()          # model.pt: tracks
+    assert main(args + ["--out", str(tmp_path / "b"), "--weights", str(run_dir / "val_best.pt")]) == 0
+    assert (tmp_path / "b" / "seq01.txt").read_text().strip() == ""   # the given weights were used
+    assert main(args + ["--out", str(tmp_path / "c"), "--weights", str(run_dir / "nope.pt")]) == 2
+    assert "nope.pt" in capsys.readouterr().err
+
+
 def test_track_rejects_a_folder_that_is_no_run(tmp_path, capsys):
     data = make_sequence(tmp_path / "data", frames=2)
     assert main(["track", "--model", str(tmp_path), "--data", str(data), "--out", str(tmp_path / "o")]) == 2

@@ -26,6 +26,9 @@ from pstrack.track.dataset import ASSOCIATORS, MOTIP_THRESHOLDS, track_dataset
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", required=True, help="training run folder (holds model.pt, config.yaml)")
+    p.add_argument("--weights", default=None,
+                   help="a state dict of the run's model to track with instead of RUN/model.pt (the last "
+                        "epoch), e.g. RUN/val_best.pt, the checkpoint a pipeline chose on validation frames")
     p.add_argument("--data", required=True, help="dataset root, sequence folder, video file or image folder")
     p.add_argument("--out", required=True, help="folder for <sequence>.txt tracks (and .mp4 with --render)")
     p.add_argument("--render", action="store_true", help="also write an mp4 of boxes, ids and trails")
@@ -91,7 +94,8 @@ def run(args: argparse.Namespace) -> int:
                             args.render, use_embeddings=args.embeddings, motip_thresholds=thresholds,
                             sequences=seqs, bf16=args.bf16,
                             association_params=parse_association(getattr(args, "association", [])) or None,
-                            associator=getattr(args, "associator", "byte"))
+                            associator=getattr(args, "associator", "byte"),
+                            weights=getattr(args, "weights", None))
     association = "ID decoder" if run_arch(read_run_config(args.model)) == "motip" else "association"
     for name, r in results.items():
         speed = (f"detector {r.detector_fps:.1f} fps, {association} {r.association_fps:.0f} fps, "
