@@ -15,8 +15,8 @@ from pstrack.data.groundtruth import read_gt
 from pstrack.data.motio import read_mot
 from pstrack.data.sequence import find_sequences, open_sequence
 from pstrack.eval.metrics import evaluate_sequence
-from pstrack.model.transform import boxes_to_input, letterbox_params
 from pstrack.model.inference import DenseInference
+from pstrack.model.transform import boxes_to_input, letterbox_params
 from pstrack.track.dataset import DETECTOR_BYTE_DEFAULTS, make_association
 from pstrack.track.sequence import track_sequence
 

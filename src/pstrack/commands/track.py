@@ -18,9 +18,9 @@ import argparse
 from pstrack.data.ranges import parse_frame_range
 from pstrack.data.sequence import find_sequences
 from pstrack.data.shards import parse_shard, select_shard
+from pstrack.errors import PstrackError
 from pstrack.locks import refuse_input_as_output
 from pstrack.runs import read_run_config, run_arch
-from pstrack.errors import PstrackError
 from pstrack.track.dataset import ASSOCIATORS, MOTIP_THRESHOLDS, track_dataset
 
 
