@@ -86,7 +86,7 @@ def test_ablation_rows_run_what_they_say(ablation_run):
     work, payload = ablation_run
     t = payload["tables"]
     runs = sorted(p.name for p in (work / "runs").iterdir())
-    assert len(runs) == len({r["run"] for rows in t.values() for r in rows}) == 13
+    assert len(runs) == len({r["run"] for rows in t.values() for r in rows}) == 14
     # rows of one setting share a run: full PS-Track = noise 0 = p 1 = default lambda_reg
     full = [t["components"][3], t["noise"][0], t["pewa_p"][2], t["lambda_reg"][3]]
     assert len({r["run"] for r in full}) == 1 and len({json.dumps(r["metrics"]) for r in full}) == 1
@@ -102,6 +102,8 @@ def test_ablation_rows_run_what_they_say(ablation_run):
     assert cfg(t["pewa_p"][1]["run"])["train"]["model"]["pewa_p"] == 0.5
     l1_pewa = cfg(t["components"][4]["run"])["train"]["model"]
     assert l1_pewa["box_loss"] == "l1" and l1_pewa["use_pewa"] and l1_pewa["pewa_p"] == 1
+    laplace = cfg(t["components"][5]["run"])["train"]["model"]
+    assert laplace["box_loss"] == "ugl-laplace" and laplace["use_pewa"] and laplace["pewa_p"] == 1
     assert [cfg(r["run"])["noise_sigma"] for r in t["noise"]] == [0, 8, 16, 32, 48]
     assert [cfg(r["run"])["train"]["model"]["lambda_reg"] for r in t["lambda_reg"][:3]] == [1, 2, 3]
     assert len({json.dumps(cfg(r)["train"]["epochs"]) + str(cfg(r)["seed"]) for r in runs}) == 1
