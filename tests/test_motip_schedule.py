@@ -4,7 +4,8 @@ detections above the tracker's threshold appear on its objects within 60 steps.
 
 Before the box baseline's L1 was Deformable DETR's (image-normalised), its regression term
 drowned the classification: its scores stayed under the thresholds and it never started a
-track (with the old L1 this test fails: best score 0.29 after 60 steps). Points mode runs the
+track (with the old L1 this test failed: best score 0.29 after 60 steps, on its earlier copy
+of the squares; it now uses test_motip's). Points mode runs the
 same loop (``mode`` parameter); it is left out to keep the suite's time."""
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import numpy as np
 import pytest
 import torch
 import yaml
+from test_motip import square_clips
 from torchvision.ops import box_iou
 
 from pstrack.model.motip import build_motip, load_motip_config, motip_param_groups
@@ -23,36 +25,9 @@ from pstrack.train.loop import lr_factor
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "configs" / "motip_tiny.yaml"
-SIZE = 64
 STEPS = 60
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
-
-
-def square_clips(num_clips: int, length: int = 2, objects: int = 2, seed: int = 0):
-    """``(num_clips, T, 3, SIZE, SIZE)`` frames in [0, 1] of bright squares moving on grey,
-    and per clip ``T`` target dicts (pixels: centres, xyxy boxes, S_joint 0.8)."""
-    rng = np.random.default_rng(seed)
-    clips, targets = [], []
-    for c in range(num_clips):
-        pos = rng.uniform(16, SIZE - 16, (objects, 2))
-        vel = rng.uniform(-3, 3, (objects, 2))
-        half = rng.uniform(6, 9, objects)
-        frames, clip_t = [], []
-        for t in range(length):
-            img = np.full((SIZE, SIZE, 3), 90, np.uint8)
-            centre = np.clip(pos + vel * t, 10, SIZE - 10)
-            boxes = np.concatenate([centre - half[:, None], centre + half[:, None]], 1)
-            for i, (x0, y0, x1, y1) in enumerate(np.round(boxes).astype(int)):
-                img[y0:y1, x0:x1] = (230, 60 + 120 * i, 40)
-            frames.append(torch.from_numpy(img).permute(2, 0, 1).float() / 255.0)
-            clip_t.append({"points": torch.tensor(centre, dtype=torch.float32),
-                           "ids": torch.arange(objects) + 10 * c,
-                           "boxes": torch.tensor(boxes, dtype=torch.float32),
-                           "box_scores": torch.full((objects,), 0.8)})
-        clips.append(torch.stack(frames))
-        targets.append(clip_t)
-    return torch.stack(clips), targets
 
 
 @pytest.mark.parametrize("mode", ["box"])     # points mode: the same loop (kept out for time)
@@ -71,7 +46,7 @@ def test_tiny_schedule_first_steps_loss_falls_and_detections_appear(mode):
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, lambda s: lr_factor(s, total, float(schedule["warmup"]), tuple(schedule["lr_drops"]),
                                  float(schedule["lr_gamma"]), "step"))
-    clips, targets = square_clips(num_clips=1, length=3)
+    clips, targets = square_clips(num_seqs=1, length=3, objects=2)
     if mode == "box":
         for clip in targets:
             for t in clip:
