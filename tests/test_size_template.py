@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_scene_prior import _people
 
 from pstrack.labels.points import PointTable
 from pstrack.pseudo import size_template as st
@@ -100,20 +101,11 @@ class HalfHeightSegmenter(Segmenter):
         return out
 
 
-def _people(n=8, frames=10):
-    frame, ids, xy = [], [], []
-    for i in range(n):
-        for k in range(1, frames + 1):
-            frame.append(k); ids.append(i + 1)
-            xy.append((40 + 80 * i + k, 150 + 50 * i))
-    return PointTable.make(np.array(frame), np.array(ids), np.array(xy, float))
-
-
 @pytest.mark.parametrize("scene,source,expect", [(False, "auto", "template"), (True, "auto", "mask"),
                                                  (True, "template", "template"), (False, "mask", "mask")])
 def test_tfp_takes_sizes_from_the_template_where_the_masks_do_not_follow_the_scene(monkeypatch, scene,
                                                                                     source, expect):
-    pts = _people()
+    pts = _people(frames=10)
     img = lambda k: np.zeros((600, 800, 3), np.uint8)
     # the template's answer: 2.5 x (the row / 10) pixels tall (a stand-in for a fitted one)
     monkeypatch.setattr(st, "estimate_heights", lambda t, image, c: 2.5 * np.asarray(c)[:, 1] / 10)
