@@ -1,5 +1,6 @@
 """Shared pytest setup: make ``tests/helpers.py`` importable."""
 
+import shutil
 import sys
 from pathlib import Path
 
@@ -18,3 +19,19 @@ def one_torch_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def free_module_temp_dirs(request, tmp_path_factory):
+    """Delete the folders a test module made with ``tmp_path_factory`` once the module ends
+    without a failure: the training runs of the suite's module fixtures hold 0.2-3 GB each,
+    and kept to the session's end they add up to ~8 GB (a full disk failed CI once). A
+    module with a failure keeps its folders for a look."""
+    base = tmp_path_factory.getbasetemp()
+    before = set(base.iterdir())
+    failures = request.session.testsfailed
+    yield
+    if request.session.testsfailed == failures:
+        for path in set(base.iterdir()) - before:
+            if path.is_dir():
+                shutil.rmtree(path, ignore_errors=True)
