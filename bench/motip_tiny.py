@@ -6,6 +6,7 @@ Usage::
 
     .venv/bin/python bench/motip_tiny.py [--steps 600] [--frames 60] [--seed 0] [--work DIR]
         [--threads 1] [--modes points,box]
+    .venv/bin/python bench/motip_tiny.py --pets-labels WORK/seed0 [--steps 1000] [--pets-size 192x256]
     .venv/bin/python bench/motip_tiny.py --gpu-check [--clip 30] [--infer-frames 50]
 
 Default mode: writes a synthetic dataset (``--train-seqs`` sequences to train, 2 to validate, 2 held out),
@@ -23,6 +24,14 @@ AssA, MOTA, IDF1, detections per frame above ``det_thresh``, training images/s, 
 the chosen thresholds, and the mean of each loss over the last 20 steps; then the point /
 box HOTA ratio. Each finished mode is kept in ``--work`` (``result_<mode>.json``,
 ``model_<mode>.pt``): a rerun with the same settings skips it.
+
+``--pets-labels SEED_DIR``: the same tiny config and budget on PETS09-S2L1 under the
+detector benchmark's protocol: trains on frames 1-317 (``--fit``) of the points and TFP
+pseudo boxes that ``bench/pets.py`` made in ``SEED_DIR`` (or the gt boxes, box mode), chooses
+the thresholds on 318-397 (``--val``; against the pseudo boxes there in points mode, never
+gt) and scores 398-795 (``--score``); input 192 x 256 (PETS' people then stand as tall in
+pixels as the synthetic figures do at 128 x 160), 16 identity words (up to 9 people in a
+clip). The dense arm's figures of ``SEED_DIR`` are printed beside.
 
 ``--gpu-check``: the paper's config (ResNet-50 without ImageNet weights, 300 queries,
 6 + 6 layers, 30-frame clips with 4 frames under gradients) at 800 x 1440 with AMP on a
@@ -193,53 +202,105 @@ def track_and_score(model, input_size, root: Path, out: Path, det_thresh: float,
     return {k: float(figures[k]) for k in FIGURES}, det.above / max(det.frames, 1), frames / max(seconds, 1e-9)
 
 
-def run_tiny(args) -> int:
-    import json
-
-    import yaml
-
-    from pstrack.model.motip import build_motip, load_motip_config, motip_param_groups
-    from pstrack.train.config import load_train_config
+def train_mode(mode: str, cfg, init: dict, sequences, points, pseudo, frame_range, input_size,
+               schedule: dict, augment, lr: float, args):
+    """Train the tiny MOTIP model in label ``mode`` from the weights ``init`` for ``args.steps``
+    steps on the clips of ``sequences`` (``frame_range`` 1-based inclusive, or None: all
+    frames): PS-Track (UGL + PEWA) on points + pseudo boxes, or the baseline, MOTIP's L1 (5)
+    + GIoU (2), no PEWA, on gt boxes. Returns ``(model, training images/s, per-step losses)``."""
+    from pstrack.model.motip import build_motip, motip_param_groups
     from pstrack.train.datasets import build_clip_dataset
 
-    work, points, pseudo, train_seqs, val_seq, eval_seq = tiny_data_with_validation(args, "motip_tiny_")
+    mode_cfg = dataclasses.replace(cfg, box_loss="ugl" if mode == "points" else "l1",
+                                   lambda_giou=0.0 if mode == "points" else 0.4,
+                                   use_pewa=mode == "points")
+    ds = build_clip_dataset(sequences, mode, input_size, points, pseudo, frame_range=frame_range,
+                            augment=augment, seed=args.seed, clip_length=cfg.clip_length,
+                            max_interval=cfg.clip_max_interval, include_empty=True, progress=False)
+    warmup, drops = float(schedule["warmup"]), tuple(schedule["lr_drops"])
+    print(f"{mode}: training {args.steps} steps on {len(ds)} clips (lr {lr}, warm-up {warmup}, "
+          f"drops {drops}) ...", flush=True)
+    model = build_motip(mode_cfg)
+    model.load_state_dict(init, strict=False)
+    history: list[dict] = []
+    model, ips = train_tiny(model, motip_param_groups(model, lr, float(schedule["backbone_lr_mult"]),
+                                                      float(schedule["weight_decay"])),
+                            ds, args.steps, args.seed, lr, float(schedule["grad_clip"]),
+                            int(schedule["batch_size"]), warmup, drops, float(schedule["lr_gamma"]),
+                            history)
+    return model, ips, history
+
+
+def tiny_setup(args, extra_overrides: dict | None = None):
+    """The tiny config with ``--set`` (and ``extra_overrides``) applied: ``(MotipConfig,
+    augmentation, the YAML's schedule dict, lr, the initial weights)``; the initial weights
+    are drawn from ``args.seed``, the same for every label mode."""
+    import yaml
+
+    from pstrack.model.motip import build_motip, load_motip_config
+    from pstrack.train.config import load_train_config
+
     tiny = ROOT / "configs" / "motip_tiny.yaml"
-    overrides = {k: yaml.safe_load(v) for k, v in (x.split("=", 1) for x in args.set)}
+    overrides = {**(extra_overrides or {}),
+                 **{k: yaml.safe_load(v) for k, v in (x.split("=", 1) for x in args.set)}}
     cfg = load_motip_config(tiny, overrides)
     augment = load_train_config(tiny).augmentation()
     schedule = yaml.safe_load(tiny.read_text())
-    input_size = tuple(schedule["input_size"])
     lr = args.lr if args.lr is not None else float(schedule["lr"])
-    warmup, drops = float(schedule["warmup"]), tuple(schedule["lr_drops"])
-    settings = {"steps": args.steps, "frames": args.frames, "seed": args.seed, "lr": lr,
-                "train_seqs": args.train_seqs, "set": sorted(args.set),
-                "warmup": warmup, "drops": list(drops), "config": tiny.read_text()}
     torch.manual_seed(args.seed)
-    init = build_motip(cfg).state_dict()
+    return cfg, augment, schedule, lr, build_motip(cfg).state_dict()
+
+
+def run_settings(args, schedule: dict, lr: float, **extra) -> dict:
+    """What a finished mode's result is kept for: a rerun with other settings trains again."""
+    return {"steps": args.steps, "seed": args.seed, "lr": lr, "set": sorted(args.set),
+            "warmup": float(schedule["warmup"]), "drops": list(schedule["lr_drops"]),
+            "config": (ROOT / "configs" / "motip_tiny.yaml").read_text(), **extra}
+
+
+def kept_row(done: Path, settings: dict) -> dict | None:
+    """The row of a mode finished with ``settings`` (``done``: its result JSON), else None."""
+    import json
+
+    if done.exists() and json.loads(done.read_text())["settings"] == settings:
+        print(f"kept from {done}")
+        return json.loads(done.read_text())["row"]
+    return None
+
+
+def last_losses(history: list[dict]) -> dict:
+    """Each loss's mean over the last 20 steps."""
+    last = history[-20:]
+    return {k: float(np.mean([h[k] for h in last])) for k in last[0]}
+
+
+def print_rows(rows: dict, keys) -> None:
+    """The per-mode table, each mode's last losses and the point / box HOTA ratio."""
+    print(f"{'labels':8s}" + "".join(f"{k:>15s}" for k in keys))
+    for mode, r in rows.items():
+        print(f"{mode:8s}" + "".join(f"{r[k]:15.3f}" for k in keys))
+    for mode, r in rows.items():
+        print(f"{mode} last losses (mean of the last 20 steps): "
+              + ", ".join(f"{k} {v:.3f}" for k, v in r["last losses"].items()))
+    if "box" in rows and "points" in rows and rows["box"]["HOTA"] > 0:
+        print(f"point / box HOTA: {rows['points']['HOTA'] / rows['box']['HOTA']:.3f}")
+
+
+def run_tiny(args) -> int:
+    import json
+
+    work, points, pseudo, train_seqs, val_seq, eval_seq = tiny_data_with_validation(args, "motip_tiny_")
+    cfg, augment, schedule, lr, init = tiny_setup(args)
+    input_size = tuple(schedule["input_size"])
+    settings = run_settings(args, schedule, lr, frames=args.frames, train_seqs=args.train_seqs)
     rows = {}
     for mode in args.modes.split(","):
         done = work / f"result_{mode}.json"
-        if done.exists() and json.loads(done.read_text())["settings"] == settings:
-            rows[mode] = json.loads(done.read_text())["row"]
-            print(f"{mode}: kept from {done}")
+        rows[mode] = kept_row(done, settings)
+        if rows[mode] is not None:
             continue
-        # PS-Track: UGL + PEWA on pseudo boxes; baseline: MOTIP's L1 (5) + GIoU (2) on gt boxes
-        mode_cfg = dataclasses.replace(cfg, box_loss="ugl" if mode == "points" else "l1",
-                                       lambda_giou=0.0 if mode == "points" else 0.4,
-                                       use_pewa=mode == "points")
-        ds = build_clip_dataset(train_seqs, mode, input_size, points, pseudo, augment=augment,
-                                seed=args.seed, clip_length=cfg.clip_length,
-                                max_interval=cfg.clip_max_interval, include_empty=True, progress=False)
-        print(f"{mode}: training {args.steps} steps (lr {lr}, warm-up {warmup}, drops {drops}) ...",
-              flush=True)
-        model = build_motip(mode_cfg)
-        model.load_state_dict(init, strict=False)
-        history: list[dict] = []
-        model, ips = train_tiny(model, motip_param_groups(model, lr, float(schedule["backbone_lr_mult"]),
-                                                          float(schedule["weight_decay"])),
-                                ds, args.steps, args.seed, lr, float(schedule["grad_clip"]),
-                                int(schedule["batch_size"]), warmup, drops, float(schedule["lr_gamma"]),
-                                history)
+        model, ips, history = train_mode(mode, cfg, init, train_seqs, points, pseudo, None, input_size,
+                                         schedule, augment, lr, args)
         torch.save(model.state_dict(), work / f"model_{mode}.pt")
         # thresholds chosen on the validation sequence, never on the scored one
         best = None
@@ -250,24 +311,105 @@ def run_tiny(args) -> int:
                 best = (fig["HOTA"], d, n)
         _, d, n = best
         figures, per_frame, fps = track_and_score(model, input_size, eval_seq, work / f"tracks_{mode}", d, n)
-        last = history[-20:]
         rows[mode] = {**figures, "det/frame": per_frame, "train img/s": ips, "track fps": fps,
                       "det_thresh": d, "newborn_thresh": n, "val HOTA": best[0],
-                      "last losses": {k: float(np.mean([h[k] for h in last])) for k in last[0]}}
+                      "last losses": last_losses(history)}
         done.write_text(json.dumps({"settings": settings, "row": rows[mode]}, indent=1))
     print()
     print(f"MOTIP tiny, {args.steps} steps, seed {args.seed}, {args.frames} frames per sequence; "
           f"{args.train_seqs} training sequences; thresholds chosen on {', '.join(sorted(x.name for x in val_seq.iterdir()))}, "
           f"scored on {', '.join(sorted(x.name for x in eval_seq.iterdir()))}")
-    keys = (*FIGURES, "det/frame", "train img/s", "track fps", "det_thresh", "newborn_thresh", "val HOTA")
-    print(f"{'labels':8s}" + "".join(f"{k:>15s}" for k in keys))
-    for mode, r in rows.items():
-        print(f"{mode:8s}" + "".join(f"{r[k]:15.3f}" for k in keys))
-    for mode, r in rows.items():
-        print(f"{mode} last losses (mean of the last 20 steps): "
-              + ", ".join(f"{k} {v:.3f}" for k, v in r["last losses"].items()))
-    if "box" in rows and "points" in rows and rows["box"]["HOTA"] > 0:
-        print(f"point / box HOTA: {rows['points']['HOTA'] / rows['box']['HOTA']:.3f}")
+    print_rows(rows, (*FIGURES, "det/frame", "train img/s", "track fps", "det_thresh", "newborn_thresh",
+                      "val HOTA"))
+    return 0
+
+
+def track_frames(model, input_size, seq, frames: tuple[int, int], reference, out: Path,
+                 det_thresh: float, newborn_thresh: float):
+    """Track ``frames`` (1-based, inclusive) of ``seq`` with the MOTIP tracker and score them
+    against ``reference`` (a MotTable, xywh pixels: gt, or pseudo boxes on validation frames
+    of points mode): ``(figures, detections per frame above det_thresh, tracking fps)``."""
+    from pstrack.data.motio import read_mot
+    from pstrack.eval.metrics import score_sequence, summarise
+    from pstrack.model.inference import MotipInference
+    from pstrack.track.motip_tracker import MotipTracker
+    from pstrack.track.sequence import track_sequence
+
+    det = CountingDetector(MotipInference(model, input_size), det_thresh)
+    res = track_sequence(det, MotipTracker(model, det_thresh=det_thresh, newborn_thresh=newborn_thresh),
+                         seq, frames=frames, batch_size=1)
+    pred = read_mot(res.write(out / f"{seq.name}.txt"))
+    figures = summarise(score_sequence(reference, pred, frames=frames))
+    return {k: float(figures[k]) for k in FIGURES}, det.above / max(det.frames, 1), res.fps
+
+
+def run_pets(args) -> int:
+    """The tiny MOTIP arm on PETS09-S2L1 under the detector benchmark's protocol (fit 1-317,
+    choose the tracker's thresholds on 318-397, score 398-795), both label modes, with the
+    points and TFP pseudo boxes of a ``bench/pets.py`` seed folder (``--pets-labels``), so
+    that its dense-arm figures stand beside these."""
+    import json
+
+    from pstrack.data.groundtruth import read_gt
+    from pstrack.data.motio import read_mot
+    from pstrack.data.sequence import open_sequence
+    from pstrack.data.splits import parse_range
+
+    labels = Path(args.pets_labels)
+    points, pseudo = labels / "points", labels / "pseudo"
+    seq = open_sequence(Path(args.pets_data))
+    fit, val, score = (parse_range(x) for x in (args.fit, args.val, args.score))
+    if not (fit[1] < val[0] <= val[1] < score[0]):
+        raise SystemExit(f"motip_tiny.py: error: fit {args.fit}, validation {args.val} and scored "
+                         f"{args.score} frames must be disjoint and in that order")
+    for name in (points, pseudo):
+        if not (name / f"{seq.name}.txt").is_file():
+            raise SystemExit(f"motip_tiny.py: error: {name / (seq.name + '.txt')} not found "
+                             "(--pets-labels: a bench/pets.py seed folder)")
+    work = Path(args.work or tempfile.mkdtemp(prefix="motip_pets_"))
+    work.mkdir(parents=True, exist_ok=True)
+    input_size = tuple(int(v) for v in args.pets_size.split("x"))
+    cfg, augment, schedule, lr, init = tiny_setup(args, {"num_id_vocabulary": 16})
+    settings = run_settings(args, schedule, lr, data=str(seq.path), labels=str(labels),
+                            fit=args.fit, val=args.val, score=args.score, input_size=list(input_size))
+    pseudo_val = read_mot(pseudo / f"{seq.name}.txt", what="pseudo-box")
+    pseudo_val = pseudo_val.select(pseudo_val.score > 0)
+    rows = {}
+    for mode in args.modes.split(","):
+        done = work / f"result_{mode}.json"
+        rows[mode] = kept_row(done, settings)
+        if rows[mode] is not None:
+            continue
+        model, ips, history = train_mode(mode, cfg, init, [seq], points, pseudo, fit, input_size,
+                                         schedule, augment, lr, args)
+        torch.save(model.state_dict(), work / f"model_{mode}.pt")
+        # thresholds chosen on the validation frames, against what the mode may read there:
+        # gt boxes for the box baseline, its own pseudo boxes for points
+        ref = read_gt(seq) if mode == "box" else pseudo_val
+        best = None
+        for d, n in THRESHOLD_GRID:
+            fig, _, _ = track_frames(model, input_size, seq, val, ref, work / f"val_{mode}_{d}_{n}", d, n)
+            print(f"  validation det {d} newborn {n}: HOTA {fig['HOTA']:.3f}")
+            if best is None or fig["HOTA"] > best[0]:
+                best = (fig["HOTA"], d, n)
+        _, d, n = best
+        figures, per_frame, fps = track_frames(model, input_size, seq, score, read_gt(seq),
+                                               work / f"tracks_{mode}", d, n)
+        rows[mode] = {**figures, "det/frame": per_frame, "train img/s": ips, "track fps": fps,
+                      "det_thresh": d, "newborn_thresh": n, "val HOTA": best[0],
+                      "last losses": last_losses(history)}
+        done.write_text(json.dumps({"settings": settings, "row": rows[mode]}, indent=1))
+    print()
+    print(f"MOTIP tiny on {seq.name}, {args.steps} steps, seed {args.seed}, input {args.pets_size}; "
+          f"fit {args.fit}, thresholds chosen on {args.val}, scored on {args.score}")
+    print_rows(rows, (*FIGURES, "det/frame", "train img/s", "track fps", "det_thresh", "newborn_thresh",
+                      "val HOTA"))
+    dense = labels / "results.json"
+    split = json.loads(dense.read_text()).get("split", {}) if dense.is_file() else {}
+    if [split.get(k) for k in ("fit", "val", "score")] == [args.fit, args.val, args.score]:
+        print(f"the dense arm on the same labels and frames ({dense}):")
+        for mode, s in json.loads(dense.read_text())["scores"].items():
+            print(f"{mode:8s}" + "".join(f"{s['combined'][k]:15.3f}" for k in FIGURES))
     return 0
 
 
@@ -367,11 +509,22 @@ def main(argv=None) -> int:
                    help="torch CPU threads (0: torch's default; 1 is faster on a busy machine)")
     p.add_argument("--clip", type=int, default=30, help="--gpu-check: clip length")
     p.add_argument("--infer-frames", type=int, default=50, help="--gpu-check: frames to track")
+    p.add_argument("--pets-labels", default=None, metavar="SEED_DIR",
+                   help="train on PETS09-S2L1 instead of synthetic data, with the points and pseudo "
+                        "boxes of this bench/pets.py seed folder (e.g. WORK/seed0)")
+    p.add_argument("--pets-data", default=str(ROOT.parent / "shared" / "data" / "PETS09-S2L1"))
+    p.add_argument("--pets-size", default="192x256", help="--pets-labels: input HxW pixels "
+                   "(192 rows make PETS' people as tall as the synthetic figures at 128)")
+    p.add_argument("--fit", default="1-317", help="--pets-labels: training frames")
+    p.add_argument("--val", default="318-397", help="--pets-labels: frames choosing the thresholds")
+    p.add_argument("--score", default="398-795", help="--pets-labels: scored frames")
     args = p.parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
     print(f"torch threads: {torch.get_num_threads()}")
-    return run_gpu_check(args) if args.gpu_check else run_tiny(args)
+    if args.gpu_check:
+        return run_gpu_check(args)
+    return run_pets(args) if args.pets_labels else run_tiny(args)
 
 
 if __name__ == "__main__":
