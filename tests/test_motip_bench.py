@@ -1,0 +1,102 @@
+"""bench/motip_tiny.py --pets-labels on a small synthetic sequence standing in for PETS09-S2L1:
+both label modes train on the fit frames and score, the points mode chooses its thresholds
+before any ground truth is read, a rerun keeps the finished modes, and bad ranges or a seed
+folder without labels are refused."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+BENCH = Path(__file__).resolve().parents[1] / "bench"
+
+
+@pytest.fixture(scope="module")
+def bench():
+    sys.path.insert(0, str(BENCH))
+    spec = importlib.util.spec_from_file_location("bench_motip_tiny", BENCH / "motip_tiny.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module                 # dataclasses look their module up there
+    spec.loader.exec_module(module)
+    yield module
+    sys.path.remove(str(BENCH))
+
+
+@pytest.fixture(scope="module")
+def seed_folder(tmp_path_factory):
+    """A one-sequence dataset with a bench/pets.py-like seed folder: points/ and pseudo/."""
+    from pstrack.commands.points import make_points
+    from pstrack.data.synthetic import generate_dataset
+    from pstrack.pseudo.labelling import PseudoConfig, pseudo_label
+
+    root = tmp_path_factory.mktemp("motip_pets")
+    (seq,) = generate_dataset(root / "data", num_seqs=1, num_frames=30, num_objects=3, seed=3,
+                              width=160, height=128)
+    labels = root / "seed0"
+    make_points(root / "data", labels / "points", seed=0)
+    pseudo_label(PseudoConfig(data=str(root / "data"), points=str(labels / "points"),
+                              out=str(labels / "pseudo")), progress=False)
+    return seq, labels, root
+
+
+def _argv(seq, labels, work, *extra):
+    return ["--pets-labels", str(labels), "--pets-data", str(seq), "--pets-size", "64x96",
+            "--steps", "2", "--fit", "1-16", "--val", "17-20", "--score", "21-30",
+            "--work", str(work), "--threads", "1", *extra]
+
+
+def _main(bench, argv):
+    n = torch.get_num_threads()
+    try:
+        return bench.main(argv)
+    finally:
+        torch.set_num_threads(n)
+
+
+@pytest.mark.slow
+def test_pets_mode_trains_both_modes_chooses_before_reading_gt_and_resumes(bench, seed_folder,
+                                                                           monkeypatch, capsys):
+    import pstrack.data.groundtruth as groundtruth
+
+    seq, labels, root = seed_folder
+    events = []
+    real_read_gt, real_track = groundtruth.read_gt, bench.track_frames
+
+    def read_gt(*a, **k):
+        events.append("gt")
+        return real_read_gt(*a, **k)
+
+    def track_frames(model, input_size, seq_, frames, *a, **k):
+        events.append(("track", tuple(frames)))
+        return real_track(model, input_size, seq_, frames, *a, **k)
+
+    monkeypatch.setattr(groundtruth, "read_gt", read_gt)
+    monkeypatch.setattr(bench, "track_frames", track_frames)
+    work = root / "work"
+    assert _main(bench, _argv(seq, labels, work, "--modes", "points")) == 0
+    grid = len(bench.THRESHOLD_GRID)
+    assert events[:grid] == [("track", (17, 20))] * grid          # points: chosen on pseudo boxes
+    assert events[grid:] == ["gt", ("track", (21, 30))]           # gt read for the score only
+
+    assert _main(bench, _argv(seq, labels, work, "--modes", "points,box")) == 0
+    out = capsys.readouterr().out
+    assert f"kept from {work / 'result_points.json'}" in out
+    for mode in ("points", "box"):
+        row = json.loads((work / f"result_{mode}.json").read_text())["row"]
+        assert set(bench.FIGURES) <= set(row)
+        assert (row["det_thresh"], row["newborn_thresh"]) in bench.THRESHOLD_GRID
+        assert (work / f"tracks_{mode}" / f"{seq.name}.txt").is_file()
+    assert "point / box HOTA" in out or json.loads((work / "result_box.json").read_text())["row"]["HOTA"] == 0
+
+
+def test_pets_mode_refuses_overlapping_ranges_and_missing_labels(bench, seed_folder, tmp_path):
+    seq, labels, _ = seed_folder
+    with pytest.raises(SystemExit, match="disjoint"):
+        _main(bench, _argv(seq, labels, tmp_path / "w", "--val", "10-20"))
+    with pytest.raises(SystemExit, match="not found"):
+        _main(bench, _argv(seq, tmp_path / "nothing", tmp_path / "w"))
