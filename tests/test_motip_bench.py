@@ -61,7 +61,7 @@ def _main(bench, argv):
 @pytest.mark.slow
 def test_pets_mode_trains_both_modes_chooses_before_reading_gt_and_resumes(bench, seed_folder,
                                                                            monkeypatch, capsys):
-    import pstrack.data.groundtruth as groundtruth
+    from pstrack.data import groundtruth
 
     seq, labels, root = seed_folder
     events = []
