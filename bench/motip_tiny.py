@@ -123,7 +123,27 @@ def _tiny_sequences(args, prefix: str, num_seqs: int):
     t0 = time.perf_counter()
     pseudo_label(PseudoConfig(data=str(data), points=str(points), out=str(pseudo)), progress=False)
     print(f"TFP pseudo boxes (GrabCut): {time.perf_counter() - t0:.0f} s")
-    return work, points, pseudo, [open_sequence(d) for d in dirs]
+    seqs = [open_sequence(d) for d in dirs]
+    if getattr(args, "oracle_boxes", False):
+        pseudo = oracle_pseudo_boxes(seqs, work / "pseudo_oracle")
+        print(f"--oracle-boxes: points mode trains on the gt boxes as pseudo boxes ({pseudo})")
+    return work, points, pseudo, seqs
+
+
+def oracle_pseudo_boxes(seqs, out: Path) -> Path:
+    """A diagnostic, never PS-Track: the gt boxes (xywh pixels) of ``seqs`` written as pseudo
+    boxes with S_joint = S_seg = IoU_prior = 1, so that points mode's losses (UGL, PEWA) are
+    measured with perfect boxes; the gap to TFP's boxes is the labels' share."""
+    from pstrack.data.groundtruth import read_gt
+    from pstrack.labels.pseudo_boxes import PseudoTable, write_pseudo
+
+    for seq in seqs:
+        gt = read_gt(seq)
+        gt = gt.select(gt.score != 0)                 # the rows the clicks come from
+        ones = np.ones(len(gt.frame), dtype=np.float32)
+        write_pseudo(out / f"{seq.name}.txt", PseudoTable(gt.frame, gt.id, gt.xywh, ones, ones, ones,
+                                                          np.zeros(len(ones), dtype=int)))
+    return out
 
 
 def tiny_data(args, prefix: str):
@@ -206,12 +226,12 @@ def train_mode(mode: str, cfg, init: dict, sequences, points, pseudo, frame_rang
                schedule: dict, augment, lr: float, args):
     """Train the tiny MOTIP model in label ``mode`` from the weights ``init`` for ``args.steps``
     steps on the clips of ``sequences`` (``frame_range`` 1-based inclusive, or None: all
-    frames): PS-Track (UGL + PEWA) on points + pseudo boxes, or the baseline, MOTIP's L1 (5)
+    frames): PS-Track (UGL, or ``args.points_loss``, + PEWA) on points + pseudo boxes, or the baseline, MOTIP's L1 (5)
     + GIoU (2), no PEWA, on gt boxes. Returns ``(model, training images/s, per-step losses)``."""
     from pstrack.model.motip import build_motip, motip_param_groups
     from pstrack.train.datasets import build_clip_dataset
 
-    mode_cfg = dataclasses.replace(cfg, box_loss="ugl" if mode == "points" else "l1",
+    mode_cfg = dataclasses.replace(cfg, box_loss=args.points_loss if mode == "points" else "l1",
                                    lambda_giou=0.0 if mode == "points" else 0.4,
                                    use_pewa=mode == "points")
     ds = build_clip_dataset(sequences, mode, input_size, points, pseudo, frame_range=frame_range,
@@ -253,6 +273,8 @@ def tiny_setup(args, extra_overrides: dict | None = None):
 
 def run_settings(args, schedule: dict, lr: float, **extra) -> dict:
     """What a finished mode's result is kept for: a rerun with other settings trains again."""
+    if args.points_loss != "ugl":
+        extra["points_loss"] = args.points_loss
     return {"steps": args.steps, "seed": args.seed, "lr": lr, "set": sorted(args.set),
             "warmup": float(schedule["warmup"]), "drops": list(schedule["lr_drops"]),
             "config": (ROOT / "configs" / "motip_tiny.yaml").read_text(), **extra}
@@ -292,7 +314,8 @@ def run_tiny(args) -> int:
     work, points, pseudo, train_seqs, val_seq, eval_seq = tiny_data_with_validation(args, "motip_tiny_")
     cfg, augment, schedule, lr, init = tiny_setup(args)
     input_size = tuple(schedule["input_size"])
-    settings = run_settings(args, schedule, lr, frames=args.frames, train_seqs=args.train_seqs)
+    settings = run_settings(args, schedule, lr, frames=args.frames, train_seqs=args.train_seqs,
+                            **({"oracle_boxes": True} if args.oracle_boxes else {}))
     rows = {}
     for mode in args.modes.split(","):
         done = work / f"result_{mode}.json"
@@ -509,6 +532,11 @@ def main(argv=None) -> int:
                    help="torch CPU threads (0: torch's default; 1 is faster on a busy machine)")
     p.add_argument("--clip", type=int, default=30, help="--gpu-check: clip length")
     p.add_argument("--infer-frames", type=int, default=50, help="--gpu-check: frames to track")
+    p.add_argument("--points-loss", default="ugl", choices=("ugl", "ugl-laplace"),
+                   help="points mode's box loss: the paper's Gaussian UGL or its Laplace form")
+    p.add_argument("--oracle-boxes", action="store_true",
+                   help="diagnostic: points mode trains on the gt boxes as its pseudo boxes "
+                        "(S_joint 1), the ceiling the labels leave to PS-Track's losses")
     p.add_argument("--pets-labels", default=None, metavar="SEED_DIR",
                    help="train on PETS09-S2L1 instead of synthetic data, with the points and pseudo "
                         "boxes of this bench/pets.py seed folder (e.g. WORK/seed0)")
