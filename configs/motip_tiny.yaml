@@ -17,7 +17,7 @@ grad_clip: 1.0
 model:
   backbone: resnet18
   pretrained: null
-  d_model: 32
+  d_model: 64           # chosen on the validation sequences of bench/motip_tiny.py (32: val HOTA box 0.319, points 0.237; 64: 0.376, 0.321)
   nheads: 4
   enc_layers: 1
   dec_layers: 2
