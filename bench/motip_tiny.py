@@ -526,7 +526,7 @@ def main(argv=None) -> int:
     p.add_argument("--lr", type=float, default=None, help="default: configs/motip_tiny.yaml's")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
-                   help="override a MotipConfig field of the tiny config (repeatable), e.g. d_model=64")
+                   help="override a MotipConfig field of the tiny config (repeatable), e.g. num_queries=30")
     p.add_argument("--work", default=None, help="output folder (default: a new temporary one)")
     p.add_argument("--threads", type=int, default=0,
                    help="torch CPU threads (0: torch's default; 1 is faster on a busy machine)")
