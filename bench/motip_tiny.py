@@ -6,7 +6,7 @@ Usage::
 
     .venv/bin/python bench/motip_tiny.py [--steps 600] [--frames 60] [--seed 0] [--work DIR]
         [--threads 1] [--modes points,box]
-    .venv/bin/python bench/motip_tiny.py --pets-labels WORK/seed0 [--steps 1000] [--pets-size 192x256]
+    .venv/bin/python bench/motip_tiny.py --pets-labels WORK/seed0 [--steps 1200] [--pets-size 192x256]
     .venv/bin/python bench/motip_tiny.py --gpu-check [--clip 30] [--infer-frames 50]
 
 Default mode: writes a synthetic dataset (``--train-seqs`` sequences to train, 2 to validate, 2 held out),
@@ -226,8 +226,9 @@ def train_mode(mode: str, cfg, init: dict, sequences, points, pseudo, frame_rang
                schedule: dict, augment, lr: float, args):
     """Train the tiny MOTIP model in label ``mode`` from the weights ``init`` for ``args.steps``
     steps on the clips of ``sequences`` (``frame_range`` 1-based inclusive, or None: all
-    frames): PS-Track (UGL, or ``args.points_loss``, + PEWA) on points + pseudo boxes, or the baseline, MOTIP's L1 (5)
-    + GIoU (2), no PEWA, on gt boxes. Returns ``(model, training images/s, per-step losses)``."""
+    frames): PS-Track (UGL, or ``args.points_loss``, + PEWA) on points + pseudo boxes, or
+    the baseline, MOTIP's L1 (5) + GIoU (2), no PEWA, on gt boxes. Returns ``(model,
+    training images/s, per-step losses)``."""
     from pstrack.model.motip import build_motip, motip_param_groups
     from pstrack.train.datasets import build_clip_dataset
 
