@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import sys
 import tempfile
 import time
@@ -309,42 +310,72 @@ def print_rows(rows: dict, keys) -> None:
         print(f"point / box HOTA: {rows['points']['HOTA'] / rows['box']['HOTA']:.3f}")
 
 
-def run_tiny(args) -> int:
+ROW_KEYS = (*FIGURES, "det/frame", "train img/s", "track fps", "det_thresh", "newborn_thresh", "val HOTA")
+
+
+def choose_and_score(validate, score, ips: float, history: list[dict]) -> dict:
+    """A mode's row: ``(det_thresh, newborn_thresh)`` chosen from :data:`THRESHOLD_GRID` by
+    the HOTA of ``validate(d, n)`` (figures on the validation frames, never the scored ones),
+    then ``score(d, n)`` -> ``(figures, detections per frame above d, fps)`` once with them."""
+    best = None
+    for d, n in THRESHOLD_GRID:
+        hota = validate(d, n)["HOTA"]
+        print(f"  validation det {d} newborn {n}: HOTA {hota:.3f}")
+        if best is None or hota > best[0]:
+            best = (hota, d, n)
+    val_hota, d, n = best
+    figures, per_frame, fps = score(d, n)
+    return {**figures, "det/frame": per_frame, "train img/s": ips, "track fps": fps,
+            "det_thresh": d, "newborn_thresh": n, "val HOTA": val_hota,
+            "last losses": last_losses(history)}
+
+
+def run_modes(args, work: Path, settings: dict, train, validate, score) -> dict:
+    """Each label mode of ``args.modes``: kept from ``work`` when it finished there with
+    ``settings``; else ``train(mode)`` -> ``(model, images/s, losses)``, the weights saved as
+    ``model_<mode>.pt``, and its row by :func:`choose_and_score` with ``validate(model, mode,
+    d, n)`` and ``score(model, mode, d, n)``, kept as ``result_<mode>.json``. Returns mode -> row."""
     import json
 
-    work, points, pseudo, train_seqs, val_seq, eval_seq = tiny_data_with_validation(args, "motip_tiny_")
-    cfg, augment, schedule, lr, init = tiny_setup(args)
-    input_size = tuple(schedule["input_size"])
-    settings = run_settings(args, schedule, lr, frames=args.frames, train_seqs=args.train_seqs,
-                            **({"oracle_boxes": True} if args.oracle_boxes else {}))
     rows = {}
     for mode in args.modes.split(","):
         done = work / f"result_{mode}.json"
         rows[mode] = kept_row(done, settings)
         if rows[mode] is not None:
             continue
-        model, ips, history = train_mode(mode, cfg, init, train_seqs, points, pseudo, None, input_size,
-                                         schedule, augment, lr, args)
+        model, ips, history = train(mode)
         torch.save(model.state_dict(), work / f"model_{mode}.pt")
-        # thresholds chosen on the validation sequence, never on the scored one
-        best = None
-        for d, n in THRESHOLD_GRID:
-            fig, _, _ = track_and_score(model, input_size, val_seq, work / f"val_{mode}_{d}_{n}", d, n)
-            print(f"  validation det {d} newborn {n}: HOTA {fig['HOTA']:.3f}")
-            if best is None or fig["HOTA"] > best[0]:
-                best = (fig["HOTA"], d, n)
-        _, d, n = best
-        figures, per_frame, fps = track_and_score(model, input_size, eval_seq, work / f"tracks_{mode}", d, n)
-        rows[mode] = {**figures, "det/frame": per_frame, "train img/s": ips, "track fps": fps,
-                      "det_thresh": d, "newborn_thresh": n, "val HOTA": best[0],
-                      "last losses": last_losses(history)}
+        rows[mode] = choose_and_score(functools.partial(validate, model, mode),
+                                      functools.partial(score, model, mode), ips, history)
         done.write_text(json.dumps({"settings": settings, "row": rows[mode]}, indent=1))
+    return rows
+
+
+def run_tiny(args) -> int:
+    work, points, pseudo, train_seqs, val_seq, eval_seq = tiny_data_with_validation(args, "motip_tiny_")
+    cfg, augment, schedule, lr, init = tiny_setup(args)
+    input_size = tuple(schedule["input_size"])
+    settings = run_settings(args, schedule, lr, frames=args.frames, train_seqs=args.train_seqs,
+                            **({"oracle_boxes": True} if args.oracle_boxes else {}))
+
+    def train(mode):
+        return train_mode(mode, cfg, init, train_seqs, points, pseudo, None, input_size, schedule,
+                          augment, lr, args)
+
+    def validate(model, mode, d, n):
+        return track_and_score(model, input_size, val_seq, work / f"val_{mode}_{d}_{n}", d, n)[0]
+
+    def score(model, mode, d, n):
+        return track_and_score(model, input_size, eval_seq, work / f"tracks_{mode}", d, n)
+
+    rows = run_modes(args, work, settings, train, validate, score)
     print()
     print(f"MOTIP tiny, {args.steps} steps, seed {args.seed}, {args.frames} frames per sequence; "
           f"{args.train_seqs} training sequences; thresholds chosen on {', '.join(sorted(x.name for x in val_seq.iterdir()))}, "
-          f"scored on {', '.join(sorted(x.name for x in eval_seq.iterdir()))}")
-    print_rows(rows, (*FIGURES, "det/frame", "train img/s", "track fps", "det_thresh", "newborn_thresh",
-                      "val HOTA"))
+          f"scored on {', '.join(sorted(x.name for x in eval_seq.iterdir()))}"
+          + ("; --oracle-boxes: the points row trained on gt boxes (a diagnostic, not PS-Track)"
+             if args.oracle_boxes else ""))
+    print_rows(rows, ROW_KEYS)
     return 0
 
 
@@ -382,8 +413,8 @@ def run_pets(args) -> int:
     labels = Path(args.pets_labels)
     points, pseudo = labels / "points", labels / "pseudo"
     seq = open_sequence(Path(args.pets_data))
-    fit, val, score = (parse_range(x) for x in (args.fit, args.val, args.score))
-    if not (fit[1] < val[0] <= val[1] < score[0]):
+    fit, val, score_frames = (parse_range(x) for x in (args.fit, args.val, args.score))
+    if not (fit[1] < val[0] <= val[1] < score_frames[0]):
         raise SystemExit(f"motip_tiny.py: error: fit {args.fit}, validation {args.val} and scored "
                          f"{args.score} frames must be disjoint and in that order")
     for name in (points, pseudo):
@@ -398,36 +429,26 @@ def run_pets(args) -> int:
                             fit=args.fit, val=args.val, score=args.score, input_size=list(input_size))
     pseudo_val = read_mot(pseudo / f"{seq.name}.txt", what="pseudo-box")
     pseudo_val = pseudo_val.select(pseudo_val.score > 0)
-    rows = {}
-    for mode in args.modes.split(","):
-        done = work / f"result_{mode}.json"
-        rows[mode] = kept_row(done, settings)
-        if rows[mode] is not None:
-            continue
-        model, ips, history = train_mode(mode, cfg, init, [seq], points, pseudo, fit, input_size,
-                                         schedule, augment, lr, args)
-        torch.save(model.state_dict(), work / f"model_{mode}.pt")
-        # thresholds chosen on the validation frames, against what the mode may read there:
-        # gt boxes for the box baseline, its own pseudo boxes for points
-        ref = read_gt(seq) if mode == "box" else pseudo_val
-        best = None
-        for d, n in THRESHOLD_GRID:
-            fig, _, _ = track_frames(model, input_size, seq, val, ref, work / f"val_{mode}_{d}_{n}", d, n)
-            print(f"  validation det {d} newborn {n}: HOTA {fig['HOTA']:.3f}")
-            if best is None or fig["HOTA"] > best[0]:
-                best = (fig["HOTA"], d, n)
-        _, d, n = best
-        figures, per_frame, fps = track_frames(model, input_size, seq, score, read_gt(seq),
-                                               work / f"tracks_{mode}", d, n)
-        rows[mode] = {**figures, "det/frame": per_frame, "train img/s": ips, "track fps": fps,
-                      "det_thresh": d, "newborn_thresh": n, "val HOTA": best[0],
-                      "last losses": last_losses(history)}
-        done.write_text(json.dumps({"settings": settings, "row": rows[mode]}, indent=1))
+    gt = functools.cache(lambda: read_gt(seq))
+
+    def train(mode):
+        return train_mode(mode, cfg, init, [seq], points, pseudo, fit, input_size, schedule,
+                          augment, lr, args)
+
+    def validate(model, mode, d, n):
+        # against what the mode may read there: gt boxes for the box baseline, its own pseudo
+        # boxes for points
+        ref = gt() if mode == "box" else pseudo_val
+        return track_frames(model, input_size, seq, val, ref, work / f"val_{mode}_{d}_{n}", d, n)[0]
+
+    def score(model, mode, d, n):
+        return track_frames(model, input_size, seq, score_frames, gt(), work / f"tracks_{mode}", d, n)
+
+    rows = run_modes(args, work, settings, train, validate, score)
     print()
     print(f"MOTIP tiny on {seq.name}, {args.steps} steps, seed {args.seed}, input {args.pets_size}; "
           f"fit {args.fit}, thresholds chosen on {args.val}, scored on {args.score}")
-    print_rows(rows, (*FIGURES, "det/frame", "train img/s", "track fps", "det_thresh", "newborn_thresh",
-                      "val HOTA"))
+    print_rows(rows, ROW_KEYS)
     dense = labels / "results.json"
     split = json.loads(dense.read_text()).get("split", {}) if dense.is_file() else {}
     if [split.get(k) for k in ("fit", "val", "score")] == [args.fit, args.val, args.score]:

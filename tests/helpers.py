@@ -58,3 +58,30 @@ def forbid_gt(monkeypatch) -> None:
         raise AssertionError("a gt file was read in points mode")
     monkeypatch.setattr("pstrack.data.groundtruth.read_gt", refuse)
     monkeypatch.setattr("pstrack.labels.box_targets.read_gt", refuse)
+
+
+BENCH = Path(__file__).resolve().parents[1] / "bench"
+
+
+def load_bench(name: str):
+    """``bench/<name>.py`` as a module, registered in ``sys.modules`` (dataclasses look their
+    module up there)."""
+    import importlib.util
+    import sys
+
+    spec = importlib.util.spec_from_file_location(f"bench_{name}", BENCH / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def run_bench(module, argv) -> int:
+    """``module.main(argv)`` with torch's thread count restored afterwards (benches set theirs)."""
+    import torch
+
+    n = torch.get_num_threads()
+    try:
+        return module.main(argv)
+    finally:
+        torch.set_num_threads(n)

@@ -5,38 +5,17 @@ prefetching loop's equal tracks."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
 
 import pytest
-import torch
-
-BENCH = Path(__file__).resolve().parents[1] / "bench"
-
-
-def _load(name: str):
-    spec = importlib.util.spec_from_file_location(f"bench_{name}", BENCH / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-def _main(module, argv):
-    n = torch.get_num_threads()
-    try:
-        return module.main(argv)
-    finally:
-        torch.set_num_threads(n)
+from helpers import load_bench, run_bench
 
 
 @pytest.mark.slow
 def test_overhead_smoke_rows(tmp_path, capsys):
-    overhead = _load("overhead")
+    overhead = load_bench("overhead")
     out = tmp_path / "rows.json"
-    assert _main(overhead, ["--smoke", "--threads", "1", "--json", str(out)]) == 0
+    assert run_bench(overhead, ["--smoke", "--threads", "1", "--json", str(out)]) == 0
     rows = json.loads(out.read_text())
     assert [(r["arm"], r["variant"]) for r in rows] == [
         ("dense", "baseline"), ("dense", "PS-Track (PEWA + UGL)"),
@@ -55,9 +34,9 @@ def test_overhead_smoke_rows(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_track_speed_smoke(tmp_path, capsys):
-    track_speed = _load("track_speed")
+    track_speed = load_bench("track_speed")
     out = tmp_path / "speed.json"
-    assert _main(track_speed, ["--synthetic", "--frames", "1-6", "--rounds", "1", "--threads", "1",
+    assert run_bench(track_speed, ["--synthetic", "--frames", "1-6", "--rounds", "1", "--threads", "1",
                                "--input-size", "64x96", "--batch-size", "4", "--json", str(out)]) == 0
     payload = json.loads(out.read_text())
     assert set(payload["split"]) == {"decode", "letterbox", "network", "peaks", "to frame", "BYTE"}

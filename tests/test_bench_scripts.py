@@ -5,55 +5,36 @@ settings is refused."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
-
-BENCH = Path(__file__).resolve().parents[1] / "bench"
-
-
-def _load(name: str):
-    spec = importlib.util.spec_from_file_location(f"bench_{name}", BENCH / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module                 # dataclasses look their module up there
-    spec.loader.exec_module(module)
-    return module
+from helpers import load_bench, run_bench
 
 
 @pytest.fixture(scope="module")
 def ablations():
-    return _load("ablations")
+    return load_bench("ablations")
 
 
 @pytest.fixture(scope="module")
 def sparse():
-    return _load("sparse")
+    return load_bench("sparse")
 
 
-def _main(module, argv):
-    n = torch.get_num_threads()
-    try:
-        return module.main(argv)
-    finally:
-        torch.set_num_threads(n)
 
 
 @pytest.fixture(scope="module")
 def ablation_run(ablations, tmp_path_factory):
     work = tmp_path_factory.mktemp("abl") / "work"
-    assert _main(ablations, ["--smoke", "--work", str(work)]) == 0
+    assert run_bench(ablations, ["--smoke", "--work", str(work)]) == 0
     return work, json.loads((work / "ablations.json").read_text())
 
 
 @pytest.fixture(scope="module")
 def sparse_run(sparse, tmp_path_factory):
     work = tmp_path_factory.mktemp("sparse") / "work"
-    assert _main(sparse, ["--smoke", "--work", str(work)]) == 0
+    assert run_bench(sparse, ["--smoke", "--work", str(work)]) == 0
     return work, json.loads((work / "sparse.json").read_text())
 
 
@@ -117,18 +98,18 @@ def test_ablations_resume_merge_and_refuse(ablations, ablation_run, capsys):
     work, payload = ablation_run
     model = work / "runs" / payload["tables"]["noise"][1]["run"] / "run_points" / "model.pt"
     before = model.stat().st_mtime_ns
-    assert _main(ablations, ["--smoke", "--work", str(work), "--only", "noise"]) == 0
+    assert run_bench(ablations, ["--smoke", "--work", str(work), "--only", "noise"]) == 0
     assert model.stat().st_mtime_ns == before                               # resumed, not retrained
     again = json.loads((work / "ablations.json").read_text())
     assert set(again["tables"]) == set(payload["tables"])                  # other tables kept
     assert again["tables"]["noise"] == payload["tables"]["noise"]
     capsys.readouterr()
-    assert _main(ablations, ["--smoke", "--work", str(work), "--only", "noise", "--seed", "3"]) == 2
+    assert run_bench(ablations, ["--smoke", "--work", str(work), "--only", "noise", "--seed", "3"]) == 2
     assert "other settings" in capsys.readouterr().err
-    assert _main(ablations, ["--smoke", "--work", str(work), "--only", "segmenter"]) == 2
+    assert run_bench(ablations, ["--smoke", "--work", str(work), "--only", "segmenter"]) == 2
     # a subset of the noise rows reads the finished ones back (the lock lets a second
     # process wait for a shared row, then resume it)
-    assert _main(ablations, ["--smoke", "--work", str(work), "--only", "noise", "--sigmas", "16,0"]) == 0
+    assert run_bench(ablations, ["--smoke", "--work", str(work), "--only", "noise", "--sigmas", "16,0"]) == 0
     sub = json.loads((work / "ablations.json").read_text())["tables"]["noise"]
     assert [r["label"] for r in sub] == ["0", "16"]
     assert sub == [r for r in payload["tables"]["noise"] if r["label"] in ("0", "16")]
@@ -193,6 +174,6 @@ def test_sparse_clicks_are_the_keyframes_of_the_training_frames(sparse_run):
 
 
 def test_sparse_refuses_bad_ks(sparse, tmp_path, capsys):
-    assert _main(sparse, ["--smoke", "--work", str(tmp_path), "--ks", "1,x"]) == 2
-    assert _main(sparse, ["--smoke", "--work", str(tmp_path), "--ks", "0,2"]) == 2
+    assert run_bench(sparse, ["--smoke", "--work", str(tmp_path), "--ks", "1,x"]) == 2
+    assert run_bench(sparse, ["--smoke", "--work", str(tmp_path), "--ks", "0,2"]) == 2
     assert "--ks" in capsys.readouterr().err

@@ -5,26 +5,15 @@ folder without labels are refused."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
 
 import pytest
-import torch
-
-BENCH = Path(__file__).resolve().parents[1] / "bench"
+from helpers import load_bench, run_bench
 
 
 @pytest.fixture(scope="module")
 def bench():
-    sys.path.insert(0, str(BENCH))
-    spec = importlib.util.spec_from_file_location("bench_motip_tiny", BENCH / "motip_tiny.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module                 # dataclasses look their module up there
-    spec.loader.exec_module(module)
-    yield module
-    sys.path.remove(str(BENCH))
+    return load_bench("motip_tiny")
 
 
 @pytest.fixture(scope="module")
@@ -50,12 +39,6 @@ def _argv(seq, labels, work, *extra):
             "--work", str(work), "--threads", "1", *extra]
 
 
-def _main(bench, argv):
-    n = torch.get_num_threads()
-    try:
-        return bench.main(argv)
-    finally:
-        torch.set_num_threads(n)
 
 
 @pytest.mark.slow
@@ -78,12 +61,12 @@ def test_pets_mode_trains_both_modes_chooses_before_reading_gt_and_resumes(bench
     monkeypatch.setattr(groundtruth, "read_gt", read_gt)
     monkeypatch.setattr(bench, "track_frames", track_frames)
     work = root / "work"
-    assert _main(bench, _argv(seq, labels, work, "--modes", "points")) == 0
+    assert run_bench(bench, _argv(seq, labels, work, "--modes", "points")) == 0
     grid = len(bench.THRESHOLD_GRID)
     assert events[:grid] == [("track", (17, 20))] * grid          # points: chosen on pseudo boxes
     assert events[grid:] == ["gt", ("track", (21, 30))]           # gt read for the score only
 
-    assert _main(bench, _argv(seq, labels, work, "--modes", "points,box")) == 0
+    assert run_bench(bench, _argv(seq, labels, work, "--modes", "points,box")) == 0
     out = capsys.readouterr().out
     assert f"kept from {work / 'result_points.json'}" in out
     for mode in ("points", "box"):
@@ -97,6 +80,6 @@ def test_pets_mode_trains_both_modes_chooses_before_reading_gt_and_resumes(bench
 def test_pets_mode_refuses_overlapping_ranges_and_missing_labels(bench, seed_folder, tmp_path):
     seq, labels, _ = seed_folder
     with pytest.raises(SystemExit, match="disjoint"):
-        _main(bench, _argv(seq, labels, tmp_path / "w", "--val", "10-20"))
+        run_bench(bench, _argv(seq, labels, tmp_path / "w", "--val", "10-20"))
     with pytest.raises(SystemExit, match="not found"):
-        _main(bench, _argv(seq, tmp_path / "nothing", tmp_path / "w"))
+        run_bench(bench, _argv(seq, tmp_path / "nothing", tmp_path / "w"))
