@@ -77,6 +77,17 @@ def test_giou_by_hand():
     assert loss.item() == pytest.approx(1 - (1 / 7 - 2 / 9), rel=1e-5)
 
 
+def test_giou_weights_scale_each_box_by_its_score():
+    # box 0 as above (loss 1.0793651), box 1 exact (loss 0): weights 0.5 / 1 -> mean(0.54, 0);
+    # weights of 1 give the unweighted loss; scores above 1 count as 1
+    pred = torch.tensor([[0.0, 0.0, 2.0, 2.0], [5.0, 5.0, 9.0, 9.0]])
+    tgt = torch.tensor([[1.0, 1.0, 3.0, 3.0], [5.0, 5.0, 9.0, 9.0]])
+    one = 1 - (1 / 7 - 2 / 9)
+    assert giou_box_loss(pred, tgt, torch.tensor([0.5, 1.0])).item() == pytest.approx(one / 4, rel=1e-5)
+    assert giou_box_loss(pred, tgt, torch.ones(2)).item() == pytest.approx(giou_box_loss(pred, tgt).item())
+    assert giou_box_loss(pred, tgt, torch.tensor([2.0, 0.0])).item() == pytest.approx(one / 2, rel=1e-5)
+
+
 def test_box_loss_dispatch_and_empty():
     s = torch.tensor([1.0, 1.0])
     assert box_loss("l1", PRED, TARGET, s).item() == pytest.approx(1.225, rel=1e-6)

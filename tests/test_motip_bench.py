@@ -83,3 +83,24 @@ def test_pets_mode_refuses_overlapping_ranges_and_missing_labels(bench, seed_fol
         run_bench(bench, _argv(seq, labels, tmp_path / "w", "--val", "10-20"))
     with pytest.raises(SystemExit, match="not found"):
         run_bench(bench, _argv(seq, tmp_path / "nothing", tmp_path / "w"))
+
+
+@pytest.mark.slow
+def test_points_giou_reaches_points_mode_and_is_kept_with_the_result(bench, seed_folder,
+                                                                           monkeypatch, tmp_path):
+    from pstrack.model import motip
+
+    seq, labels, _ = seed_folder
+    built = []
+    real_build = motip.build_motip
+
+    def build_motip(cfg):
+        built.append((cfg.use_pewa, cfg.box_loss, cfg.lambda_giou))
+        return real_build(cfg)
+
+    monkeypatch.setattr(motip, "build_motip", build_motip)
+    work = tmp_path / "w"
+    assert run_bench(bench, _argv(seq, labels, work, "--modes", "points,box", "--points-giou", "0.4")) == 0
+    # built[0]: the initial weights of tiny_setup; then points (PS-Track) and box (MOTIP's losses)
+    assert built[1:] == [(True, "ugl", 0.4), (False, "l1", 0.4)]
+    assert json.loads((work / "result_points.json").read_text())["settings"]["points_giou"] == 0.4

@@ -81,12 +81,18 @@ def l1_box_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return normalised_box_error(pred, target).abs().sum(dim=1).mean()
 
 
-def giou_box_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """``mean_i (1 - GIoU(pred_i, target_i))`` for ``(N, 4)`` xyxy pixel boxes (scale-free by
-    construction); scalar float32 (0 when N == 0)."""
+def giou_box_loss(pred: torch.Tensor, target: torch.Tensor,
+                  weights: torch.Tensor | None = None) -> torch.Tensor:
+    """``mean_i w_i (1 - GIoU(pred_i, target_i))`` for ``(N, 4)`` xyxy pixel boxes (scale-free
+    by construction); ``weights`` ``(N,)`` (e.g. S_joint, clamped to [0, 1]; None: all 1) scale
+    each box's term, so an unreliable pseudo box pulls less, as in UGL. Scalar float32 (0 when
+    N == 0)."""
     if pred.shape[0] == 0:
         return _zero(pred)
-    return generalized_box_iou_loss(pred.float(), target.float(), reduction="mean")
+    per_box = generalized_box_iou_loss(pred.float(), target.float(), reduction="none")
+    if weights is not None:
+        per_box = per_box * weights.float().clamp(0.0, 1.0)
+    return per_box.mean()
 
 
 def box_loss(kind: str, pred: torch.Tensor, target: torch.Tensor, s_joint: torch.Tensor,

@@ -46,7 +46,8 @@ class MotipConfig:
 
     Losses: ``L_total = lambda_reg L_reg + lambda_cls L_cls + lambda_id L_id`` with
     ``L_reg = box_loss(...) + lambda_giou * GIoU loss`` (``box_loss`` in
-    ``ugl|l1|giou``; ``lambda_giou = 0`` keeps L_reg the paper's single term),
+    ``ugl|l1|giou``; the GIoU term weights each box by its S_joint; ``lambda_giou = 0``
+    keeps L_reg the paper's single term),
     ``ugl_eps``, focal ``focal_alpha`` / ``focal_gamma`` for L_cls. Hungarian costs:
     ``match_cost_class``, ``match_cost_bbox`` (L1 on normalised cxcywh),
     ``match_cost_giou``, ``match_cost_point`` (L1 between the predicted centre and the

@@ -6,7 +6,7 @@ on every query (target 1 for matched queries, 0 otherwise), summed and divided b
 number of objects = ``L_cls``; ``L_reg`` = ``box_loss`` (``ugl`` / ``giou``, see :mod:`pstrack.model.losses`; boxes
 converted to xyxy pixels of the input, S_joint from ``box_scores``; ``l1`` is Deformable
 DETR's L1 on image-normalised cxcywh, :func:`detr_l1_loss`) over matched objects that have a box, plus ``lambda_giou`` times the GIoU
-loss. Objects whose pseudo box failed (score <= 0) are matched by their point and count as
+loss, each box's term weighted by its S_joint (1 for gt boxes). Objects whose pseudo box failed (score <= 0) are matched by their point and count as
 positives for L_cls, with no box regression.
 
 **Identity** (MOTIP): for each clip, the labelled objects (``ids >= 0``) get ID words drawn
@@ -110,7 +110,7 @@ def detection_losses(logits: torch.Tensor, boxes: torch.Tensor, targets: list[di
     else:
         loss_reg = box_loss(cfg.box_loss, pb, tb, sc, cfg.ugl_eps)
     if cfg.lambda_giou > 0:
-        loss_reg = loss_reg + cfg.lambda_giou * giou_box_loss(pb, tb)
+        loss_reg = loss_reg + cfg.lambda_giou * giou_box_loss(pb, tb, sc)
     return loss_cls, loss_reg
 
 
