@@ -13,14 +13,22 @@ PETS09-S2L1 1-397 / 398-795: fit 1-317, validate 318-397, score 398-795):
   (:mod:`pstrack.pseudo.fixed`: the size is the median TFP pseudo box of the sequence,
   never gt), its checkpoint chosen on validation as the pipeline does; linked by the same
   three associators (the paper's Table 6 pairs its naive point-supervised detector with
-  SORT, ByteTrack and OC-SORT).
+  SORT, ByteTrack and OC-SORT);
+- **box** (``--detectors ...,box``): the box-supervised detector of that folder
+  (``run_box/val_best.pt``, trained on gt boxes), under the same associators, so that the
+  point / box ratio can be read per associator.
+
+For each detector a last row, ``chosen``, is the associator whose validation HOTA is best
+(ties: the first in ``--associators``), so that validation, not the scored frames, picks the
+association method and its gate.
 
 Every associator's thresholds are chosen by a small sweep on the validation frames
 (:func:`pstrack.eval.validation.association_grid`: BYTE's first-pass and new-track score
 thresholds, as the pipeline sweeps them; SORT's score cut, new-track threshold and least IoU;
 OC-SORT's score cut and least IoU; and a second BYTE row, ``byte-gate``, whose sweep also frees
 its IoU gate, the first-pass ``match_max_cost``, as SORT's and OC-SORT's least IoU are), scored against the point user's own labels there (TFP boxes for PS-Track, the
-fixed boxes for naive: no gt is read before the final score, as in the pipeline). The
+fixed boxes for naive: no gt is read before the final score, as in the pipeline; the box
+detector is swept against the gt boxes of the validation frames, as the pipeline's box mode). The
 detector runs once over the validation frames and, after every choice is made, once over
 the scored frames; each associator re-links those cached detections.
 
@@ -55,6 +63,15 @@ def tracker_of(row: str) -> str:
     """The association method of a table row (``byte-gate`` is BYTE)."""
     return "byte" if row == "byte-gate" else row
 DETECTORS = ("ps-track", "naive")
+KNOWN_DETECTORS = (*DETECTORS, "box")
+RUN_OF = {"ps-track": "points", "box": "box"}       # detectors of the bench/pets.py folder
+
+
+def chosen_row(rows: dict, name: str, associators) -> tuple[str, dict]:
+    """``(associator, row)`` of detector ``name`` with the best validation HOTA among
+    ``associators`` (the first on ties); ``rows`` as :meth:`Table6.run` returns them."""
+    best = max(associators, key=lambda a: (rows[(name, a)]["val_HOTA"], -associators.index(a)))
+    return best, rows[(name, best)]
 
 
 def _load_json(path: Path):
@@ -132,17 +149,19 @@ class Table6:
 
     # -- detections, sweeps, scores ------------------------------------------------------
     def detector(self, name: str) -> tuple[Path, Path, Path]:
-        """``(run folder, chosen weights, reference labels folder)`` of detector ``name``."""
-        if name == "ps-track":
-            run, ref = self.work / "run_points", self.work / "pseudo"
+        """``(run folder, chosen weights, reference labels folder)`` of detector ``name``
+        (reference None: the gt boxes, for the box-supervised detector)."""
+        if name in RUN_OF:
+            mode = RUN_OF[name]
+            run, ref = self.work / f"run_{mode}", (self.work / "pseudo" if mode == "points" else None)
+            if not (self.work / "steps" / f"train_{mode}.json").is_file():
+                raise SystemExit(f"{self.work}: its {mode} training has not finished (no "
+                                 f"steps/train_{mode}.json); val_best.pt may still change")
         else:
             run, ref = self.out / "run_fixed", self.out / "pseudo_fixed"
         weights = run / "val_best.pt"
         if not weights.is_file():
             raise SystemExit(f"{weights}: missing (the validation-chosen checkpoint)")
-        if name == "ps-track" and not (self.work / "steps" / "train_points.json").is_file():
-            raise SystemExit(f"{self.work}: its points training has not finished (no steps/train_points.json); "
-                             "val_best.pt may still change")
         return run, weights, ref
 
     def detections(self, name: str, part: str) -> dict:
@@ -170,15 +189,21 @@ class Table6:
         return dets
 
     def reference(self, name: str):
-        """The point user's own labels on the validation frames (score > 0)."""
+        """The labels the detector's user holds on the validation frames: the point user's
+        pseudo boxes (score > 0), or the gt boxes for the box-supervised detector."""
+        from pstrack.data.groundtruth import read_gt
         from pstrack.data.motio import read_mot
 
         _, _, ref = self.detector(name)
         a, b = self.split.val
         out = []
         for s in self.seqs:
-            t = read_mot(ref / f"{s.name}.txt", what="pseudo-box")
-            out.append((s, t.select((t.score > 0) & (t.frame >= a) & (t.frame <= b))))
+            if ref is None:
+                t = read_gt(s)
+                out.append((s, t.select((t.frame >= a) & (t.frame <= b))))
+            else:
+                t = read_mot(ref / f"{s.name}.txt", what="pseudo-box")
+                out.append((s, t.select((t.score > 0) & (t.frame >= a) & (t.frame <= b))))
         return out
 
     def choose(self, name: str, associator: str) -> dict:
@@ -232,6 +257,8 @@ class Table6:
             chosen = {a: self.choose(name, a) for a in self.associators}   # every choice before scoring
             for a in self.associators:
                 rows[(name, a)] = {**self.score(name, a, chosen[a]), "val_HOTA": chosen[a]["HOTA"]}
+            best, row = chosen_row(rows, name, list(self.associators))
+            rows[(name, "chosen")] = {**row, "associator": best}
         return rows
 
 
@@ -244,12 +271,14 @@ def _fmt_params(p: dict) -> str:
 def table(rows: dict, pets: dict | None) -> str:
     lines = ["| detector (labels) | associator | " + " | ".join(KEYS) + " | thresholds (chosen on validation) "
              "| val HOTA |", "|---|---|" + "---|" * (len(KEYS) + 2)]
-    label = {"ps-track": "PS-Track (points: TFP, PEWA, UGL)", "naive": "naive (points: fixed-size boxes)"}
+    label = {"ps-track": "PS-Track (points: TFP, PEWA, UGL)", "naive": "naive (points: fixed-size boxes)",
+             "box": "box-supervised (gt boxes)"}
     assoc = {"byte": "BYTE (pstrack)", "byte-gate": "BYTE (pstrack), IoU gate swept too",
              "sort": "SORT (trackers)", "ocsort": "OC-SORT (trackers)"}
     for (name, a), r in rows.items():
         c = r["combined"]
-        lines.append(f"| {label[name]} | {assoc[a]} | " + " | ".join(f"{100 * c[k]:.1f}" for k in KEYS)
+        how = f"chosen on validation: {assoc[r['associator']]}" if a == "chosen" else assoc[a]
+        lines.append(f"| {label[name]} | {how} | " + " | ".join(f"{100 * c[k]:.1f}" for k in KEYS)
                      + f" | {_fmt_params(r['association'])} | {100 * r['val_HOTA']:.1f} |")
     if pets:
         p = pets["scores"]["points"]
@@ -278,6 +307,16 @@ def spread(outs: list[Path]) -> str:
             v = 100 * np.array([c[m] for c in vals])
             cells.append(f"{v.mean():.1f} [{v.min():.1f}-{v.max():.1f}]")
         lines.append(f"| {k} | {len(vals)} | " + " | ".join(cells) + " |")
+    ratios = []
+    for k in keys:
+        det, _, a = k.partition("/")
+        if det == "ps-track" and all(f"box/{a}" in r for _, r in runs if k in r):
+            v = np.array([r[k]["combined"]["HOTA"] / max(r[f"box/{a}"]["combined"]["HOTA"], 1e-9)
+                          for _, r in runs if k in r])
+            ratios.append(f"{a} {v.mean():.2f} [{v.min():.2f}-{v.max():.2f}]")
+    if ratios:
+        lines += ["", "HOTA ratio PS-Track / box, per associator row, mean [min-max] over seeds: "
+                  + "; ".join(ratios)]
     return "\n".join(lines)
 
 
@@ -287,7 +326,9 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=None, help="output folder (default <work>/table6; resumable)")
     ap.add_argument("--data", default=None, help="the sequence folder (default: the work folder's data)")
     ap.add_argument("--associators", default=",".join(ASSOCIATORS))
-    ap.add_argument("--detectors", default=",".join(DETECTORS))
+    ap.add_argument("--detectors", default=",".join(DETECTORS),
+                    help=f"comma separated, of {', '.join(KNOWN_DETECTORS)} (box: the folder's "
+                         "box-supervised detector)")
     ap.add_argument("--epochs", type=int, default=None,
                     help="naive detector's epochs (default: the work folder's, i.e. bench/pets.py's RECIPE)")
     ap.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
@@ -304,8 +345,11 @@ def main(argv=None) -> int:
     torch.set_num_threads(args.threads)
     work = Path(args.work)
     out = Path(args.out) if args.out else work / "table6"
+    detectors = [d for d in args.detectors.split(",") if d]
+    if unknown := sorted(set(detectors) - set(KNOWN_DETECTORS)):
+        ap.error(f"--detectors: unknown {', '.join(unknown)} (known: {', '.join(KNOWN_DETECTORS)})")
     bench = Table6(work, out, Path(args.data) if args.data else None, args.threads, args.epochs,
-                   [a for a in args.associators.split(",") if a], [d for d in args.detectors.split(",") if d])
+                   [a for a in args.associators.split(",") if a], detectors)
     print(f"{bench.split.describe()}; naive detector recipe {bench.train}, seed {bench.seed}")
     t0 = time.perf_counter()
     rows = bench.run()
