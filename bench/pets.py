@@ -69,6 +69,7 @@ def score_models(work: Path, data: Path, results: dict, tag: str, refit: bool,
         run, weights = _scored_model(work, mode, refit)
         res = track_dataset(run, data, work / f"{tag}_{mode}", device, frames=frames,
                             association_params=s.get("association") or None, progress=False,
+                            associator=s.get("associator", "byte"),
                             sequences=[seq], weights=weights if weights.is_file() else None)
         pred = read_mot(work / f"{tag}_{mode}" / f"{seq.name}.txt")
         raw = (score_sequence(read_gt(seq), pred, frames=frames) if frames
@@ -93,18 +94,19 @@ def summary(work: Path) -> str:
             rows.append((int(d.name[4:]), json.loads(f.read_text())))
     if not rows:
         return "no finished seed"
-    lines = ["| seed | mode | " + " | ".join(KEYS) + " | thresholds (high / new) | val HOTA | epoch "
+    lines = ["| seed | mode | " + " | ".join(KEYS) + " | thresholds (BYTE: high / new) | val HOTA | epoch "
              "| recall fit / scored | fps | TUD HOTA | fitted on 1-317 only: HOTA |",
              "|---|---|" + "---|" * (len(KEYS) + 7)]
     agg: dict[str, list] = {}
     for seed, r in rows:
         for mode, s in r["scores"].items():
             c, v, rec = s["combined"], r["validation"].get(mode) or {}, s["recall"]
-            a = s["association"]
+            a, how = s["association"], s.get("associator", "byte")
             tud = (r.get("cross") or {}).get(mode, {}).get("HOTA")
             fit_only = (r.get("fit_only") or {}).get(mode, {}).get("HOTA")
             lines.append(f"| {seed} | {mode} | " + " | ".join(_pct(c[k]) for k in KEYS)
-                         + f" | {a.get('high_score_threshold')} / {a.get('new_track_threshold')}"
+                         + (f" | {a.get('high_score_threshold')} / {a.get('new_track_threshold')}" if how == "byte"
+                            else f" | {how}: " + ", ".join(f"{k} {v}" for k, v in a.items()))
                          + f" | {_pct(v.get('HOTA', float('nan')))} | {v.get('epoch')}"
                          + f" | {_pct(rec['fit'])} / {_pct(rec['scored'])} | {s['timing']['fps']:.1f}"
                          + f" | {'-' if tud is None else _pct(tud)}"
@@ -153,6 +155,9 @@ def main(argv=None) -> int:
     ap.add_argument("--refit", action="store_true",
                     help="score detectors retrained on fit + validation frames (1-397) with the epoch and "
                          "thresholds chosen on validation, instead of the ones fitted on 1-317")
+    ap.add_argument("--associators", default="byte",
+                    help="association methods validation chooses among (comma separated, of byte, sort, "
+                         "ocsort; sort and ocsort need the trackers extra)")
     ap.add_argument("--summary-only", action="store_true", help="print the summary of finished seeds")
     ap.add_argument("--threads", type=int, default=1,
                     help="torch CPU threads (default 1: on a shared 2-core machine two threads "
@@ -183,7 +188,7 @@ def main(argv=None) -> int:
         cfg = PipelineConfig(work=str(sw), data=args.data, train_frames=args.train_frames,
                              eval_frames=args.eval_frames, noise_sigma=args.noise_sigma, seed=seed, train=train, render=args.render,
                              modes=args.modes.split(","), device="cpu", val_every=args.val_every,
-                             refit=args.refit)
+                             refit=args.refit, associators=args.associators.split(","))
         t0 = time.perf_counter()
         results = run_pipeline(cfg)
         if args.cross_video and Path(args.cross_video).is_dir():
@@ -203,7 +208,7 @@ def main(argv=None) -> int:
                   f">=0.5 {q['frac_iou50']:.3f}, Spearman(score, IoU) {q['spearman']:.3f}")
         for mode, s in results["scores"].items():
             t, rec, v = s["timing"], s["recall"], results["validation"].get(mode) or {}
-            print(f"{mode}: thresholds {s['association']} chosen on {sp['val']} (val HOTA "
+            print(f"{mode}: {s.get('associator', 'byte')} thresholds {s['association']} chosen on {sp['val']} (val HOTA "
                   f"{_pct(v.get('HOTA', float('nan')))}, epoch {v.get('epoch')}); recall at "
                   f"{rec['threshold']}: fit {_pct(rec['fit'])} / scored {_pct(rec['scored'])}; "
                   f"{t['fps']:.1f} fps end to end (detector {t['detector_fps']:.1f})")

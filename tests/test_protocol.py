@@ -79,9 +79,10 @@ def test_sweep_picks_thresholds_that_keep_the_weak_true_detections():
 
 
 # -- the whole pipeline under a frame-access spy --------------------------------------------
-def run_spied(cfg):
+def run_spied(cfg, gt_reads: list | None = None):
     """Run the pipeline of ``cfg`` with every frame read recorded as ``(step, frame)``;
-    returns ``(results, reads)``."""
+    returns ``(results, reads)``. ``gt_reads``: also record the step of each gt read there."""
+    import pstrack.pipeline as pipeline_module
     from pstrack.data.sequence import Sequence
     from pstrack.pipeline import Pipeline
 
@@ -101,6 +102,14 @@ def run_spied(cfg):
     mp = pytest.MonkeyPatch()
     mp.setattr(Sequence, "frame", frame)
     mp.setattr(Pipeline, "step", step)
+    if gt_reads is not None:
+        real_read_gt = pipeline_module.read_gt
+
+        def read_gt(seq, *a, **k):
+            gt_reads.append(current["step"])
+            return real_read_gt(seq, *a, **k)
+
+        mp.setattr(pipeline_module, "read_gt", read_gt)
     try:
         results = Pipeline(cfg, log=lambda *a: None).run()
     finally:
@@ -192,3 +201,45 @@ def test_refit_retrains_on_fit_and_validation_frames_with_the_choices_fixed(tmp_
     # a rerun skips every finished step
     again = Pipeline(cfg, log=lambda *a: None).run()
     assert again["scores"]["box"]["combined"] == results["scores"]["box"]["combined"]
+
+
+def test_validation_chooses_the_associator_before_the_scored_frames_are_read(tmp_path):
+    from pstrack.pipeline import Pipeline, PipelineConfig
+
+    work = tmp_path / "work"
+    cfg = PipelineConfig(work=str(work), synth={"num_seqs": 1, "num_frames": 14, "num_objects": 3,
+                                                "width": 128, "height": 96, "seed": 2},
+                         train_frames="1-10", eval_frames="11-14", val_every=1, train=dict(TINY),
+                         modes=["points"], associators=["byte", "sort"], render=False, progress=False)
+    gt_reads = []
+    results, reads = run_spied(cfg, gt_reads)
+    choice = json.loads((work / "steps" / "associate_points.json").read_text())["result"]
+    # the detector of the chosen checkpoint is run on the validation frames only, and the
+    # points user's pseudo boxes, not gt, judge the candidates
+    assert {k for s, k in reads if s == "associate_points"} == {9, 10}
+    assert set(choice["candidates"]) == {"byte", "sort"}
+    best = max(choice["candidates"].values(), key=lambda c: c["HOTA"])["HOTA"]
+    assert choice["HOTA"] == best and choice["candidates"][choice["associator"]]["HOTA"] == best
+    if choice["candidates"]["byte"]["HOTA"] == best:
+        assert choice["associator"] == "byte"                    # ties: the first listed
+    # the scored frames are linked by the chosen method and thresholds
+    scored = results["scores"]["points"]
+    assert (scored["associator"], scored["association"]) == (choice["associator"], choice["association"])
+    assert results["validation"]["points"]["associator_choice"]["associator"] == choice["associator"]
+    assert {s for s, k in reads if k >= 11} == {"track_points"}
+    assert "associate_points" not in gt_reads and "track_points" in gt_reads
+    again = Pipeline(cfg, log=lambda *a: None).run()             # a rerun skips every step
+    assert again["scores"]["points"]["combined"] == scored["combined"]
+
+
+@pytest.mark.parametrize("settings, match", [
+    ({"associators": ["byte", "kalman"]}, "associators must be"),
+    ({"associators": []}, "associators must be"),
+    ({"associators": ["sort", "sort"]}, "associators must be"),
+    ({"associators": ["byte", "sort"], "association": {"high_score_threshold": 0.3}}, "set one of the two"),
+])
+def test_bad_associator_settings_are_refused(settings, match):
+    from pstrack.pipeline import PipelineConfig
+
+    with pytest.raises(PstrackError, match=match):
+        PipelineConfig(**settings)

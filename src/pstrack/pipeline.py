@@ -22,6 +22,11 @@ points) for the point-supervised run, which so never sees a gt box. **The scored
 is the one fitted on the fit frames** unless ``refit``: then, with every choice fixed
 (settings, seed, the chosen epoch and thresholds), the detector is trained again on fit +
 validation frames (``run_<mode>_refit/``) and its weights at the chosen epoch are scored.
+With ``associators`` listing more than one association method, the method is a choice
+too: after training, the chosen checkpoint's detections on the validation frames are
+linked by each one over its own threshold grid (:func:`pstrack.eval.validation.association_grid`)
+and the best (validation HOTA; ties: the first listed) links the scored frames
+(``work/steps/associate_<mode>.json``).
 The scored frames are read only by the ``track_<mode>`` steps, after every choice is fixed.
 """
 
@@ -88,7 +93,10 @@ class PipelineConfig:
     ``noise_sigma`` pixels of noise, ``seed``).
     Steps: ``pseudo`` (TFP settings), ``train`` (:class:`~pstrack.train.config.TrainConfig`
     fields shared by both label modes), ``modes`` (which label modes to train: ``points``,
-    ``box``), ``association`` (BYTE parameters), ``render`` (mp4 of the eval tracks).
+    ``box``), ``association`` (BYTE parameters, fixed by hand instead of chosen),
+    ``associators`` (dense runs: the association methods validation chooses among, of
+    ``byte``, ``sort``, ``ocsort``; the last two need the ``trackers`` extra; default BYTE
+    alone), ``render`` (mp4 of the eval tracks).
     Self-training: ``rounds`` (points mode: after the first training on TFP's boxes, this
     many rounds of ``refine`` -> ``pseudo_round<N>/`` and training again from scratch ->
     ``run_points_round<N>/``; the last run is the one tracked), ``refine``
@@ -114,6 +122,7 @@ class PipelineConfig:
     train: dict = field(default_factory=dict)
     modes: list[str] = field(default_factory=lambda: ["points", "box"])
     association: dict = field(default_factory=dict)
+    associators: list[str] = field(default_factory=lambda: ["byte"])
     rounds: int = 0
     refine: dict = field(default_factory=dict)
     refit: bool = False
@@ -136,6 +145,19 @@ class PipelineConfig:
             raise PstrackError(f"val_every must be an integer >= 0, got {self.val_every!r}")
         for name in ("train_frames", "eval_frames", "val_frames"):
             parse_range(getattr(self, name))          # bad text fails here, before any work
+        names = list(self.associators or [])
+        if not names or len(set(names)) != len(names) or set(names) - {"byte", "sort", "ocsort"}:
+            raise PstrackError("associators must be a non-empty list of distinct names among byte, "
+                               f"sort, ocsort, got {self.associators!r}")
+        if self.association and names != ["byte"]:
+            raise PstrackError("association fixes BYTE's parameters by hand; with associators to choose "
+                               "from, validation chooses the method and its parameters: set one of the two")
+
+    @property
+    def chooses_associator(self) -> bool:
+        """Whether validation chooses the association method (more than one candidate, or
+        one other than BYTE)."""
+        return list(self.associators) != ["byte"]
 
 
 # config keys that never change a step's output
@@ -395,6 +417,37 @@ class Pipeline:
                 "validation": {k: best[k] for k in ("epoch", "frames", "association", "HOTA", "recall")}}
 
 
+    def choose_association(self, mode: str, trained: dict, pseudo: str = "pseudo") -> dict:
+        """The association method of ``associators`` and its thresholds that link the
+        detections of ``trained``'s chosen checkpoint (the model fitted on the fit frames)
+        best on the validation frames, against ``mode``'s own labels there
+        (:meth:`validation_reference`: no gt in points mode). The detector runs once; each
+        method sweeps its :func:`~pstrack.eval.validation.association_grid`. Returns
+        ``{'associator', 'association' (its parameters), 'HOTA', 'frames', 'candidates'
+        (method -> its best parameters and HOTA)}``."""
+        from pstrack.eval.validation import association_grid, sweep
+        from pstrack.track.dataset import check_association
+
+        for name in self.cfg.associators:
+            check_association(name)                  # a missing optional package: before any work
+        frames = self.split.val
+        if frames is None or not (trained or {}).get("weights"):
+            raise PstrackError(f"choosing the association method needs validation frames and the "
+                               f"{mode} run's validated checkpoint (val_every, val_frames)", self.work)
+        device = resolve_device(self.cfg.device)
+        model, run_cfg = load_model(Path(trained["run"]), device, weights=trained["weights"])
+        cached = [(seq, ref, detect_frames_of(model, seq, run_cfg["input_size"], frames, device))
+                  for seq, ref in self.validation_reference(mode, pseudo)]
+        candidates = {}
+        for name in self.cfg.associators:
+            params, summary, _ = sweep(cached, frames, association_grid(name), name)
+            candidates[name] = {"association": params, "HOTA": float(summary["HOTA"])}
+            self.log(f"[associate_{mode}] {name}: validation HOTA {100 * summary['HOTA']:.1f} with {params}")
+        order = list(self.cfg.associators)
+        best = max(order, key=lambda n: (candidates[n]["HOTA"], -order.index(n)))
+        return {"associator": best, **candidates[best], "frames": range_text(frames),
+                "candidates": candidates}
+
     def refit_mode(self, mode: str, points_dir: Path, trained: dict, pseudo: str = "pseudo",
                    run_name: str | None = None) -> dict:
         """Train ``mode``'s detector again, on fit + validation frames, with the same
@@ -440,24 +493,30 @@ class Pipeline:
             per_seq[seq.name] = pseudo_quality(read_pseudo(files[seq.name]), gt)
         return summarise_pseudo(per_seq)
 
-    def track_and_score(self, mode: str, run_name: str | None = None, trained: dict | None = None):
+    def track_and_score(self, mode: str, run_name: str | None = None, trained: dict | None = None,
+                        choice: dict | None = None):
         """Track the scored frames with the model and BYTE thresholds chosen on validation
         (``trained``: what :meth:`train_mode` returned; explicit ``association`` settings of
-        the config win over the chosen ones) and score them; also the detector's recall at
-        the chosen first-pass threshold on the scored frames and on every 4th fit frame."""
+        the config win over the chosen ones), or with the association method and thresholds
+        of ``choice`` (:meth:`choose_association`), and score them; also the detector's
+        recall at the chosen first-pass threshold on the scored frames and on every 4th fit
+        frame."""
         frames = self.split.score
         run_dir = self.work / (run_name or f"run_{mode}")
         out = self.work / f"tracks_{mode}"
         seqs = self.sequences(self.cfg.eval_sequences)
         trained = trained or {}
-        chosen = dict((trained.get("validation") or {}).get("association") or {})
-        params = {**chosen, **(self.cfg.association or {})}
+        if choice:
+            associator, params = choice["associator"], dict(choice["association"])
+        else:
+            chosen = dict((trained.get("validation") or {}).get("association") or {})
+            associator, params = "byte", {**chosen, **(self.cfg.association or {})}
         dense = self.cfg.train.get("arch", "dense") == "dense"   # the other arms link with their decoders
         results = track_dataset(run_dir, self.data_root, out, self.cfg.device,
                                 frames=frames, render=self.cfg.render,
                                 association_params=(params or None) if dense else None,
                                 progress=False, sequences=seqs, weights=trained.get("weights"),
-                                keep_detections=dense)
+                                keep_detections=dense, associator=associator if dense else "byte")
         raws, per_seq, fps = [], {}, []
         for seq in seqs:
             res = results[seq.name]
@@ -467,7 +526,8 @@ class Pipeline:
             fps.append((res.frames, res.detector_seconds, res.association_seconds,
                         res.wall_seconds or res.detector_seconds + res.association_seconds))
         combined = summarise(combine_scores(raws))
-        thr = float(params.get("high_score_threshold", DETECTOR_BYTE_DEFAULTS["high_score_threshold"]))
+        thr = float(params.get("high_score_threshold", params.get(          # SORT / OC-SORT: their cut
+            "score_threshold", DETECTOR_BYTE_DEFAULTS["high_score_threshold"])))
         found = total = 0
         for seq in seqs if dense else []:
             gt = read_gt(seq)
@@ -482,7 +542,7 @@ class Pipeline:
                   "association_fps": n / max(sum(a for _, _, a, _ in fps), 1e-9),
                   "fps": n / max(sum(w for _, _, _, w in fps), 1e-9)}      # end to end, decoding included
         return {"combined": combined, "sequences": per_seq, "timing": timing, "association": params,
-                "recall": recall}
+                "associator": associator, "recall": recall}
 
     def fit_recall(self, run_dir: Path, threshold: float, weights=None, step: int = 4) -> float:
         """Detector recall (IoU 0.5, score >= ``threshold``) on every ``step``-th fit frame of
@@ -531,6 +591,7 @@ class Pipeline:
                                 keys=("pseudo", *self._data_keys()), after=("synth", "points", "pseudo"))
             pseudo["naive"] = (picture or {}).get("naive")
         scores, validation = {}, {}
+        dense = self.cfg.train.get("arch", "dense") == "dense"
         for mode in self.cfg.modes:
             trained = self.step(f"train_{mode}", lambda m=mode: self.train_mode(m, points_dir),
                                 keys=("train", "device", "val_every", *self._data_keys()),
@@ -545,6 +606,15 @@ class Pipeline:
             if not isinstance(trained, dict):          # a run from before validation, or a dry pass
                 trained = {"run": trained, "validation": None}
             validation[mode] = trained.get("validation")
+            choice = None
+            if self.cfg.chooses_associator and dense:      # on the fitted model, before any refit
+                labels = f"pseudo_round{self.cfg.rounds}" if mode == "points" and self.cfg.rounds else "pseudo"
+                last_train = f"train_points_round{self.cfg.rounds}" if labels != "pseudo" else f"train_{mode}"
+                choice = self.step(f"associate_{mode}", lambda m=mode, t=trained, lab=labels:
+                                   self.choose_association(m, t, lab),
+                                   keys=("associators", *self._data_keys()), after=("synth", last_train))
+                if isinstance(choice, dict):
+                    validation[mode] = {**(validation[mode] or {}), "associator_choice": choice}
             if self.cfg.refit:
                 fitted = trained
                 trained = self.step(f"refit_{mode}", lambda m=mode, t=fitted, n=run_name: self.refit_mode(
@@ -554,11 +624,14 @@ class Pipeline:
                     run_name = Path(trained["run"]).name
                 else:
                     trained = fitted
+            chooses = choice is not None or (self.cfg.chooses_associator and dense)
             scores[mode] = self.step(f"track_{mode}",
-                                     lambda m=mode, n=run_name, t=trained: self.track_and_score(m, n, t),
+                                     lambda m=mode, n=run_name, t=trained, c=choice: self.track_and_score(m, n, t, c),
                                      keys=("eval_sequences", "eval_frames", "association", "render",
-                                           "device", "split", "rounds", *(("refit",) if self.cfg.refit else ())),
-                                     after=("synth", f"train_{mode}") if run_name is None else None)
+                                           "device", "split", "rounds", *(("refit",) if self.cfg.refit else ()),
+                                           *(("associators",) if chooses else ())),
+                                     after=(("synth", f"train_{mode}", *((f"associate_{mode}",) if chooses else ()))
+                                            if run_name is None else None))
         if self._dry:
             return {}
         split = self.split
