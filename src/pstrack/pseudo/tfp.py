@@ -138,7 +138,7 @@ class TFPConfig:
             :func:`~pstrack.motion.click_noise.smooth_with_centres`) or ``auto`` (``smooth``
             with ``resegment`` and ``second_fusion`` where the first pass's mask heights follow
             the scene line, :attr:`ScenePrior.holds`: there the masks measure the people;
-            ``mean`` elsewhere).
+            ``mean`` elsewhere; the default: it lowered no sequence measured, docs/results.md).
         resegment: after denoising, run the first (prior-free) pass again at the corrected
             centres before the priors are made (one more pass of the segmenter).
         second_fusion: with ``centre_fusion="smooth"``, smooth the clicks once more with
@@ -181,7 +181,7 @@ class TFPConfig:
     denoise_min_px: float = 3.0
     denoise_accel_px: float = 0.5
     keyframe_denoise: bool = True
-    centre_fusion: str = "mean"
+    centre_fusion: str = "auto"
     resegment: bool = False
     second_fusion: bool = False
     scene_prior: str = "auto"
