@@ -22,11 +22,11 @@ points) for the point-supervised run, which so never sees a gt box. **The scored
 is the one fitted on the fit frames** unless ``refit``: then, with every choice fixed
 (settings, seed, the chosen epoch and thresholds), the detector is trained again on fit +
 validation frames (``run_<mode>_refit/``) and its weights at the chosen epoch are scored.
-With ``associators`` listing more than one association method, the method is a choice
-too: after training, the chosen checkpoint's detections on the validation frames are
-linked by each one over its own threshold grid (:func:`pstrack.eval.validation.association_grid`)
-and the best (validation HOTA; ties: the first listed) links the scored frames
-(``work/steps/associate_<mode>.json``).
+With ``associators`` other than BYTE alone, the association method is chosen too: after
+training, the chosen checkpoint's detections on the validation frames are linked by each
+listed method over its own threshold grid
+(:func:`pstrack.eval.validation.association_grid`), and the best (validation HOTA; ties:
+the first listed) links the scored frames (``work/steps/associate_<mode>.json``).
 The scored frames are read only by the ``track_<mode>`` steps, after every choice is fixed.
 """
 
@@ -624,7 +624,7 @@ class Pipeline:
                     run_name = Path(trained["run"]).name
                 else:
                     trained = fitted
-            chooses = choice is not None or (self.cfg.chooses_associator and dense)
+            chooses = self.cfg.chooses_associator and dense
             scores[mode] = self.step(f"track_{mode}",
                                      lambda m=mode, n=run_name, t=trained, c=choice: self.track_and_score(m, n, t, c),
                                      keys=("eval_sequences", "eval_frames", "association", "render",
