@@ -227,15 +227,16 @@ def train_mode(mode: str, cfg, init: dict, sequences, points, pseudo, frame_rang
                schedule: dict, augment, lr: float, args):
     """Train the tiny MOTIP model in label ``mode`` from the weights ``init`` for ``args.steps``
     steps on the clips of ``sequences`` (``frame_range`` 1-based inclusive, or None: all
-    frames): PS-Track (UGL, or ``args.points_loss``, plus ``args.points_giou`` times the
-    S_joint-weighted GIoU, + PEWA) on points + pseudo boxes, or the baseline, MOTIP's L1 (5)
-    + GIoU (2), no PEWA, on gt boxes. Returns ``(model,
+    frames): PS-Track (UGL, or ``args.points_loss``, plus the YAML's ``lambda_giou``, or
+    ``args.points_giou``, times the S_joint-weighted GIoU, + PEWA) on points + pseudo boxes,
+    or the baseline, MOTIP's L1 (5) + GIoU (2), no PEWA, on gt boxes. Returns ``(model,
     training images/s, per-step losses)``."""
     from pstrack.model.motip import build_motip, motip_param_groups
     from pstrack.train.datasets import build_clip_dataset
 
     mode_cfg = dataclasses.replace(cfg, box_loss=args.points_loss if mode == "points" else "l1",
-                                   lambda_giou=args.points_giou if mode == "points" else 0.4,
+                                   lambda_giou=(cfg.lambda_giou if args.points_giou is None else args.points_giou)
+                                   if mode == "points" else 0.4,
                                    use_pewa=mode == "points")
     ds = build_clip_dataset(sequences, mode, input_size, points, pseudo, frame_range=frame_range,
                             augment=augment, seed=args.seed, clip_length=cfg.clip_length,
@@ -278,7 +279,7 @@ def run_settings(args, schedule: dict, lr: float, **extra) -> dict:
     """What a finished mode's result is kept for: a rerun with other settings trains again."""
     if args.points_loss != "ugl":
         extra["points_loss"] = args.points_loss
-    if args.points_giou:
+    if args.points_giou is not None:
         extra["points_giou"] = args.points_giou
     return {"steps": args.steps, "seed": args.seed, "lr": lr, "set": sorted(args.set),
             "warmup": float(schedule["warmup"]), "drops": list(schedule["lr_drops"]),
@@ -559,9 +560,9 @@ def main(argv=None) -> int:
     p.add_argument("--infer-frames", type=int, default=50, help="--gpu-check: frames to track")
     p.add_argument("--points-loss", default="ugl", choices=("ugl", "ugl-laplace"),
                    help="points mode's box loss: the paper's Gaussian UGL or its Laplace form")
-    p.add_argument("--points-giou", type=float, default=0.0, metavar="W",
-                   help="points mode: add W times the GIoU loss, each box weighted by its S_joint, "
-                        "to UGL (0: the paper's single term; box mode's weight is 0.4)")
+    p.add_argument("--points-giou", type=float, default=None, metavar="W",
+                   help="points mode: W times the GIoU loss, each box weighted by its S_joint, beside "
+                        "UGL (default: the YAML's lambda_giou, 0.4; 0: the paper's single term)")
     p.add_argument("--oracle-boxes", action="store_true",
                    help="diagnostic: points mode trains on the gt boxes as its pseudo boxes "
                         "(S_joint 1), the ceiling the labels leave to PS-Track's losses")

@@ -31,6 +31,8 @@ model:
   use_pewa: true
   pewa_levels: [layer2, layer3, layer4]
   box_loss: ugl
+  lambda_giou: 0.4      # + GIoU weighted by S_joint: chosen on the validation sequences of bench/motip_tiny.py
+                        # (points val HOTA 0.354 -> 0.416, 0.341 -> 0.482 over 2 seeds); the paper's L_reg is UGL alone
   lambda_reg: 5.0
   lambda_cls: 2.0
   lambda_id: 1.0

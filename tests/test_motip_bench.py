@@ -86,11 +86,14 @@ def test_pets_mode_refuses_overlapping_ranges_and_missing_labels(bench, seed_fol
 
 
 @pytest.mark.slow
-def test_points_giou_reaches_points_mode_and_is_kept_with_the_result(bench, seed_folder,
-                                                                           monkeypatch, tmp_path):
+def test_points_giou_comes_from_the_yaml_or_the_flag_and_is_kept_with_the_result(bench, seed_folder,
+                                                                                 monkeypatch, tmp_path):
+    import yaml
+
     from pstrack.model import motip
 
     seq, labels, _ = seed_folder
+    yaml_giou = yaml.safe_load((bench.ROOT / "configs" / "motip_tiny.yaml").read_text())["model"]["lambda_giou"]
     built = []
     real_build = motip.build_motip
 
@@ -99,8 +102,11 @@ def test_points_giou_reaches_points_mode_and_is_kept_with_the_result(bench, seed
         return real_build(cfg)
 
     monkeypatch.setattr(motip, "build_motip", build_motip)
-    work = tmp_path / "w"
-    assert run_bench(bench, _argv(seq, labels, work, "--modes", "points,box", "--points-giou", "0.4")) == 0
+    assert run_bench(bench, _argv(seq, labels, tmp_path / "w", "--modes", "points,box")) == 0
     # built[0]: the initial weights of tiny_setup; then points (PS-Track) and box (MOTIP's losses)
-    assert built[1:] == [(True, "ugl", 0.4), (False, "l1", 0.4)]
-    assert json.loads((work / "result_points.json").read_text())["settings"]["points_giou"] == 0.4
+    assert built[1:] == [(True, "ugl", yaml_giou), (False, "l1", 0.4)]
+    built.clear()
+    work = tmp_path / "paper"
+    assert run_bench(bench, _argv(seq, labels, work, "--modes", "points", "--points-giou", "0")) == 0
+    assert built[1:] == [(True, "ugl", 0.0)]                   # the paper's single term
+    assert json.loads((work / "result_points.json").read_text())["settings"]["points_giou"] == 0.0
