@@ -234,9 +234,9 @@ def train_mode(mode: str, cfg, init: dict, sequences, points, pseudo, frame_rang
     from pstrack.model.motip import build_motip, motip_param_groups
     from pstrack.train.datasets import build_clip_dataset
 
+    points_giou = cfg.lambda_giou if args.points_giou is None else args.points_giou
     mode_cfg = dataclasses.replace(cfg, box_loss=args.points_loss if mode == "points" else "l1",
-                                   lambda_giou=(cfg.lambda_giou if args.points_giou is None else args.points_giou)
-                                   if mode == "points" else 0.4,
+                                   lambda_giou=points_giou if mode == "points" else 0.4,
                                    use_pewa=mode == "points")
     ds = build_clip_dataset(sequences, mode, input_size, points, pseudo, frame_range=frame_range,
                             augment=augment, seed=args.seed, clip_length=cfg.clip_length,

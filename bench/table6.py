@@ -70,7 +70,7 @@ RUN_OF = {"ps-track": "points", "box": "box"}       # detectors of the bench/pet
 def chosen_row(rows: dict, name: str, associators) -> tuple[str, dict]:
     """``(associator, row)`` of detector ``name`` with the best validation HOTA among
     ``associators`` (the first on ties); ``rows`` as :meth:`Table6.run` returns them."""
-    best = max(associators, key=lambda a: (rows[(name, a)]["val_HOTA"], -associators.index(a)))
+    best = max(associators, key=lambda a: rows[(name, a)]["val_HOTA"])
     return best, rows[(name, best)]
 
 
@@ -191,20 +191,9 @@ class Table6:
     def reference(self, name: str):
         """The labels the detector's user holds on the validation frames: the point user's
         pseudo boxes (score > 0), or the gt boxes for the box-supervised detector."""
-        from pstrack.data.groundtruth import read_gt
-        from pstrack.data.motio import read_mot
+        from pstrack.eval.validation import validation_labels
 
-        _, _, ref = self.detector(name)
-        a, b = self.split.val
-        out = []
-        for s in self.seqs:
-            if ref is None:
-                t = read_gt(s)
-                out.append((s, t.select((t.frame >= a) & (t.frame <= b))))
-            else:
-                t = read_mot(ref / f"{s.name}.txt", what="pseudo-box")
-                out.append((s, t.select((t.score > 0) & (t.frame >= a) & (t.frame <= b))))
-        return out
+        return validation_labels(self.seqs, self.split.val, self.detector(name)[2])
 
     def choose(self, name: str, associator: str) -> dict:
         """The sweep of ``associator``'s thresholds on the validation frames."""

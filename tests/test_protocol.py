@@ -110,6 +110,7 @@ def run_spied(cfg, gt_reads: list | None = None):
             return real_read_gt(seq, *a, **k)
 
         mp.setattr(pipeline_module, "read_gt", read_gt)
+        mp.setattr("pstrack.data.groundtruth.read_gt", read_gt)   # what the other modules call
     try:
         results = Pipeline(cfg, log=lambda *a: None).run()
     finally:

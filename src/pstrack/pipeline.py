@@ -53,7 +53,13 @@ from pstrack.errors import PstrackError, PstrackWarning
 from pstrack.eval.metrics import combine_scores, score_sequence, summarise
 from pstrack.eval.pseudo_quality import pseudo_quality
 from pstrack.eval.pseudo_quality import summarise as summarise_pseudo
-from pstrack.eval.validation import detect_frames_of, detection_recall, validate
+from pstrack.eval.validation import (
+    choose_associator,
+    detect_frames_of,
+    detection_recall,
+    validate,
+    validation_labels,
+)
 from pstrack.fingerprint import check_record, digest, file_digest, frames_digest
 from pstrack.fsutil import atomic_save, atomic_write_text
 from pstrack.labels.points import (
@@ -355,19 +361,8 @@ class Pipeline:
         """``(sequence, reference table)`` of the validation frames for label ``mode``: gt
         boxes (box mode) or the pseudo boxes of folder ``pseudo`` with score > 0 (points
         mode: the points user's own labels; no gt is read)."""
-        a, b = self.split.val
-        out = []
-        for seq in self.sequences(self.cfg.train_sequences):
-            if mode == "box":
-                ref = read_gt(seq)
-            else:
-                path = self.work / pseudo / f"{seq.name}.txt"
-                if not path.is_file():
-                    continue
-                ref = read_mot(path, what="pseudo-box")
-                ref = ref.select(ref.score > 0)
-            out.append((seq, ref.select((ref.frame >= a) & (ref.frame <= b))))
-        return out
+        return validation_labels(self.sequences(self.cfg.train_sequences), self.split.val,
+                                 None if mode == "box" else self.work / pseudo)
 
     def _train_config(self, mode: str, points_dir: Path, pseudo: str, run_name: str,
                       frames: tuple[int, int] | None) -> TrainConfig:
@@ -425,7 +420,6 @@ class Pipeline:
         method sweeps its :func:`~pstrack.eval.validation.association_grid`. Returns
         ``{'associator', 'association' (its parameters), 'HOTA', 'frames', 'candidates'
         (method -> its best parameters and HOTA)}``."""
-        from pstrack.eval.validation import association_grid, sweep
         from pstrack.track.dataset import check_association
 
         for name in self.cfg.associators:
@@ -438,13 +432,9 @@ class Pipeline:
         model, run_cfg = load_model(Path(trained["run"]), device, weights=trained["weights"])
         cached = [(seq, ref, detect_frames_of(model, seq, run_cfg["input_size"], frames, device))
                   for seq, ref in self.validation_reference(mode, pseudo)]
-        candidates = {}
-        for name in self.cfg.associators:
-            params, summary, _ = sweep(cached, frames, association_grid(name), name)
-            candidates[name] = {"association": params, "HOTA": float(summary["HOTA"])}
-            self.log(f"[associate_{mode}] {name}: validation HOTA {100 * summary['HOTA']:.1f} with {params}")
-        order = list(self.cfg.associators)
-        best = max(order, key=lambda n: (candidates[n]["HOTA"], -order.index(n)))
+        best, candidates = choose_associator(cached, frames, self.cfg.associators)
+        for name, c in candidates.items():
+            self.log(f"[associate_{mode}] {name}: validation HOTA {100 * c['HOTA']:.1f} with {c['association']}")
         return {"associator": best, **candidates[best], "frames": range_text(frames),
                 "candidates": candidates}
 

@@ -15,6 +15,7 @@ Boxes are xyxy pixels of the original frames; frames are 1-based, ranges inclusi
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -171,6 +172,40 @@ def sweep(cached: list[tuple], frames: tuple[int, int], grid: list[dict], associ
         if best is None or s["HOTA"] > best[1]["HOTA"] + 1e-12:
             best = (params, s)
     return dict(best[0]), best[1], rows
+
+
+def validation_labels(seqs, frames: tuple[int, int], pseudo_dir: str | Path | None = None) -> list[tuple]:
+    """``(sequence, table)`` of the labels a run may judge its choices by on ``frames``
+    (1-based, inclusive): the pseudo boxes of ``pseudo_dir`` with score > 0 (a point user's
+    own labels; no gt is read; sequences without a file there are left out), or, with
+    ``pseudo_dir`` None, the gt boxes (a box-supervised run's). Boxes xywh pixels."""
+    from pstrack.data.groundtruth import read_gt
+    from pstrack.data.motio import read_mot
+
+    a, b = frames
+    out = []
+    for seq in seqs:
+        if pseudo_dir is None:
+            ref = read_gt(seq)
+        else:
+            path = Path(pseudo_dir) / f"{seq.name}.txt"
+            if not path.is_file():
+                continue
+            ref = read_mot(path, what="pseudo-box")
+            ref = ref.select(ref.score > 0)
+        out.append((seq, ref.select((ref.frame >= a) & (ref.frame <= b))))
+    return out
+
+
+def choose_associator(cached: list[tuple], frames: tuple[int, int], associators) -> tuple[str, dict]:
+    """Sweep each association method of ``associators`` over its :func:`association_grid`
+    on the cached detections (as :func:`sweep`); returns the method of best HOTA (the first
+    listed on ties) and, per method, ``{'association': its best parameters, 'HOTA'}``."""
+    candidates = {}
+    for name in associators:
+        params, summary, _ = sweep(cached, frames, association_grid(name), name)
+        candidates[name] = {"association": params, "HOTA": float(summary["HOTA"])}
+    return max(candidates, key=lambda n: candidates[n]["HOTA"]), candidates
 
 
 def validate(model, seq_gts: list[tuple], input_size, frames: tuple[int, int], device: str = "cpu",
