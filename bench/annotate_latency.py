@@ -105,7 +105,9 @@ def main(argv=None) -> int:
     clicks = synthesize_points(gt, seq.width, seq.height, args.noise, np.random.default_rng(args.seed))
     frames = [k for k in range(args.start, args.start + args.frames, args.every) if seq.has_frame(k)]
 
-    work = Path(tempfile.mkdtemp(prefix="annotate-latency-"))
+    # removed when the script ends, whether it finishes or fails
+    scratch = tempfile.TemporaryDirectory(prefix="annotate-latency-")
+    work = Path(scratch.name)
     if args.prefill:
         from pstrack.labels.points import points_path, write_points
 

@@ -65,10 +65,12 @@ def run_tiny(args) -> int:
     torch.manual_seed(args.seed)
     init = build_armot(cfg).state_dict()
     rows = {}
+    points_giou = cfg.lambda_giou if args.points_giou is None else args.points_giou
     for mode in ("points", "box"):
-        # PS-Track: UGL + PEWA on pseudo boxes; baseline: L1 (5) + GIoU (2) on gt boxes
+        # PS-Track: UGL (+ the YAML's or --points-giou's S_joint-weighted GIoU) + PEWA on pseudo
+        # boxes; baseline: L1 (5) + GIoU (2) on gt boxes
         mode_cfg = dataclasses.replace(cfg, box_loss="ugl" if mode == "points" else "l1",
-                                       lambda_giou=0.0 if mode == "points" else 0.4,
+                                       lambda_giou=points_giou if mode == "points" else 0.4,
                                        use_pewa=mode == "points")
         ds = build_clip_dataset(train_seqs, mode, input_size, points, pseudo, augment=augment,
                                 seed=args.seed, clip_length=cfg.clip_length,
@@ -86,7 +88,7 @@ def run_tiny(args) -> int:
                       "train img/s": ips, "track fps": res.fps}
     print()
     print(f"AR-MOT tiny ({'no RAA' if args.no_raa else 'RAA'}), {args.steps} steps, seed {args.seed}, "
-          f"{args.frames} frames per sequence")
+          f"{args.frames} frames per sequence, points mode's GIoU weight {points_giou:g}")
     print(f"{'labels':8s}" + "".join(f"{k:>13s}" for k in rows["box"]))
     for mode, r in rows.items():
         print(f"{mode:8s}" + "".join(f"{v:13.3f}" for v in r.values()))
@@ -200,6 +202,9 @@ def main(argv=None) -> int:
     p.add_argument("--lr", type=float, default=None, help="default: configs/armot_tiny.yaml's")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-raa", action="store_true", help="switch Region-Aware Alignment off")
+    p.add_argument("--points-giou", type=float, default=None, metavar="W",
+                   help="points mode: W times the GIoU loss, each box weighted by its S_joint, beside "
+                        "UGL (default: configs/armot_tiny.yaml's lambda_giou, 0: the paper's single term)")
     p.add_argument("--work", default=None, help="output folder (default: a new temporary one)")
     p.add_argument("--threads", type=int, default=0,
                    help="torch CPU threads (0: torch's default; 1 is faster on a busy machine)")

@@ -12,5 +12,5 @@ from pstrack.model.losses import (
 from pstrack.model.pewa import PEWA
 from pstrack.model.wavelets import dwt2, idwt2
 
-__all__ = ["DetectorConfig", "PointDetector", "load_detector", "PEWA", "dwt2", "idwt2",
-           "ugl_loss", "l1_box_loss", "giou_box_loss", "focal_heatmap_loss", "id_loss"]
+__all__ = ["PEWA", "DetectorConfig", "PointDetector", "dwt2", "focal_heatmap_loss",
+           "giou_box_loss", "id_loss", "idwt2", "l1_box_loss", "load_detector", "ugl_loss"]

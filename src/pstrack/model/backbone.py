@@ -13,8 +13,8 @@ from collections.abc import Mapping
 from pathlib import Path
 
 import torch
-import torch.nn as nn
 import torchvision
+from torch import nn
 from torchvision.ops import FrozenBatchNorm2d
 
 from pstrack.errors import PstrackError
@@ -150,7 +150,7 @@ def load_model_weights(model: nn.Module, path: str | Path, what: str) -> nn.Modu
     return model
 
 
-def build_backbone(name: str, pretrained: str | Path | None, frozen_bn: bool | None) -> "ResNetBackbone":
+def build_backbone(name: str, pretrained: str | Path | None, frozen_bn: bool | None) -> ResNetBackbone:
     """A :class:`ResNetBackbone`, its weights loaded from ``pretrained`` (``'torchvision'`` or
     a file) when given; batch-norm frozen when ``frozen_bn`` says so (``None``: frozen
     exactly when pretrained weights are loaded)."""

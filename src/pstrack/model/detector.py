@@ -46,8 +46,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import torch
-import torch.nn as nn
 import torch.nn.functional as F
+from torch import nn
 
 from pstrack.config import dataclass_from_mapping
 from pstrack.errors import PstrackError

@@ -13,8 +13,8 @@ from __future__ import annotations
 import math
 
 import torch
-import torch.nn as nn
 import torch.nn.functional as F
+from torch import nn
 
 MAX_LOG_SIDE = 10.0    # clamp of the box head's log output (exp(10) * 4 px, never reached)
 HEATMAP_PRIOR = 0.1    # initial heat-map probability (CenterNet's bias init)

@@ -21,6 +21,7 @@ from pstrack.model.motip.deformable_attention import (
 from pstrack.model.motip.id_decoder import IDDecoder, TrajectoryAdapter
 from pstrack.model.motip.motip import MOTIP, build_motip, load_motip, motip_param_groups
 
-__all__ = ["MotipConfig", "load_motip_config", "motip_config_from_dict", "MSDeformAttn",
-           "compiled_kernel", "ms_deform_attn", "ms_deform_attn_torch", "IDDecoder",
-           "TrajectoryAdapter", "MOTIP", "build_motip", "load_motip", "motip_param_groups"]
+__all__ = ["MOTIP", "IDDecoder", "MSDeformAttn", "MotipConfig", "TrajectoryAdapter",
+           "build_motip", "compiled_kernel", "load_motip", "load_motip_config",
+           "motip_config_from_dict", "motip_param_groups", "ms_deform_attn",
+           "ms_deform_attn_torch"]

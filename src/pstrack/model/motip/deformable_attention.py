@@ -23,8 +23,8 @@ import math
 from collections.abc import Sequence
 
 import torch
-import torch.nn as nn
 import torch.nn.functional as F
+from torch import nn
 
 from pstrack.errors import PstrackError
 
@@ -38,7 +38,7 @@ def compiled_kernel():
     if not _KERNEL_TRIED:
         _KERNEL_TRIED = True
         try:
-            import MultiScaleDeformableAttention as kernel  # noqa: N813 (the extension's name)
+            import MultiScaleDeformableAttention as kernel
         except ImportError:
             kernel = None
         _KERNEL = kernel

@@ -20,8 +20,8 @@ import copy
 import math
 
 import torch
-import torch.nn as nn
 import torch.nn.functional as F
+from torch import nn
 
 from pstrack.model.backbone import build_backbone
 from pstrack.model.detector import IMAGENET_MEAN, IMAGENET_STD

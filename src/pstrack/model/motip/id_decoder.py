@@ -27,8 +27,8 @@ tokens ``(B, Lq)``; times are integer frame indices of a common clock (larger = 
 from __future__ import annotations
 
 import torch
-import torch.nn as nn
 import torch.nn.functional as F
+from torch import nn
 
 
 class GeluFFN(nn.Module):
