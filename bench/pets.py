@@ -146,8 +146,8 @@ def main(argv=None) -> int:
     ap.add_argument("--set", nargs="*", default=[], help="more train settings key=value (YAML values)")
     ap.add_argument("--noise-sigma", type=float, default=0.0, help="px of noise on the training points")
     ap.add_argument("--modes", default="points,box",
-                    help="label modes; two processes may run one mode each in the same --work, then "
-                         "a run with both gathers them (finished steps are skipped)")
+                    help="label modes; one process at a time per --work (the seed folder is locked): "
+                         "run one mode, then the other, then both to gather them (finished steps are skipped)")
     ap.add_argument("--val-every", type=int, default=3, help="epochs between validations (checkpoint choice)")
     ap.add_argument("--cross-video", nargs="?", const=str(TUD), default=None,
                     help="also track this other video (default TUD-Campus) with the PETS models")
