@@ -21,10 +21,11 @@ scored nor left out (:func:`template_sources`), so its figures depend on the rot
 
     .venv/bin/python bench/pseudo_quality.py --loo [--noise SIGMA] [--work DIR] [--candidates 'A;B']
 
-Keyframes (``--keyframes 1,5,10 --noise 8 [--sequence NAME] [--config 'A;B']``): clicks on
+Keyframes (``--keyframes 1,5,10 --noise 8 [--sequence NAME] [--config 'A;B'] [--vary KEY=V1,V2]``): clicks on
 every K-th frame of one sequence (default PETS09-S2L1; gt centres + noise), ``propagate``
 (kalman) fills the frames between, then TFP with the defaults or the named candidates; the
-table gives mean IoU, share >= 0.7, Spearman per K (gt used only to make clicks and to score).
+table gives mean IoU, share >= 0.7, Spearman per K (gt used only to make clicks and to score);
+``--vary`` adds a row per value of one TFP setting.
 
 Self-training rounds (``--rounds R0,R1,... [--data ROOT]``, or ``--rounds WORK`` for a pipeline
 work folder with ``pseudo/`` and ``pseudo_round<N>/``): each round's pseudo boxes (round 0:
@@ -34,11 +35,13 @@ TFP's, then each ``pstrack refine`` output) scored against gt on the frames they
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from pstrack.data.groundtruth import read_gt
 from pstrack.data.sequence import open_sequence
@@ -282,6 +285,19 @@ def main_loo(args) -> int:
     return 0
 
 
+def vary_settings(spec: str) -> list[tuple[str, dict]]:
+    """``KEY=V1,V2,...`` (a :class:`PseudoConfig` setting and its values, YAML scalars) ->
+    ``[(", KEY=V1", {KEY: V1}), ...]``; ``""`` -> ``[("", {})]`` (the setting as the
+    candidate has it)."""
+    if not spec:
+        return [("", {})]
+    key, sep, values = spec.partition("=")
+    fields = {f.name for f in dataclasses.fields(PseudoConfig)}
+    if not sep or key not in fields or not values:
+        raise SystemExit(f"--vary wants KEY=V1,V2,... with KEY a PseudoConfig setting, got {spec!r}")
+    return [(f", {key}={v}", {key: yaml.safe_load(v)}) for v in values.split(",")]
+
+
 def main_keyframes(args) -> int:
     """Keyframe clicks on one sequence (all frames), propagated, TFP (see the docstring)."""
     from pstrack.labels.propagate import default_max_gap, propagate_points
@@ -291,8 +307,9 @@ def main_keyframes(args) -> int:
     pts = synthesize_points(gt, seq.width, seq.height, args.noise, np.random.default_rng(0))
     configs = [c for c in args.config.split(";") if c] or [""]
     rows = []
-    for name in configs:
-        over = dict(CANDIDATES[name]) if name else {}
+    settings = [((c or "defaults") + suffix, {**(CANDIDATES[c] if c else {}), **changed})
+                for c in configs for suffix, changed in vary_settings(args.vary)]
+    for name, over in settings:
         for k in [int(v) for v in args.keyframes.split(",")]:
             keys = pts.select((pts.frame - 1) % k == 0)
             prop = propagate_points(keys, "kalman", max_gap=default_max_gap(k),
@@ -300,8 +317,8 @@ def main_keyframes(args) -> int:
             t0 = time.perf_counter()
             table, tfp = run_tfp(seq, prop, over)
             q = pseudo_quality(table, gt)
-            rows.append((name or "defaults", k, len(keys), q, tfp))
-            print(f"{name or 'defaults'}: K={k:<3} clicks {len(keys):5d}  meanIoU {q['mean_iou']:.3f}  "
+            rows.append((name, k, len(keys), q, tfp))
+            print(f"{name}: K={k:<3} clicks {len(keys):5d}  meanIoU {q['mean_iou']:.3f}  "
                   f">=0.7 {q['frac_iou70']:.3f}  Spearman {q['spearman']:.3f}  click noise estimated "
                   f"{tfp.click_noise:.1f} px (smoothed: {tfp.denoised})  {time.perf_counter() - t0:.0f} s", flush=True)
     print(f"\n{args.sequence}, all frames, clicks on frames 1, 1+K, ... (gt centres + {args.noise:g} px), "
@@ -368,6 +385,8 @@ def main(argv=None) -> int:
     ap.add_argument("--keyframes", default="", help="keyframe spacings K, e.g. 1,5,10 (PETS09-S2L1)")
     ap.add_argument("--config", default="", help="--keyframes: candidate names, ';'-separated (default: the defaults)")
     ap.add_argument("--sequence", default="PETS09-S2L1", help="--keyframes: the sequence folder under the data")
+    ap.add_argument("--vary", default="", help="--keyframes: KEY=V1,V2,... one row per value of a TFP setting "
+                                                "(e.g. denoise_accel_px=0.25,0.5,1)")
     ap.add_argument("--rounds", default="", help="self-training rounds: pseudo folders 'R0,R1,...' (round 0 = "
                                                   "TFP's) or a pipeline work folder")
     ap.add_argument("--data", default="", help="--rounds: dataset root of the sequences (default: the shared data)")
