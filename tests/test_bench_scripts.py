@@ -177,3 +177,19 @@ def test_sparse_refuses_bad_ks(sparse, tmp_path, capsys):
     assert run_bench(sparse, ["--smoke", "--work", str(tmp_path), "--ks", "1,x"]) == 2
     assert run_bench(sparse, ["--smoke", "--work", str(tmp_path), "--ks", "0,2"]) == 2
     assert "--ks" in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------------------------------
+# pseudo_quality --vary
+# ----------------------------------------------------------------------------------------
+def test_pseudo_quality_vary_parses_one_setting_and_refuses_others():
+    pq = load_bench("pseudo_quality")
+    assert pq.vary_settings("") == [("", {})]
+    rows = pq.vary_settings("denoise_accel_px=0.25,1")
+    assert rows == [(", denoise_accel_px=0.25", {"denoise_accel_px": 0.25}),
+                    (", denoise_accel_px=1", {"denoise_accel_px": 1})]
+    for over in (o for _, o in rows):        # each row's settings make a valid TFP config
+        assert pq.PseudoConfig(**over).denoise_accel_px == over["denoise_accel_px"]
+    for bad in ("not_a_setting=1", "denoise_accel_px", "denoise_accel_px="):
+        with pytest.raises(SystemExit, match="--vary wants KEY=V1,V2"):
+            pq.vary_settings(bad)
