@@ -1,6 +1,7 @@
 """Ablations of PS-Track on PETS09-S2L1 (issue 6): the paper's Table 7 (a-c), Table S1, S3.
 
-Protocol and detector recipe (``RECIPE``) of bench/pets.py: training frames 1-397 (fit on
+Protocol and detector recipe (``RECIPE``) of bench/pets.py, but 8 epochs validated every 3
+(``--epochs``; the budget docs/ablations.md ran with): training frames 1-397 (fit on
 1-317, checkpoint and BYTE thresholds chosen on 318-397; ``--refit``: then retrained on
 1-397 with those choices fixed), score on frames 398-795; every row is one
 point-supervised pipeline run (:func:`pstrack.pipeline.run_pipeline`) with the same
@@ -48,7 +49,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from pets import RECIPE  # noqa: E402  (the detector recipe of the headline benchmark)
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "PETS09-S2L1"
-VAL_EVERY = 3            # epochs between validations, as bench/pets.py
+VAL_EVERY = 3            # epochs between validations, as the 8-epoch recipe docs/ablations.md ran with
 TRAIN_FRAMES, EVAL_FRAMES = "1-397", "398-795"
 METRICS = ("HOTA", "DetA", "AssA", "MOTA", "IDF1")
 

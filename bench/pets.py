@@ -37,9 +37,13 @@ DATA = SHARED / "PETS09-S2L1"
 TUD = SHARED / "TUD-Campus"
 KEYS = ("HOTA", "DetA", "AssA", "MOTA", "IDF1")
 
-# the detector recipe measured on the validation frames (docs/results.md, issue 12 log)
-RECIPE = {"epochs": 8, "batch_size": 8, "input_size": [288, 384], "backbone_lr_mult": 1.0,
+# the detector recipe measured on the validation frames (docs/results.md, issue 12 log). The
+# budget of 16 epochs, validated every 4, replaced 8 epochs validated every 3 because its best
+# validation HOTA, averaged over seeds 0-2 and both modes, was higher (0.667 vs 0.664), a rule
+# written down before seeds 1 and 2 ran; the scored frames had no say (they were worse for box).
+RECIPE = {"epochs": 16, "batch_size": 8, "input_size": [288, 384], "backbone_lr_mult": 1.0,
           "schedule": "cosine", "ema": 0.99, "mosaic_p": 0.5, "scale_range": [0.5, 2.0]}
+VAL_EVERY = 4            # epochs between validations (checkpoint choice)
 
 
 def _scored_model(work: Path, mode: str, refit: bool) -> tuple[Path, Path]:
@@ -148,7 +152,7 @@ def main(argv=None) -> int:
     ap.add_argument("--modes", default="points,box",
                     help="label modes; one process at a time per --work (the seed folder is locked): "
                          "run one mode, then the other, then both to gather them (finished steps are skipped)")
-    ap.add_argument("--val-every", type=int, default=3, help="epochs between validations (checkpoint choice)")
+    ap.add_argument("--val-every", type=int, default=VAL_EVERY, help="epochs between validations (checkpoint choice)")
     ap.add_argument("--cross-video", nargs="?", const=str(TUD), default=None,
                     help="also track this other video (default TUD-Campus) with the PETS models")
     ap.add_argument("--render", action="store_true", help="also write mp4s of the tracks")
