@@ -41,7 +41,7 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "bench"))
 
-from motip_tiny import tiny_data, train_tiny  # noqa: E402
+from motip_tiny import mode_config, tiny_data, train_tiny  # noqa: E402
 
 
 def run_tiny(args) -> int:
@@ -65,13 +65,9 @@ def run_tiny(args) -> int:
     torch.manual_seed(args.seed)
     init = build_armot(cfg).state_dict()
     rows = {}
-    points_giou = cfg.lambda_giou if args.points_giou is None else args.points_giou
+    points_giou = mode_config(cfg, "points", args.points_giou).lambda_giou
     for mode in ("points", "box"):
-        # PS-Track: UGL (+ the YAML's or --points-giou's S_joint-weighted GIoU) + PEWA on pseudo
-        # boxes; baseline: L1 (5) + GIoU (2) on gt boxes
-        mode_cfg = dataclasses.replace(cfg, box_loss="ugl" if mode == "points" else "l1",
-                                       lambda_giou=points_giou if mode == "points" else 0.4,
-                                       use_pewa=mode == "points")
+        mode_cfg = mode_config(cfg, mode, args.points_giou)
         ds = build_clip_dataset(train_seqs, mode, input_size, points, pseudo, augment=augment,
                                 seed=args.seed, clip_length=cfg.clip_length,
                                 max_interval=cfg.clip_max_interval, include_empty=True, progress=False)

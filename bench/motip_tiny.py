@@ -223,6 +223,20 @@ def track_and_score(model, input_size, root: Path, out: Path, det_thresh: float,
     return {k: float(figures[k]) for k in FIGURES}, det.above / max(det.frames, 1), frames / max(seconds, 1e-9)
 
 
+BOX_GIOU = 0.4      # the box-supervised baseline's GIoU weight beside L1 (MOTIP's 5 : 2)
+
+
+def mode_config(cfg, mode: str, points_giou: float | None = None, points_loss: str = "ugl"):
+    """``cfg`` (a MOTIP or AR-MOT config) for label ``mode``: PS-Track (``points_loss`` plus
+    ``points_giou`` times the S_joint-weighted GIoU, None: the config's own ``lambda_giou``;
+    PEWA on) for ``'points'``, the baseline (L1 + :data:`BOX_GIOU` x GIoU, no PEWA) for
+    ``'box'``."""
+    points = mode == "points"
+    giou = (cfg.lambda_giou if points_giou is None else points_giou) if points else BOX_GIOU
+    return dataclasses.replace(cfg, box_loss=points_loss if points else "l1", lambda_giou=giou,
+                               use_pewa=points)
+
+
 def train_mode(mode: str, cfg, init: dict, sequences, points, pseudo, frame_range, input_size,
                schedule: dict, augment, lr: float, args):
     """Train the tiny MOTIP model in label ``mode`` from the weights ``init`` for ``args.steps``
@@ -234,10 +248,7 @@ def train_mode(mode: str, cfg, init: dict, sequences, points, pseudo, frame_rang
     from pstrack.model.motip import build_motip, motip_param_groups
     from pstrack.train.datasets import build_clip_dataset
 
-    points_giou = cfg.lambda_giou if args.points_giou is None else args.points_giou
-    mode_cfg = dataclasses.replace(cfg, box_loss=args.points_loss if mode == "points" else "l1",
-                                   lambda_giou=points_giou if mode == "points" else 0.4,
-                                   use_pewa=mode == "points")
+    mode_cfg = mode_config(cfg, mode, args.points_giou, args.points_loss)
     ds = build_clip_dataset(sequences, mode, input_size, points, pseudo, frame_range=frame_range,
                             augment=augment, seed=args.seed, clip_length=cfg.clip_length,
                             max_interval=cfg.clip_max_interval, include_empty=True, progress=False)
