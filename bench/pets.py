@@ -32,6 +32,8 @@ import sys
 import time
 from pathlib import Path
 
+from pstrack.track.interpolate import DEFAULT_MAX_GAP
+
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 DATA = SHARED / "PETS09-S2L1"
 TUD = SHARED / "TUD-Campus"
@@ -56,7 +58,8 @@ def score_models(work: Path, data: Path, results: dict, tag: str, refit: bool,
                  frames: tuple[int, int] | None = None, device: str = "cpu") -> dict:
     """HOTA etc. per mode of the seed's fitted model (``refit``: the one trained again on fit
     + validation frames) tracking ``frames`` of the sequence ``data`` (None: all its frames),
-    with the BYTE thresholds chosen on PETS' validation frames. Resumable
+    with the association method and thresholds chosen on PETS' validation frames (and the
+    run's gap filling). Resumable
     (``<work>/<tag>.json``; tracks in ``<work>/<tag>_<mode>/``)."""
     from pstrack.data.groundtruth import read_gt
     from pstrack.data.motio import read_mot
@@ -66,19 +69,23 @@ def score_models(work: Path, data: Path, results: dict, tag: str, refit: bool,
 
     seq = open_sequence(data)
     done = work / f"{tag}.json"
-    if done.is_file():
-        return json.loads(done.read_text())
+    linking = {mode: [s.get("associator", "byte"), s.get("association") or {}, s.get("fill_gaps", 0)]
+               for mode, s in results["scores"].items()}
+    if done.is_file():                 # made with the same linking (a file from before it: no gap filling)
+        found = json.loads(done.read_text())
+        if all(found.get(m, {}).get("linking", [a, p, 0]) == [a, p, g] for m, (a, p, g) in linking.items()):
+            return found
     out = {}
     for mode, s in results["scores"].items():
         run, weights = _scored_model(work, mode, refit)
         res = track_dataset(run, data, work / f"{tag}_{mode}", device, frames=frames,
                             association_params=s.get("association") or None, progress=False,
-                            associator=s.get("associator", "byte"),
+                            associator=s.get("associator", "byte"), fill_gaps=s.get("fill_gaps", 0),
                             sequences=[seq], weights=weights if weights.is_file() else None)
         pred = read_mot(work / f"{tag}_{mode}" / f"{seq.name}.txt")
         raw = (score_sequence(read_gt(seq), pred, frames=frames) if frames
                else score_sequence(read_gt(seq), pred, num_frames=seq.length))
-        out[mode] = {**summarise(raw), "fps": res[seq.name].fps}
+        out[mode] = {**summarise(raw), "fps": res[seq.name].fps, "linking": linking[mode]}
     done.write_text(json.dumps(out, indent=1))
     return out
 
@@ -162,6 +169,13 @@ def main(argv=None) -> int:
     ap.add_argument("--associators", default="byte",
                     help="association methods validation chooses among (comma separated, of byte, sort, "
                          "ocsort; sort and ocsort need the trackers extra)")
+    ap.add_argument("--fill-gaps", type=int, default=DEFAULT_MAX_GAP,
+                    help="fill gaps of at most this many frames inside a track by linear interpolation, in "
+                         "the validation that chooses the associator and in the scored tracks (default: "
+                         "pstrack's, chosen on these validation frames; 0: none)")
+    ap.add_argument("--overwrite", action="store_true",
+                    help="redo the steps of a seed folder whose settings changed (e.g. a new --fill-gaps: "
+                         "the association choice and the tracks), keeping the finished training")
     ap.add_argument("--summary-only", action="store_true", help="print the summary of finished seeds")
     ap.add_argument("--threads", type=int, default=1,
                     help="torch CPU threads (default 1: on a shared 2-core machine two threads "
@@ -192,9 +206,10 @@ def main(argv=None) -> int:
         cfg = PipelineConfig(work=str(sw), data=args.data, train_frames=args.train_frames,
                              eval_frames=args.eval_frames, noise_sigma=args.noise_sigma, seed=seed, train=train, render=args.render,
                              modes=args.modes.split(","), device="cpu", val_every=args.val_every,
-                             refit=args.refit, associators=args.associators.split(","))
+                             refit=args.refit, associators=args.associators.split(","),
+                             fill_gaps=args.fill_gaps)
         t0 = time.perf_counter()
-        results = run_pipeline(cfg)
+        results = run_pipeline(cfg, overwrite=args.overwrite)
         if args.cross_video and Path(args.cross_video).is_dir():
             results["cross"] = score_models(sw, Path(args.cross_video), results,
                                             f"cross_{Path(args.cross_video).name}", args.refit)
@@ -215,7 +230,8 @@ def main(argv=None) -> int:
             print(f"{mode}: {s.get('associator', 'byte')} thresholds {s['association']} chosen on {sp['val']} (val HOTA "
                   f"{_pct(v.get('HOTA', float('nan')))}, epoch {v.get('epoch')}); recall at "
                   f"{rec['threshold']}: fit {_pct(rec['fit'])} / scored {_pct(rec['scored'])}; "
-                  f"{t['fps']:.1f} fps end to end (detector {t['detector_fps']:.1f})")
+                  f"{t['fps']:.1f} fps end to end (detector {t['detector_fps']:.1f}); gaps filled up to "
+                  f"{s.get('fill_gaps', 0)} frames")
             if "cross" in results:
                 c = results["cross"][mode]
                 print(f"{mode} on TUD-Campus: " + ", ".join(f"{k} {_pct(c[k])}" for k in KEYS))

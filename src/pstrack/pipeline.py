@@ -75,6 +75,7 @@ from pstrack.pseudo.show import show_pseudo
 from pstrack.runs import load_model
 from pstrack.track.byte import ByteTracker
 from pstrack.track.dataset import DETECTOR_BYTE_DEFAULTS, track_dataset
+from pstrack.track.interpolate import DEFAULT_MAX_GAP
 from pstrack.train.config import TrainConfig, load_train_config
 from pstrack.train.loop import train
 from pstrack.train.refine import RefineConfig, refine
@@ -109,6 +110,11 @@ class PipelineConfig:
     (:class:`~pstrack.train.refine.RefineConfig` settings).
     ``refit``: score a detector trained again on fit + validation frames with the choices
     made on validation (module doc) instead of the one fitted on the fit frames.
+    ``fill_gaps``: fill gaps of at most this many frames inside each track by linear
+    interpolation (:mod:`pstrack.track.interpolate`; offline; default
+    :data:`~pstrack.track.interpolate.DEFAULT_MAX_GAP`) in the tracks scored and in the
+    validation that chooses the association method (the checkpoint is chosen without it);
+    0: none.
     """
 
     work: str = "pstrack-demo"
@@ -132,6 +138,7 @@ class PipelineConfig:
     rounds: int = 0
     refine: dict = field(default_factory=dict)
     refit: bool = False
+    fill_gaps: int = DEFAULT_MAX_GAP
     render: bool = True
     device: str = "auto"
     progress: bool = True
@@ -149,6 +156,8 @@ class PipelineConfig:
             raise PstrackError(f"rounds must be an integer >= 0, got {self.rounds!r}")
         if not isinstance(self.val_every, int) or self.val_every < 0:
             raise PstrackError(f"val_every must be an integer >= 0, got {self.val_every!r}")
+        if isinstance(self.fill_gaps, bool) or not isinstance(self.fill_gaps, int) or self.fill_gaps < 0:
+            raise PstrackError(f"fill_gaps must be a whole number of frames >= 0, got {self.fill_gaps!r}")
         for name in ("train_frames", "eval_frames", "val_frames"):
             parse_range(getattr(self, name))          # bad text fails here, before any work
         names = list(self.associators or [])
@@ -168,6 +177,9 @@ class PipelineConfig:
 
 # config keys that never change a step's output
 RUN_ONLY = ("work", "progress")
+# settings only the steps that link tracks read (they name them in their keys); a step recorded
+# with all settings (a self-training round) does not depend on them
+_LINK_ONLY = ("fill_gaps",)
 _RUN_ONLY_NESTED = {"pseudo": ("workers",), "train": ("threads", "num_workers", "progress")}
 _DATA_STEP_KEYS = ("split", "train_sequences", "train_frames", "val_frames", "noise_sigma", "seed")
 
@@ -213,7 +225,7 @@ class Pipeline:
         and, with ``data``, :meth:`data_digest`."""
         values = config_to_dict(self.cfg)
         if keys is None:
-            settings = {k: v for k, v in values.items() if k not in RUN_ONLY}
+            settings = {k: v for k, v in values.items() if k not in RUN_ONLY + _LINK_ONLY}
         else:
             settings = {k: values[k] for k in keys}
         for key, drop in _RUN_ONLY_NESTED.items():      # how a step runs, not what it makes
@@ -300,6 +312,11 @@ class Pipeline:
         disjoint = (c.train_sequences is not None and c.eval_sequences is not None
                     and not set(c.train_sequences) & set(c.eval_sequences))
         return _DATA_STEP_KEYS + (() if disjoint or c.train_frames is not None else ("eval_frames",))
+
+    def _fill_key(self) -> tuple[str, ...]:
+        """``('fill_gaps',)`` when gaps are filled: a key of the steps that link tracks (left
+        out at 0, so the records of runs from before the setting still match)."""
+        return ("fill_gaps",) if self.cfg.fill_gaps else ()
 
     def _seqmap(self, names: list[str] | None) -> str | None:
         if names is None:
@@ -432,7 +449,7 @@ class Pipeline:
         model, run_cfg = load_model(Path(trained["run"]), device, weights=trained["weights"])
         cached = [(seq, ref, detect_frames_of(model, seq, run_cfg["input_size"], frames, device))
                   for seq, ref in self.validation_reference(mode, pseudo)]
-        best, candidates = choose_associator(cached, frames, self.cfg.associators)
+        best, candidates = choose_associator(cached, frames, self.cfg.associators, self.cfg.fill_gaps)
         for name, c in candidates.items():
             self.log(f"[associate_{mode}] {name}: validation HOTA {100 * c['HOTA']:.1f} with {c['association']}")
         return {"associator": best, **candidates[best], "frames": range_text(frames),
@@ -506,7 +523,8 @@ class Pipeline:
                                 frames=frames, render=self.cfg.render,
                                 association_params=(params or None) if dense else None,
                                 progress=False, sequences=seqs, weights=trained.get("weights"),
-                                keep_detections=dense, associator=associator if dense else "byte")
+                                keep_detections=dense, associator=associator if dense else "byte",
+                                fill_gaps=self.cfg.fill_gaps)
         raws, per_seq, fps = [], {}, []
         for seq in seqs:
             res = results[seq.name]
@@ -532,7 +550,7 @@ class Pipeline:
                   "association_fps": n / max(sum(a for _, _, a, _ in fps), 1e-9),
                   "fps": n / max(sum(w for _, _, _, w in fps), 1e-9)}      # end to end, decoding included
         return {"combined": combined, "sequences": per_seq, "timing": timing, "association": params,
-                "associator": associator, "recall": recall}
+                "associator": associator, "recall": recall, "fill_gaps": self.cfg.fill_gaps}
 
     def fit_recall(self, run_dir: Path, threshold: float, weights=None, step: int = 4) -> float:
         """Detector recall (IoU 0.5, score >= ``threshold``) on every ``step``-th fit frame of
@@ -602,7 +620,8 @@ class Pipeline:
                 last_train = f"train_points_round{self.cfg.rounds}" if labels != "pseudo" else f"train_{mode}"
                 choice = self.step(f"associate_{mode}", lambda m=mode, t=trained, lab=labels:
                                    self.choose_association(m, t, lab),
-                                   keys=("associators", *self._data_keys()), after=("synth", last_train))
+                                   keys=("associators", *self._fill_key(), *self._data_keys()),
+                                   after=("synth", last_train))
                 if isinstance(choice, dict):
                     validation[mode] = {**(validation[mode] or {}), "associator_choice": choice}
             if self.cfg.refit:
@@ -619,7 +638,7 @@ class Pipeline:
                                      lambda m=mode, n=run_name, t=trained, c=choice: self.track_and_score(m, n, t, c),
                                      keys=("eval_sequences", "eval_frames", "association", "render",
                                            "device", "split", "rounds", *(("refit",) if self.cfg.refit else ()),
-                                           *(("associators",) if chooses else ())),
+                                           *(("associators",) if chooses else ()), *self._fill_key()),
                                      after=(("synth", f"train_{mode}", *((f"associate_{mode}",) if chooses else ()))
                                             if run_name is None else None))
         if self._dry:

@@ -6,7 +6,9 @@ A dense-detector run links its detections with BYTE, or with ``--associator sort
 ``high_score_threshold=0.3`` for BYTE, ``score_threshold=0.3 min_iou=0.1`` for SORT). A MOTIP run (``pstrack train --arch
 motip``) identifies them with its ID decoder, under the thresholds ``--det-thresh``,
 ``--newborn-thresh``, ``--id-thresh`` and ``--miss-tolerance`` (defaults: the run's config,
-the paper's 0.3 / 0.6 / 0.2 / 30 frames).
+the paper's 0.3 / 0.6 / 0.2 / 30 frames). ``--fill-gaps N`` fills gaps of up to N frames
+inside each track by linear interpolation (offline: it needs the box after the gap; default
+20, ``--fill-gaps 0`` for the associator's frame-by-frame output).
 
 Python: :func:`pstrack.track.dataset.track_dataset`.
 """
@@ -22,6 +24,7 @@ from pstrack.errors import PstrackError
 from pstrack.locks import refuse_input_as_output
 from pstrack.runs import read_run_config, run_arch
 from pstrack.track.dataset import ASSOCIATORS, MOTIP_THRESHOLDS, track_dataset
+from pstrack.track.interpolate import DEFAULT_MAX_GAP
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -51,6 +54,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="dense runs: the associator's parameters, e.g. high_score_threshold=0.3 "
                         "new_track_threshold=0.4 (byte) or score_threshold=0.3 min_iou=0.1 (sort, "
                         "ocsort); scores in [0, 1], IoU 0-1, buffers in frames at 30 fps")
+    p.add_argument("--fill-gaps", dest="fill_gaps", type=_frames_at_least_0, default=DEFAULT_MAX_GAP,
+                   metavar="FRAMES",
+                   help="fill gaps of at most FRAMES frames inside a track by linear interpolation between "
+                        f"its boxes either side (an offline step over the finished tracks; default "
+                        f"{DEFAULT_MAX_GAP}; 0 writes only what the associator output, frame by frame)")
     g = p.add_argument_group("MOTIP runs (defaults: the run's config; the paper's 0.3 / 0.6 / 0.2 / 30)")
     g.add_argument("--det-thresh", dest="det_thresh", type=float,
                    help="keep detections scoring above this")
@@ -60,6 +68,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="least ID-decoder probability to continue a track")
     g.add_argument("--miss-tolerance", dest="miss_tolerance", type=int,
                    help="frames a track may go unseen before it ends")
+
+
+def _frames_at_least_0(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number of frames") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{value} frames: must be >= 0")
+    return value
 
 
 def parse_association(items: list[str]) -> dict:
@@ -95,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
                             sequences=seqs, bf16=args.bf16,
                             association_params=parse_association(getattr(args, "association", [])) or None,
                             associator=getattr(args, "associator", "byte"),
-                            weights=getattr(args, "weights", None))
+                            weights=getattr(args, "weights", None), fill_gaps=getattr(args, "fill_gaps", 0))
     association = "ID decoder" if run_arch(read_run_config(args.model)) == "motip" else "association"
     for name, r in results.items():
         speed = (f"detector {r.detector_fps:.1f} fps, {association} {r.association_fps:.0f} fps, "

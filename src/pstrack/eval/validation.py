@@ -103,12 +103,15 @@ def detection_recall(dets: dict[int, dict], gt: MotTable, threshold: float, iou:
     return found / max(total, 1)
 
 
-def link(dets: dict[int, dict], fps: float, params: dict, associator: str = "byte") -> MotTable:
+def link(dets: dict[int, dict], fps: float, params: dict, associator: str = "byte",
+         fill_gaps: int = 0) -> MotTable:
     """An association method (``byte``, ``sort``, ``ocsort``;
     :func:`~pstrack.track.dataset.make_association`) over cached detections (frame order)
-    -> tracker rows (xywh pixels)."""
+    -> tracker rows (xywh pixels); ``fill_gaps``: then fill gaps of at most that many
+    frames inside each track (:func:`~pstrack.track.interpolate.fill_track_gaps`)."""
     from pstrack.track.base import Detections
     from pstrack.track.dataset import make_association
+    from pstrack.track.interpolate import fill_track_gaps
 
     tracker = make_association(associator, fps, **params)
     tracker.reset()
@@ -121,10 +124,12 @@ def link(dets: dict[int, dict], fps: float, params: dict, associator: str = "byt
     if not rows:
         return MotTable.empty()
     a = np.asarray(rows, np.float64)
-    n = len(a)
-    return MotTable(a[:, 0].astype(np.int64), a[:, 1].astype(np.int64),
-                    xyxy_to_xywh(a[:, 2:6].astype(np.float32)), a[:, 6].astype(np.float32),
-                    np.zeros((n, 0)), np.arange(1, n + 1))
+    frame, ids, xyxy, scores = (a[:, 0].astype(np.int64), a[:, 1].astype(np.int64),
+                                a[:, 2:6].astype(np.float32), a[:, 6].astype(np.float32))
+    if fill_gaps:
+        frame, ids, xyxy, scores = fill_track_gaps(frame, ids, xyxy, scores, fill_gaps)
+    n = len(frame)
+    return MotTable(frame, ids, xyxy_to_xywh(xyxy), scores, np.zeros((n, 0)), np.arange(1, n + 1))
 
 
 def threshold_grid(high=DEFAULT_HIGH, offsets=DEFAULT_NEW_OFFSET) -> list[dict]:
@@ -156,9 +161,10 @@ def association_grid(associator: str = "byte", iou_gate: bool = False) -> list[d
 
 
 def sweep(cached: list[tuple], frames: tuple[int, int], grid: list[dict], associator: str = "byte",
-          base_params: dict | None = None) -> tuple[dict, dict, list]:
+          base_params: dict | None = None, fill_gaps: int = 0) -> tuple[dict, dict, list]:
     """Link cached detections ``[(sequence, reference table, frame -> detections)]`` with
-    each setting of ``grid`` (over ``base_params``) and score them on ``frames``: returns
+    each setting of ``grid`` (over ``base_params``; tracks gap-filled as in :func:`link`)
+    and score them on ``frames``: returns
     the setting of best combined HOTA (ties: the first in grid order), its summary and one
     row per setting (its parameters and ``'HOTA'``)."""
     from pstrack.eval.metrics import combine_scores, score_sequence, summarise
@@ -166,7 +172,8 @@ def sweep(cached: list[tuple], frames: tuple[int, int], grid: list[dict], associ
     rows, best = [], None
     for params in grid:
         p = {**(base_params or {}), **params}
-        raws = [score_sequence(gt, link(d, seq.fps, p, associator), frames=frames) for seq, gt, d in cached]
+        raws = [score_sequence(gt, link(d, seq.fps, p, associator, fill_gaps), frames=frames)
+                for seq, gt, d in cached]
         s = summarise(combine_scores(raws))
         rows.append({**params, "HOTA": s["HOTA"]})
         if best is None or s["HOTA"] > best[1]["HOTA"] + 1e-12:
@@ -197,13 +204,14 @@ def validation_labels(seqs, frames: tuple[int, int], pseudo_dir: str | Path | No
     return out
 
 
-def choose_associator(cached: list[tuple], frames: tuple[int, int], associators) -> tuple[str, dict]:
+def choose_associator(cached: list[tuple], frames: tuple[int, int], associators,
+                      fill_gaps: int = 0) -> tuple[str, dict]:
     """Sweep each association method of ``associators`` over its :func:`association_grid`
-    on the cached detections (as :func:`sweep`); returns the method of best HOTA (the first
+    on the cached detections (as :func:`sweep`, with ``fill_gaps``); returns the method of best HOTA (the first
     listed on ties) and, per method, ``{'association': its best parameters, 'HOTA'}``."""
     candidates = {}
     for name in associators:
-        params, summary, _ = sweep(cached, frames, association_grid(name), name)
+        params, summary, _ = sweep(cached, frames, association_grid(name), name, fill_gaps=fill_gaps)
         candidates[name] = {"association": params, "HOTA": float(summary["HOTA"])}
     return max(candidates, key=lambda n: candidates[n]["HOTA"]), candidates
 

@@ -144,7 +144,7 @@ def track_dataset(run_dir: str | Path, data: str | Path, out: str | Path, device
                   use_embeddings: bool = False, batch_size: int = 8, progress: bool = True,
                   motip_thresholds: dict | None = None, sequences=None, weights: str | Path | None = None,
                   keep_detections: bool = False, bf16: bool = False,
-                  associator: str = "byte") -> dict[str, TrackResult]:
+                  associator: str = "byte", fill_gaps: int = 0) -> dict[str, TrackResult]:
     """Track every sequence of ``data`` (a dataset root, a video file or an image folder),
     or the given ``sequences`` (:class:`~pstrack.data.sequence.Sequence` objects), with the
     model in ``run_dir``; write ``<out>/<seq>.txt`` (MOT tracker format) and, with
@@ -158,7 +158,9 @@ def track_dataset(run_dir: str | Path, data: str | Path, out: str | Path, device
     ``motip_thresholds`` as in :func:`run_association` (one frame at a time). ``weights``: a
     state dict in place of the run's ``model.pt`` (e.g. the checkpoint chosen on validation
     frames); ``keep_detections`` keeps each frame's detections in ``TrackResult.detections``;
-    ``bf16``: the dense detector's bf16 copy on the CPU (:func:`run_detector`)."""
+    ``bf16``: the dense detector's bf16 copy on the CPU (:func:`run_detector`);
+    ``fill_gaps``: fill gaps of at most that many frames inside each track by linear
+    interpolation (:meth:`TrackResult.with_gaps_filled`, offline; 0: none)."""
     device = resolve_device(device)
     model, cfg = load_model(run_dir, device=device, weights=weights)
     motip = run_arch(cfg) in ("motip", "armot")
@@ -175,7 +177,7 @@ def track_dataset(run_dir: str | Path, data: str | Path, out: str | Path, device
         tracker = run_association(model, cfg, seq.fps, association_params, use_embeddings, motip_thresholds,
                                   associator)
         res = track_sequence(detector, tracker, seq, frames, batch_size=1 if motip else batch_size,
-                             keep_detections=keep_detections)
+                             keep_detections=keep_detections).with_gaps_filled(fill_gaps)
         res.write(out / f"{seq.name}.txt")
         if render:
             render_tracks(seq, res, out / f"{seq.name}.mp4", frames=frames)

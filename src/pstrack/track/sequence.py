@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +23,7 @@ import numpy as np
 from pstrack.boxes import xyxy_to_xywh
 from pstrack.data.motio import write_mot
 from pstrack.track.base import Detections, Tracker
+from pstrack.track.interpolate import fill_track_gaps
 
 
 @dataclass
@@ -66,6 +67,15 @@ class TrackResult:
         network, peaks, association); with no wall time recorded, detector + association."""
         seconds = self.wall_seconds or self.detector_seconds + self.association_seconds
         return self.frames / max(seconds, 1e-9)
+
+    def with_gaps_filled(self, max_gap: int) -> TrackResult:
+        """This result with every gap of at most ``max_gap`` frames inside a track filled
+        by linear interpolation (:func:`~pstrack.track.interpolate.fill_track_gaps`; an
+        offline step); timings and detections are kept."""
+        if not max_gap:
+            return self
+        frame, ids, xyxy, scores = fill_track_gaps(self.frame, self.ids, self.xyxy, self.scores, max_gap)
+        return replace(self, frame=frame, ids=ids, xyxy=xyxy, scores=scores)
 
     def write(self, path: str | Path) -> Path:
         """Write the MOT tracker file (top-left xywh pixels)."""
