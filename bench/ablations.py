@@ -46,10 +46,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from pets import RECIPE  # noqa: E402  (the detector recipe of the headline benchmark)
+from pets import RECIPE  # the detector recipe of the headline benchmark
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "PETS09-S2L1"
 VAL_EVERY = 3            # epochs between validations, as the 8-epoch recipe docs/ablations.md ran with
+FILL_GAPS = 0            # docs/ablations.md's rows were linked without gap filling (pstrack.track.interpolate)
 TRAIN_FRAMES, EVAL_FRAMES = "1-397", "398-795"
 METRICS = ("HOTA", "DetA", "AssA", "MOTA", "IDF1")
 
@@ -241,7 +242,7 @@ class Setting:
     segmenter: str = "grabcut"
     checkpoint: str | None = None
 
-    def canonical(self) -> "Setting":
+    def canonical(self) -> Setting:
         """The same setting with ``lambda_reg`` resolved to a number (so that the default
         and its explicit value are one run)."""
         from pstrack.model.detector import DetectorConfig
@@ -275,7 +276,8 @@ class Setting:
                               noise_sigma=s.noise_sigma, seed=proto["seed"], pseudo=pseudo,
                               train={**proto["train"], "model": model}, modes=["points"],
                               val_every=proto.get("val_every", VAL_EVERY), refit=proto.get("refit", False),
-                              render=False, device=device, progress=progress)
+                              fill_gaps=FILL_GAPS, render=False, device=device,
+                              progress=progress)
 
 
 COMPONENTS = (
@@ -509,7 +511,7 @@ def main(argv=None) -> int:
         t = time.perf_counter()
         try:
             outcomes[slug] = {"results": run_row(cfg, log=print if not args.smoke else (lambda *a: None))}
-        except Exception as exc:                      # keep going: the other rows are still worth having
+        except Exception as exc:  # noqa: BLE001 - keep going: the other rows are still worth having
             traceback.print_exc()
             outcomes[slug] = {"error": f"{type(exc).__name__}: {exc}"}
         print(f"=== {slug}: {time.perf_counter() - t:.0f} s")

@@ -36,7 +36,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from ablations import (  # noqa: E402
+from ablations import (
     DATA,
     METRICS,
     add_schedule_arguments,
@@ -154,7 +154,8 @@ def k_config(k: int, args, proto: dict, work: Path):
     return PipelineConfig(work=str(kdir), data=proto["data"], train_frames=proto["train_frames"],
                           eval_frames=proto["eval_frames"], points_dir=str(kdir / "points"),
                           seed=proto["seed"], train={**proto["train"], "model": dict(proto["model"])},
-                          modes=["points"], render=False, device=args.device, progress=not args.smoke)
+                          modes=["points"], render=False, device=args.device, progress=not args.smoke,
+                          fill_gaps=0)      # docs/results.md's K table was linked without gap filling
 
 
 def record(k: int, outcome: dict) -> dict:
@@ -201,8 +202,8 @@ def checks(rows: list[dict]) -> list[str]:
     d = 100 * (by[TARGET_K]["metrics"]["HOTA"] - by[1]["metrics"]["HOTA"])
     frac = by[TARGET_K]["keyframes"]["clicks"] / max(by[1]["keyframes"]["clicks"], 1)
     ok = -d < TARGET_LOSS
-    return [f"K = {TARGET_K} against K = 1: {d:+.1f} HOTA with {frac:.2f} of the clicks "
-            f"(target: a loss under {TARGET_LOSS:g} HOTA) -> {'met' if ok else 'NOT met'}"]
+    return [(f"K = {TARGET_K} against K = 1: {d:+.1f} HOTA with {frac:.2f} of the clicks "
+             f"(target: a loss under {TARGET_LOSS:g} HOTA) -> {'met' if ok else 'NOT met'}")]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -256,7 +257,7 @@ def main(argv=None) -> int:
         t = time.perf_counter()
         try:
             rows.append(record(k, run_k(k, args, proto, work)))
-        except Exception as exc:                      # keep going: the other K are still worth having
+        except Exception as exc:  # noqa: BLE001 - keep going: the other K are still worth having
             traceback.print_exc()
             rows.append(record(k, {"error": f"{type(exc).__name__}: {exc}"}))
         print(f"=== K = {k}: {time.perf_counter() - t:.0f} s")
