@@ -69,11 +69,15 @@ def score_models(work: Path, data: Path, results: dict, tag: str, refit: bool,
 
     seq = open_sequence(data)
     done = work / f"{tag}.json"
-    linking = {mode: [s.get("associator", "byte"), s.get("association") or {}, s.get("fill_gaps", 0)]
-               for mode, s in results["scores"].items()}
-    if done.is_file():                 # made with the same linking (a file from before it: no gap filling)
+    # what made each mode's tracks: the weights scored and the linking (a file without this
+    # record is from before it and is made again)
+    made = {mode: {"weights": str(_scored_model(work, mode, refit)[1].relative_to(work)),
+                   "associator": s.get("associator", "byte"),
+                   "association": s.get("association") or {}, "fill_gaps": s.get("fill_gaps", 0)}
+            for mode, s in results["scores"].items()}
+    if done.is_file():
         found = json.loads(done.read_text())
-        if all(found.get(m, {}).get("linking", [a, p, 0]) == [a, p, g] for m, (a, p, g) in linking.items()):
+        if all(found.get(m, {}).get("made") == v for m, v in made.items()):
             return found
     out = {}
     for mode, s in results["scores"].items():
@@ -85,7 +89,7 @@ def score_models(work: Path, data: Path, results: dict, tag: str, refit: bool,
         pred = read_mot(work / f"{tag}_{mode}" / f"{seq.name}.txt")
         raw = (score_sequence(read_gt(seq), pred, frames=frames) if frames
                else score_sequence(read_gt(seq), pred, num_frames=seq.length))
-        out[mode] = {**summarise(raw), "fps": res[seq.name].fps, "linking": linking[mode]}
+        out[mode] = {**summarise(raw), "fps": res[seq.name].fps, "made": made[mode]}
     done.write_text(json.dumps(out, indent=1))
     return out
 

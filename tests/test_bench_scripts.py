@@ -6,6 +6,7 @@ settings is refused."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -193,3 +194,39 @@ def test_pseudo_quality_vary_parses_one_setting_and_refuses_others():
     for bad in ("not_a_setting=1", "denoise_accel_px", "denoise_accel_px="):
         with pytest.raises(SystemExit, match="--vary wants KEY=V1,V2"):
             pq.vary_settings(bad)
+
+
+def test_pets_cross_video_scores_are_made_again_for_other_weights_or_linking(tmp_path, monkeypatch):
+    """bench/pets.py keeps a cross-video score per seed; it is reused only for the same
+    weights (fitted or refitted model) and the same linking, never for another model's."""
+    from helpers import make_sequence
+
+    import pstrack.track.dataset as dataset_module
+
+    pets = load_bench("pets")
+    data = make_sequence(tmp_path / "data", "seqA", frames=3)
+    calls = []
+
+    class Result:
+        fps = 30.0
+
+    def fake_track(run, data_, out, device, **kw):
+        calls.append((Path(run).name, Path(kw["weights"]).name if kw["weights"] else None, kw["fill_gaps"]))
+        Path(out).mkdir(parents=True, exist_ok=True)
+        (Path(out) / "seqA.txt").write_text("1,1,10,10,20,40,0.9,-1,-1,-1\n")
+        return {"seqA": Result()}
+
+    monkeypatch.setattr(dataset_module, "track_dataset", fake_track)
+    work = tmp_path / "seed0"
+    for run in ("run_box", "run_box_refit"):
+        (work / run).mkdir(parents=True)
+        (work / run / ("chosen.pt" if run.endswith("refit") else "val_best.pt")).write_bytes(b"w")
+    results = {"scores": {"box": {"associator": "sort", "association": {"score_threshold": 0.3}, "fill_gaps": 20}}}
+    first = pets.score_models(work, data, results, "cross", refit=False)
+    assert calls == [("run_box", "val_best.pt", 20)] and "HOTA" in first["box"]
+    assert pets.score_models(work, data, results, "cross", refit=False) == first and len(calls) == 1
+    pets.score_models(work, data, results, "cross", refit=True)                  # the refitted model
+    assert calls[-1] == ("run_box_refit", "chosen.pt", 20)
+    results["scores"]["box"]["fill_gaps"] = 0                                    # other linking
+    pets.score_models(work, data, results, "cross", refit=True)
+    assert calls[-1] == ("run_box_refit", "chosen.pt", 0) and len(calls) == 3
