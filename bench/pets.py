@@ -5,6 +5,10 @@ frames 1-317 (the detector trains on them) and validation frames 318-397 (the ch
 and BYTE's thresholds are chosen there, by the pipeline); frames 398-795 are scored and
 read only for that. The scored model is the one fitted on 1-317, or with ``--refit`` one
 trained again on 1-397 with the epoch and thresholds chosen on validation fixed.
+Gaps of up to ``--fill-gaps`` frames (default 20) inside each track are filled by linear
+interpolation, in the validation that chooses the associator and in the scored tracks
+(``--fill-gaps 0``: the associator's own output, as the figures before 2026-12-15's sixth
+session were made).
 
 - point-supervised: gt box centres of frames 1-397 -> TFP pseudo boxes (default offline
   GrabCut backend) -> PEWA + UGL training; validated against its own pseudo boxes;

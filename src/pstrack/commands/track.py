@@ -113,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
                             sequences=seqs, bf16=args.bf16,
                             association_params=parse_association(getattr(args, "association", [])) or None,
                             associator=getattr(args, "associator", "byte"),
-                            weights=getattr(args, "weights", None), fill_gaps=getattr(args, "fill_gaps", 0))
+                            weights=getattr(args, "weights", None), fill_gaps=getattr(args, "fill_gaps", DEFAULT_MAX_GAP))
     association = "ID decoder" if run_arch(read_run_config(args.model)) == "motip" else "association"
     for name, r in results.items():
         speed = (f"detector {r.detector_fps:.1f} fps, {association} {r.association_fps:.0f} fps, "
