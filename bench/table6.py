@@ -32,8 +32,13 @@ detector is swept against the gt boxes of the validation frames, as the pipeline
 detector runs once over the validation frames and, after every choice is made, once over
 the scored frames; each associator re-links those cached detections.
 
+``--fill-gaps N`` fills gaps of up to N frames inside each track (linear interpolation,
+:mod:`pstrack.track.interpolate`) in the sweeps and the scored tracks; the default 0 links as
+the documented Table 6 and ablation rows were made.
+
 Resumable: each part (fixed boxes, naive training, detections, sweeps, scores) is kept under
-``--out`` (default ``<work>/table6``) and skipped when found.
+``--out`` (default ``<work>/table6``) and skipped when found (a sweep or score made with
+another ``--fill-gaps`` is made again).
 
 Usage::
 
@@ -52,7 +57,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from pets import KEYS, RECIPE  # noqa: E402  (the detector recipe of bench/pets.py)
+from pets import KEYS, RECIPE  # the detector recipe of bench/pets.py
 
 # rows: byte = the pipeline's BYTE sweep (score thresholds); byte-gate = BYTE with its IoU gate
 # (first-pass match_max_cost) swept too, as SORT's and OC-SORT's least IoU are
@@ -88,7 +93,7 @@ class Table6:
     """The parts of the benchmark, each resumable under ``out``."""
 
     def __init__(self, work: Path, out: Path, data: Path | None, threads: int, epochs: int | None,
-                 associators=ASSOCIATORS, detectors=DETECTORS, log=print):
+                 associators=ASSOCIATORS, detectors=DETECTORS, log=print, fill_gaps: int = 0):
         import yaml
 
         from pstrack.data.sequence import find_sequences
@@ -113,6 +118,7 @@ class Table6:
         self.train = train
         self.threads = threads
         self.associators, self.detectors = tuple(associators), tuple(detectors)
+        self.fill_gaps = fill_gaps
 
     # -- the naive detector ---------------------------------------------------------------
     def fixed_boxes(self) -> dict:
@@ -200,14 +206,15 @@ class Table6:
         from pstrack.eval.validation import association_grid, sweep
 
         done = self.out / "val" / f"{name}_{associator}.json"
-        if (r := _load_json(done)) is not None:
+        if (r := _load_json(done)) is not None and r.get("fill_gaps", 0) == self.fill_gaps:
             return r
         dets = self.detections(name, "val")
         cached = [(s, ref, dets[s.name]) for s, ref in self.reference(name)]
         grid = association_grid(tracker_of(associator), iou_gate=associator == "byte-gate")
-        chosen, summary, rows = sweep(cached, self.split.val, grid, tracker_of(associator))
+        chosen, summary, rows = sweep(cached, self.split.val, grid, tracker_of(associator),
+                                      fill_gaps=self.fill_gaps)
         r = {"association": chosen, "HOTA": summary["HOTA"], "sweep": rows,
-             "frames": list(self.split.val)}
+             "frames": list(self.split.val), "fill_gaps": self.fill_gaps}
         _save_json(done, r)
         return r
 
@@ -219,17 +226,18 @@ class Table6:
         from pstrack.eval.validation import link
 
         done = self.out / "score" / f"{name}_{associator}.json"
-        if (r := _load_json(done)) is not None and r.get("association") == chosen["association"]:
+        if ((r := _load_json(done)) is not None and r.get("association") == chosen["association"]
+                and r.get("fill_gaps", 0) == self.fill_gaps):
             return r
         dets = self.detections(name, "score")
         tracks = self.out / f"tracks_{name}_{associator}"
         raws = []
         for s in self.seqs:
-            t = link(dets[s.name], s.fps, chosen["association"], tracker_of(associator))
+            t = link(dets[s.name], s.fps, chosen["association"], tracker_of(associator), self.fill_gaps)
             write_mot(tracks / f"{s.name}.txt", t.frame, t.id, t.xywh, t.score)
             raws.append(score_sequence(read_gt(s), read_mot(tracks / f"{s.name}.txt"), frames=self.split.score))
         r = {"association": chosen["association"], "combined": summarise(combine_scores(raws)),
-             "frames": list(self.split.score)}
+             "frames": list(self.split.score), "fill_gaps": self.fill_gaps}
         _save_json(done, r)
         return r
 
@@ -321,6 +329,9 @@ def main(argv=None) -> int:
     ap.add_argument("--epochs", type=int, default=None,
                     help="naive detector's epochs (default: the work folder's, i.e. bench/pets.py's RECIPE)")
     ap.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
+    ap.add_argument("--fill-gaps", type=int, default=0,
+                    help="fill gaps of up to this many frames inside each track, in the sweeps and the "
+                         "scored tracks (default 0: as the documented tables were linked)")
     ap.add_argument("--spread", nargs="+", default=None, metavar="OUT",
                     help="only print mean [min-max] per row over these finished --out folders (one per seed)")
     args = ap.parse_args(argv)
@@ -338,7 +349,7 @@ def main(argv=None) -> int:
     if unknown := sorted(set(detectors) - set(KNOWN_DETECTORS)):
         ap.error(f"--detectors: unknown {', '.join(unknown)} (known: {', '.join(KNOWN_DETECTORS)})")
     bench = Table6(work, out, Path(args.data) if args.data else None, args.threads, args.epochs,
-                   [a for a in args.associators.split(",") if a], detectors)
+                   [a for a in args.associators.split(",") if a], detectors, fill_gaps=args.fill_gaps)
     print(f"{bench.split.describe()}; naive detector recipe {bench.train}, seed {bench.seed}")
     t0 = time.perf_counter()
     rows = bench.run()
@@ -348,7 +359,7 @@ def main(argv=None) -> int:
           f"{bench.split.val[0]}-{bench.split.val[1]}):")
     print(table(rows, _load_json(work / "pets.json")))
     print(f"command: .venv/bin/python bench/table6.py --work {work}"
-          + (f" --out {out}" if args.out else "") + f"  ({time.perf_counter() - t0:.0f} s this run)")
+          + (f" --out {out}" if args.out else "") + (f" --fill-gaps {args.fill_gaps}" if args.fill_gaps else "") + f"  ({time.perf_counter() - t0:.0f} s this run)")
     _save_json(out / "table6.json", {f"{d}/{a}": r for (d, a), r in rows.items()})
     return 0
 

@@ -42,3 +42,36 @@ def test_unknown_detector_is_refused(table6, tmp_path, capsys):
     with pytest.raises(SystemExit):
         table6.main(["--work", str(tmp_path), "--detectors", "ps-track,boxes"])
     assert "unknown boxes" in capsys.readouterr().err
+
+
+def test_a_sweep_made_with_other_gap_filling_is_made_again(table6, tmp_path):
+    """``choose`` keeps its sweep per folder, but one made with another ``--fill-gaps`` is
+    swept again, and the filled sweep sees the walker BYTE lost for 3 frames."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from pstrack.data.motio import MotTable
+
+    dets, rows = {}, []
+    for k in range(1, 31):
+        box = np.array([[10 + 3 * k, 10, 40 + 3 * k, 90]], np.float32)
+        rows.append((k, 1, box[0, 0], 10, 30, 80))
+        missed = 14 <= k <= 16
+        dets[k] = {"boxes": box[:0] if missed else box, "scores": np.full(0 if missed else 1, 0.9, np.float32),
+                   "embeddings": None}
+    a = np.asarray(rows, np.float64)
+    ref = MotTable(a[:, 0].astype(int), a[:, 1].astype(int), a[:, 2:6].astype(np.float32),
+                   np.ones(len(a), np.float32), np.zeros((len(a), 0)), np.arange(len(a)))
+    seq = SimpleNamespace(name="walk", fps=25.0)
+    bench = table6.Table6.__new__(table6.Table6)
+    bench.out, bench.split = tmp_path, SimpleNamespace(val=(1, 30))
+    bench.detections = lambda name, part: {"walk": dets}
+    bench.reference = lambda name: [(seq, ref)]
+    hota = {}
+    for gaps in (0, 5, 0):
+        bench.fill_gaps = gaps
+        r = bench.choose("ps-track", "byte")
+        assert r["fill_gaps"] == gaps
+        hota[gaps] = r["HOTA"]
+    assert hota[5] > hota[0]
