@@ -85,3 +85,23 @@ def run_bench(module, argv) -> int:
         return module.main(argv)
     finally:
         torch.set_num_threads(n)
+
+
+def walker_missed(frames: int = 30, missed: tuple[int, int] = (14, 16)):
+    """One walker (30 x 80 px, moving 3 px a frame right) on frames ``1..frames``, its
+    detection (score 0.9) missing on frames ``missed`` (inclusive): returns ``(detections,
+    reference)``, frame -> ``{'boxes' xyxy px, 'scores', 'embeddings'}`` and a
+    :class:`~pstrack.data.motio.MotTable` of the walker on every frame (xywh px)."""
+    from pstrack.data.motio import MotTable
+
+    dets, rows = {}, []
+    for k in range(1, frames + 1):
+        box = np.array([[10 + 3 * k, 10, 40 + 3 * k, 90]], np.float32)
+        rows.append((k, 1, box[0, 0], 10, 30, 80))
+        gone = missed[0] <= k <= missed[1]
+        dets[k] = {"boxes": box[:0] if gone else box, "scores": np.full(0 if gone else 1, 0.9, np.float32),
+                   "embeddings": None}
+    a = np.asarray(rows, np.float64)
+    ref = MotTable(a[:, 0].astype(int), a[:, 1].astype(int), a[:, 2:6].astype(np.float32),
+                   np.ones(len(a), np.float32), np.zeros((len(a), 0)), np.arange(len(a)))
+    return dets, ref

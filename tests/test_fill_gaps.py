@@ -44,20 +44,12 @@ def test_bad_input_is_refused():
 def test_validation_links_with_the_gap_filled():
     """A walker missed for 3 frames keeps its ID through BYTE's buffer; filling the gap gives
     back the 3 boxes and the HOTA against the walker's full track rises."""
-    from pstrack.data.motio import MotTable
+    from helpers import walker_missed
+
     from pstrack.eval.metrics import score_sequence, summarise
     from pstrack.eval.validation import link
 
-    dets, rows = {}, []
-    for k in range(1, 31):
-        box = np.array([[10 + 3 * k, 10, 40 + 3 * k, 90]], np.float32)
-        rows.append((k, 1, box[0, 0], 10, 30, 80))
-        missed = 14 <= k <= 16
-        dets[k] = {"boxes": box[:0] if missed else box, "scores": np.full(0 if missed else 1, 0.9, np.float32),
-                   "embeddings": None}
-    a = np.asarray(rows, np.float64)
-    gt = MotTable(a[:, 0].astype(int), a[:, 1].astype(int), a[:, 2:6].astype(np.float32),
-                  np.ones(len(a), np.float32), np.zeros((len(a), 0)), np.arange(len(a)))
+    dets, gt = walker_missed()
     plain, filled = link(dets, 25.0, {}), link(dets, 25.0, {}, fill_gaps=5)
     assert len(set(plain.id.tolist())) == 1 and len(plain.frame) == 27
     assert sorted(filled.frame.tolist()) == list(range(1, 31))

@@ -49,20 +49,9 @@ def test_a_sweep_made_with_other_gap_filling_is_made_again(table6, tmp_path):
     swept again, and the filled sweep sees the walker BYTE lost for 3 frames."""
     from types import SimpleNamespace
 
-    import numpy as np
+    from helpers import walker_missed
 
-    from pstrack.data.motio import MotTable
-
-    dets, rows = {}, []
-    for k in range(1, 31):
-        box = np.array([[10 + 3 * k, 10, 40 + 3 * k, 90]], np.float32)
-        rows.append((k, 1, box[0, 0], 10, 30, 80))
-        missed = 14 <= k <= 16
-        dets[k] = {"boxes": box[:0] if missed else box, "scores": np.full(0 if missed else 1, 0.9, np.float32),
-                   "embeddings": None}
-    a = np.asarray(rows, np.float64)
-    ref = MotTable(a[:, 0].astype(int), a[:, 1].astype(int), a[:, 2:6].astype(np.float32),
-                   np.ones(len(a), np.float32), np.zeros((len(a), 0)), np.arange(len(a)))
+    dets, ref = walker_missed()
     seq = SimpleNamespace(name="walk", fps=25.0)
     bench = table6.Table6.__new__(table6.Table6)
     bench.out, bench.split = tmp_path, SimpleNamespace(val=(1, 30))
