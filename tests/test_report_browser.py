@@ -31,21 +31,28 @@ PROBE = """(v) => new Promise(resolve => {
 
 
 # Seeks one video to ``t`` seconds and returns the grey level of its centre pixel (or the
-# error). Reading pixels back needs the page and the clip to share an origin: file:// pages
-# get that from --allow-file-access-from-files.
+# error). 'seeked' can fire before the new frame reaches the compositor (seen on a loaded CI
+# machine: the first frame was read back after seeking to the last), so the pixel is read in
+# the video-frame callback of the frame whose media time is the one sought. Reading pixels
+# back needs the page and the clip to share an origin: file:// pages get that from
+# --allow-file-access-from-files.
 PIXEL_AT = """([v, t]) => new Promise(resolve => {
   const timer = setTimeout(() => resolve('timeout'), 10000);
-  v.addEventListener('seeked', () => {
-    clearTimeout(timer);
+  const read = () => {
     try {
       const c = document.createElement('canvas');
       c.width = v.videoWidth; c.height = v.videoHeight;
       const g = c.getContext('2d');
       g.drawImage(v, 0, 0);
       const px = g.getImageData(c.width >> 1, c.height >> 1, 1, 1).data;
-      resolve((px[0] + px[1] + px[2]) / 3);
-    } catch (e) { resolve(String(e)); }
-  }, {once: true});
+      return (px[0] + px[1] + px[2]) / 3;
+    } catch (e) { return String(e); }
+  };
+  const presented = (now, meta) => {
+    if (Math.abs(meta.mediaTime - t) < 0.5 / 6 + 1e-3) { clearTimeout(timer); resolve(read()); }
+    else v.requestVideoFrameCallback(presented);
+  };
+  v.requestVideoFrameCallback(presented);
   v.currentTime = t;
 })"""
 
