@@ -8,7 +8,8 @@ trained again on 1-397 with the epoch and thresholds chosen on validation fixed.
 Gaps of up to ``--fill-gaps`` frames (default 20) inside each track are filled by linear
 interpolation, in the validation that chooses the associator and in the scored tracks
 (``--fill-gaps 0``: the associator's own output, as the figures before 2026-12-15's sixth
-session were made).
+session were made). ``--flip-test``: the detector fuses each frame's outputs with its mirror
+image's, in the same places (off by default: it halves the detector's frames per second).
 
 - point-supervised: gt box centres of frames 1-397 -> TFP pseudo boxes (default offline
   GrabCut backend) -> PEWA + UGL training; validated against its own pseudo boxes;
@@ -63,7 +64,7 @@ def score_models(work: Path, data: Path, results: dict, tag: str, refit: bool,
     """HOTA etc. per mode of the seed's fitted model (``refit``: the one trained again on fit
     + validation frames) tracking ``frames`` of the sequence ``data`` (None: all its frames),
     with the association method and thresholds chosen on PETS' validation frames (and the
-    run's gap filling). Resumable
+    run's gap filling and flip test). Resumable
     (``<work>/<tag>.json``; tracks in ``<work>/<tag>_<mode>/``)."""
     from pstrack.data.groundtruth import read_gt
     from pstrack.data.motio import read_mot
@@ -77,7 +78,8 @@ def score_models(work: Path, data: Path, results: dict, tag: str, refit: bool,
     # record is from before it and is made again)
     made = {mode: {"weights": str(_scored_model(work, mode, refit)[1].relative_to(work)),
                    "associator": s.get("associator", "byte"),
-                   "association": s.get("association") or {}, "fill_gaps": s.get("fill_gaps", 0)}
+                   "association": s.get("association") or {}, "fill_gaps": s.get("fill_gaps", 0),
+                   **({"flip_test": True} if s.get("flip_test") else {})}
             for mode, s in results["scores"].items()}
     if done.is_file():
         found = json.loads(done.read_text())
@@ -89,6 +91,7 @@ def score_models(work: Path, data: Path, results: dict, tag: str, refit: bool,
         res = track_dataset(run, data, work / f"{tag}_{mode}", device, frames=frames,
                             association_params=s.get("association") or None, progress=False,
                             associator=s.get("associator", "byte"), fill_gaps=s.get("fill_gaps", 0),
+                            flip_test=bool(s.get("flip_test")),
                             sequences=[seq], weights=weights if weights.is_file() else None)
         pred = read_mot(work / f"{tag}_{mode}" / f"{seq.name}.txt")
         raw = (score_sequence(read_gt(seq), pred, frames=frames) if frames
@@ -181,6 +184,9 @@ def main(argv=None) -> int:
                     help="fill gaps of at most this many frames inside a track by linear interpolation, in "
                          "the validation that chooses the associator and in the scored tracks (default: "
                          "pstrack's, chosen on these validation frames; 0: none)")
+    ap.add_argument("--flip-test", action="store_true",
+                    help="detect with the flip test (each frame and its mirror image, outputs fused) in the "
+                         "validation that chooses the associator, the scored tracks and across videos")
     ap.add_argument("--overwrite", action="store_true",
                     help="redo the steps of a seed folder whose settings changed (e.g. a new --fill-gaps: "
                          "the association choice and the tracks), keeping the finished training")
@@ -215,7 +221,7 @@ def main(argv=None) -> int:
                              eval_frames=args.eval_frames, noise_sigma=args.noise_sigma, seed=seed, train=train, render=args.render,
                              modes=args.modes.split(","), device="cpu", val_every=args.val_every,
                              refit=args.refit, associators=args.associators.split(","),
-                             fill_gaps=args.fill_gaps)
+                             fill_gaps=args.fill_gaps, flip_test=args.flip_test)
         t0 = time.perf_counter()
         results = run_pipeline(cfg, overwrite=args.overwrite)
         if args.cross_video and Path(args.cross_video).is_dir():
@@ -239,7 +245,7 @@ def main(argv=None) -> int:
                   f"{_pct(v.get('HOTA', float('nan')))}, epoch {v.get('epoch')}); recall at "
                   f"{rec['threshold']}: fit {_pct(rec['fit'])} / scored {_pct(rec['scored'])}; "
                   f"{t['fps']:.1f} fps end to end (detector {t['detector_fps']:.1f}); gaps filled up to "
-                  f"{s.get('fill_gaps', 0)} frames")
+                  f"{s.get('fill_gaps', 0)} frames" + ("; flip test" if s.get("flip_test") else ""))
             if "cross" in results:
                 c = results["cross"][mode]
                 print(f"{mode} on TUD-Campus: " + ", ".join(f"{k} {_pct(c[k])}" for k in KEYS))

@@ -4,7 +4,7 @@ Usage::
 
     .venv/bin/python bench/track_speed.py [--data SEQ] [--model RUN] [--frames 1-160]
         [--input-size 288x384] [--threads 2] [--batch-size 8] [--rounds 3]
-        [--check-frames 318-397 ...]
+        [--check-frames 318-397 ...] [--flip-test]
 
 1. **Split**: one pass over the frames with each stage timed apart (wall-clock ms per frame
    and this process's CPU ms per frame, all threads): decode (the sequence's reader),
@@ -16,7 +16,8 @@ Usage::
    included): ``fp32`` (reading on the same thread, as before issue 16), ``fp32 + prefetch``
    (the next batch decoded and letterboxed on a second thread; the tracks are asserted
    equal to the first), ``bf16 + prefetch`` (the traced network in bf16 channels-last: the
-   CPU's bf16 units; opt-in, its outputs differ).
+   CPU's bf16 units; opt-in, its outputs differ); with ``--flip-test`` also both with the
+   flip test (each frame and its mirror image through the network, outputs fused).
 3. **bf16 against float32** on ``--check-frames`` (with ``--model`` and gt): detections
    matched at IoU >= 0.5, score differences, and HOTA / IDF1 of both (BYTE with the run's
    validation thresholds where the run has them, else the defaults).
@@ -73,6 +74,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--check-frames", type=_range, action="append", default=None,
                     help="frames on which bf16 is compared with float32 (repeatable; needs --model)")
     ap.add_argument("--no-bf16", action="store_true", help="skip the bf16 variant")
+    ap.add_argument("--flip-test", action="store_true",
+                    help="also time the flip test (each frame and its mirror image through the network)")
     ap.add_argument("--synthetic", action="store_true", help="a synthetic sequence instead of --data")
     ap.add_argument("--json", default=None, help="also write the figures to this file")
     return ap
@@ -187,6 +190,12 @@ def main(argv=None) -> int:
         if not args.no_bf16:
             variants["bf16 + prefetch"] = (DenseInference(model, size, "cpu", batch_size=args.batch_size,
                                                           bf16=True), True)
+        if args.flip_test:
+            variants["fp32 + prefetch + flip test"] = (DenseInference(model, size, "cpu", batch_size=args.batch_size,
+                                                                      flip_test=True), True)
+            if not args.no_bf16:
+                variants["bf16 + prefetch + flip test"] = (DenseInference(
+                    model, size, "cpu", batch_size=args.batch_size, bf16=True, flip_test=True), True)
 
         def tracker():
             return make_association("byte", seq.fps, **assoc)

@@ -37,9 +37,10 @@ def test_track_speed_smoke(tmp_path, capsys):
     track_speed = load_bench("track_speed")
     out = tmp_path / "speed.json"
     assert run_bench(track_speed, ["--synthetic", "--frames", "1-6", "--rounds", "1", "--threads", "1",
-                               "--input-size", "64x96", "--batch-size", "4", "--json", str(out)]) == 0
+                               "--input-size", "64x96", "--batch-size", "4", "--flip-test", "--json", str(out)]) == 0
     payload = json.loads(out.read_text())
     assert set(payload["split"]) == {"decode", "letterbox", "network", "peaks", "to frame", "BYTE"}
     assert all(w >= 0 and c >= 0 for w, c in payload["split"].values())
-    assert set(payload["end_to_end"]) == {"fp32", "fp32 + prefetch", "bf16 + prefetch"}
+    assert set(payload["end_to_end"]) == {"fp32", "fp32 + prefetch", "bf16 + prefetch", "fp32 + prefetch + flip test",
+                                          "bf16 + prefetch + flip test"}
     assert "identical to fp32" in capsys.readouterr().out

@@ -244,6 +244,15 @@ def test_validation_chooses_the_associator_before_the_scored_frames_are_read(tmp
     assert any(line.startswith("[train_points] done before, skipped") for line in lines)
     assert "[associate_points] ..." in lines and "[track_points] ..." in lines
     assert redo["scores"]["points"]["fill_gaps"] == 3
+    # so does the flip test: it detects the validation and scored frames anew
+    flipped = replace(filled, flip_test=True)
+    with pytest.raises(PstrackError, match="associate_points"):
+        Pipeline(flipped, log=lambda *a: None).run()
+    lines = []
+    redo = Pipeline(flipped, log=lines.append, overwrite=True).run()
+    assert any(line.startswith("[train_points] done before, skipped") for line in lines)
+    assert "[associate_points] ..." in lines and "[track_points] ..." in lines
+    assert redo["scores"]["points"]["flip_test"] is True
 
 
 @pytest.mark.parametrize("settings, match", [
@@ -251,6 +260,8 @@ def test_validation_chooses_the_associator_before_the_scored_frames_are_read(tmp
     ({"associators": []}, "associators must be"),
     ({"associators": ["sort", "sort"]}, "associators must be"),
     ({"associators": ["byte", "sort"], "association": {"high_score_threshold": 0.3}}, "set one of the two"),
+    ({"flip_test": "yes"}, "flip_test must be true or false"),
+    ({"flip_test": True, "train": {"arch": "motip"}}, "flip_test is for the dense detector"),
 ])
 def test_bad_associator_settings_are_refused(settings, match):
     from pstrack.pipeline import PipelineConfig

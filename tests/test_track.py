@@ -154,6 +154,56 @@ def test_optimized_detector_gives_the_models_detections():
     assert not DenseInference(model, INPUT, "cpu", optimize=False).optimized
 
 
+class LopsidedDetector(torch.nn.Module):
+    """A dense detector stand-in: its heat-map peaks where the image is bright (one cell per
+    4 x 4 pixels) and every cell predicts side distances l, t, r, b = 2, 3, 6, 5 px, so a
+    mirrored image predicts 6 to the left and 2 to the right of the same person."""
+
+    def forward_dense(self, images):
+        heat = 20 * torch.nn.functional.avg_pool2d(images.mean(1, keepdim=True), 4) - 10
+        b, _, h, w = heat.shape
+        ltrb = torch.tensor([2.0, 3.0, 6.0, 5.0]).view(1, 4, 1, 1).expand(b, 4, h, w)
+        return {"heatmap": heat, "ltrb": ltrb, "embedding": torch.ones(b, 2, h, w)}
+
+    def decode(self, out, image_size):
+        from pstrack.model.decode import decode_detections
+
+        return decode_detections(out["heatmap"], out["ltrb"], out["embedding"], 4, image_size, 5, 0.5)
+
+    def forward(self, images):
+        return self.decode(self.forward_dense(images), tuple(images.shape[-2:]))
+
+
+def test_flip_test_fuses_the_mirror_images_outputs():
+    images = torch.zeros(1, 3, *INPUT)
+    images[..., 40:44, 20:24] = 1.0                  # one bright cell: row 10, column 5
+    plain = DenseInference(LopsidedDetector(), INPUT, optimize=False)(images)[0]
+    flipped = DenseInference(LopsidedDetector(), INPUT, optimize=False, flip_test=True)(images)[0]
+    centre = (5.5 * 4, 10.5 * 4)
+    assert plain["boxes"].tolist() == [[centre[0] - 2, centre[1] - 3, centre[0] + 6, centre[1] + 5]]
+    # the same peak, its score the mean of two equal probabilities; left and right averaged
+    assert torch.allclose(flipped["scores"], plain["scores"])
+    assert flipped["boxes"].tolist() == [[centre[0] - 4, centre[1] - 3, centre[0] + 4, centre[1] + 5]]
+    assert torch.allclose(flipped["embeddings"], plain["embeddings"])
+
+
+def test_flip_test_is_the_same_traced_or_eager_and_needs_a_dense_model():
+    from pstrack.errors import PstrackError
+    from pstrack.model.detector import DetectorConfig, PointDetector
+
+    torch.manual_seed(0)
+    model = PointDetector(DetectorConfig(head_channels=16, embed_dim=8, score_threshold=0.0,
+                                         max_detections=20)).eval()
+    images = torch.rand(2, 3, *INPUT)
+    traced = DenseInference(model, INPUT, "cpu", batch_size=2, flip_test=True)
+    assert traced.optimized
+    for w, g in zip(DenseInference(model, INPUT, "cpu", optimize=False, flip_test=True)(images), traced(images)):
+        assert torch.allclose(w["scores"], g["scores"], atol=1e-4)
+        assert torch.allclose(w["boxes"], g["boxes"], atol=1e-2)
+    with pytest.raises(PstrackError, match="flip test needs a dense detector"):
+        DenseInference(torch.nn.Identity(), INPUT, flip_test=True)
+
+
 def test_track_dataset_uses_the_default_byte_thresholds(tmp_path, run_dir, monkeypatch):
     import pstrack.track.dataset as tracking
 
@@ -180,3 +230,11 @@ def test_track_command_bf16_writes_the_same_format(tmp_path, run_dir):
                  "--device", "cpu"]) == 0
     rows = (out / "seq01.txt").read_text().splitlines()
     assert rows and all(r.endswith(",-1,-1,-1") and len(r.split(",")) == 10 for r in rows)
+
+
+def test_track_command_flip_test(tmp_path, run_dir, capsys):
+    data = make_sequence(tmp_path / "data", frames=4, width=64, height=48)
+    out = tmp_path / "tracks"
+    assert main(["track", "--model", str(run_dir), "--data", str(data), "--out", str(out), "--flip-test",
+                 "--device", "cpu"]) == 0
+    assert (out / "seq01.txt").is_file()

@@ -114,7 +114,9 @@ class PipelineConfig:
     interpolation (:mod:`pstrack.track.interpolate`; offline; default
     :data:`~pstrack.track.interpolate.DEFAULT_MAX_GAP`) in the tracks scored and in the
     validation that chooses the association method (the checkpoint is chosen without it);
-    0: none.
+    0: none. ``flip_test``: the dense detector's outputs fused with those of the mirror image
+    (:class:`~pstrack.model.inference.DenseInference`; twice the network time) in the same
+    places: the association choice, the scored tracks and their recall figures (default off).
     """
 
     work: str = "pstrack-demo"
@@ -139,6 +141,7 @@ class PipelineConfig:
     refine: dict = field(default_factory=dict)
     refit: bool = False
     fill_gaps: int = DEFAULT_MAX_GAP
+    flip_test: bool = False
     render: bool = True
     device: str = "auto"
     progress: bool = True
@@ -158,6 +161,10 @@ class PipelineConfig:
             raise PstrackError(f"val_every must be an integer >= 0, got {self.val_every!r}")
         if isinstance(self.fill_gaps, bool) or not isinstance(self.fill_gaps, int) or self.fill_gaps < 0:
             raise PstrackError(f"fill_gaps must be a whole number of frames >= 0, got {self.fill_gaps!r}")
+        if not isinstance(self.flip_test, bool):
+            raise PstrackError(f"flip_test must be true or false, got {self.flip_test!r}")
+        if self.flip_test and self.train.get("arch", "dense") != "dense":
+            raise PstrackError("flip_test is for the dense detector (a MOTIP or AR-MOT run decodes queries)")
         for name in ("train_frames", "eval_frames", "val_frames"):
             parse_range(getattr(self, name))          # bad text fails here, before any work
         names = list(self.associators or [])
@@ -179,7 +186,7 @@ class PipelineConfig:
 RUN_ONLY = ("work", "progress")
 # settings only the steps that link tracks read (they name them in their keys); a step recorded
 # with all settings (a self-training round) does not depend on them
-_LINK_ONLY = ("fill_gaps",)
+_LINK_ONLY = ("fill_gaps", "flip_test")
 _RUN_ONLY_NESTED = {"pseudo": ("workers",), "train": ("threads", "num_workers", "progress")}
 _DATA_STEP_KEYS = ("split", "train_sequences", "train_frames", "val_frames", "noise_sigma", "seed")
 
@@ -313,10 +320,11 @@ class Pipeline:
                     and not set(c.train_sequences) & set(c.eval_sequences))
         return _DATA_STEP_KEYS + (() if disjoint or c.train_frames is not None else ("eval_frames",))
 
-    def _fill_key(self) -> tuple[str, ...]:
-        """``('fill_gaps',)`` when gaps are filled: a key of the steps that link tracks (left
-        out at 0, so the records of runs from before the setting still match)."""
-        return ("fill_gaps",) if self.cfg.fill_gaps else ()
+    def _link_keys(self) -> tuple[str, ...]:
+        """The :data:`_LINK_ONLY` settings that are on (``fill_gaps`` not 0, ``flip_test``):
+        keys of the steps that detect and link for tracking (left out when off, so the
+        records of runs from before a setting still match)."""
+        return tuple(k for k in _LINK_ONLY if getattr(self.cfg, k))
 
     def _seqmap(self, names: list[str] | None) -> str | None:
         if names is None:
@@ -447,7 +455,8 @@ class Pipeline:
                                f"{mode} run's validated checkpoint (val_every, val_frames)", self.work)
         device = resolve_device(self.cfg.device)
         model, run_cfg = load_model(Path(trained["run"]), device, weights=trained["weights"])
-        cached = [(seq, ref, detect_frames_of(model, seq, run_cfg["input_size"], frames, device))
+        cached = [(seq, ref, detect_frames_of(model, seq, run_cfg["input_size"], frames, device,
+                                              flip_test=self.cfg.flip_test))
                   for seq, ref in self.validation_reference(mode, pseudo)]
         best, candidates = choose_associator(cached, frames, self.cfg.associators, self.cfg.fill_gaps)
         for name, c in candidates.items():
@@ -524,7 +533,7 @@ class Pipeline:
                                 association_params=(params or None) if dense else None,
                                 progress=False, sequences=seqs, weights=trained.get("weights"),
                                 keep_detections=dense, associator=associator if dense else "byte",
-                                fill_gaps=self.cfg.fill_gaps)
+                                fill_gaps=self.cfg.fill_gaps, flip_test=self.cfg.flip_test)
         raws, per_seq, fps = [], {}, []
         for seq in seqs:
             res = results[seq.name]
@@ -550,7 +559,8 @@ class Pipeline:
                   "association_fps": n / max(sum(a for _, _, a, _ in fps), 1e-9),
                   "fps": n / max(sum(w for _, _, _, w in fps), 1e-9)}      # end to end, decoding included
         return {"combined": combined, "sequences": per_seq, "timing": timing, "association": params,
-                "associator": associator, "recall": recall, "fill_gaps": self.cfg.fill_gaps}
+                "associator": associator, "recall": recall, "fill_gaps": self.cfg.fill_gaps,
+                "flip_test": self.cfg.flip_test}
 
     def fit_recall(self, run_dir: Path, threshold: float, weights=None, step: int = 4) -> float:
         """Detector recall (IoU 0.5, score >= ``threshold``) on every ``step``-th fit frame of
@@ -561,7 +571,8 @@ class Pipeline:
         found = total = 0
         for seq in self.sequences(self.cfg.train_sequences):
             fit = self.split.fit or (1, seq.length)
-            dets = detect_frames_of(model, seq, cfg["input_size"], fit, device, step=step)
+            dets = detect_frames_of(model, seq, cfg["input_size"], fit, device, step=step,
+                                    flip_test=self.cfg.flip_test)
             gt = read_gt(seq)
             n = int(np.isin(gt.frame, list(dets)).sum())
             found += detection_recall(dets, gt, threshold) * n
@@ -620,7 +631,7 @@ class Pipeline:
                 last_train = f"train_points_round{self.cfg.rounds}" if labels != "pseudo" else f"train_{mode}"
                 choice = self.step(f"associate_{mode}", lambda m=mode, t=trained, lab=labels:
                                    self.choose_association(m, t, lab),
-                                   keys=("associators", *self._fill_key(), *self._data_keys()),
+                                   keys=("associators", *self._link_keys(), *self._data_keys()),
                                    after=("synth", last_train))
                 if isinstance(choice, dict):
                     validation[mode] = {**(validation[mode] or {}), "associator_choice": choice}
@@ -638,7 +649,7 @@ class Pipeline:
                                      lambda m=mode, n=run_name, t=trained, c=choice: self.track_and_score(m, n, t, c),
                                      keys=("eval_sequences", "eval_frames", "association", "render",
                                            "device", "split", "rounds", *(("refit",) if self.cfg.refit else ()),
-                                           *(("associators",) if chooses else ()), *self._fill_key()),
+                                           *(("associators",) if chooses else ()), *self._link_keys()),
                                      after=(("synth", f"train_{mode}", *((f"associate_{mode}",) if chooses else ()))
                                             if run_name is None else None))
         if self._dry:

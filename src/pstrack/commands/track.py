@@ -8,7 +8,9 @@ motip``) identifies them with its ID decoder, under the thresholds ``--det-thres
 ``--newborn-thresh``, ``--id-thresh`` and ``--miss-tolerance`` (defaults: the run's config,
 the paper's 0.3 / 0.6 / 0.2 / 30 frames). ``--fill-gaps N`` fills gaps of up to N frames
 inside each track by linear interpolation (offline: it needs the box after the gap; default
-20, ``--fill-gaps 0`` for the associator's frame-by-frame output).
+20, ``--fill-gaps 0`` for the associator's frame-by-frame output). ``--flip-test`` runs
+each frame through a dense detector twice, as it is and mirrored, and fuses the two outputs:
+half the detector's frames per second, for a little more accuracy (docs/results.md).
 
 Python: :func:`pstrack.track.dataset.track_dataset`.
 """
@@ -59,6 +61,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="fill gaps of at most FRAMES frames inside a track by linear interpolation between "
                         f"its boxes either side (an offline step over the finished tracks; default "
                         f"{DEFAULT_MAX_GAP}; 0 writes only what the associator output, frame by frame)")
+    p.add_argument("--flip-test", dest="flip_test", action="store_true",
+                   help="dense runs: fuse each frame's detector outputs with those of its mirror image "
+                        "(twice the detector's time)")
     g = p.add_argument_group("MOTIP runs (defaults: the run's config; the paper's 0.3 / 0.6 / 0.2 / 30)")
     g.add_argument("--det-thresh", dest="det_thresh", type=float,
                    help="keep detections scoring above this")
@@ -113,7 +118,8 @@ def run(args: argparse.Namespace) -> int:
                             sequences=seqs, bf16=args.bf16,
                             association_params=parse_association(getattr(args, "association", [])) or None,
                             associator=getattr(args, "associator", "byte"),
-                            weights=getattr(args, "weights", None), fill_gaps=getattr(args, "fill_gaps", DEFAULT_MAX_GAP))
+                            weights=getattr(args, "weights", None), fill_gaps=getattr(args, "fill_gaps", DEFAULT_MAX_GAP),
+                            flip_test=getattr(args, "flip_test", False))
     association = "ID decoder" if run_arch(read_run_config(args.model)) == "motip" else "association"
     for name, r in results.items():
         speed = (f"detector {r.detector_fps:.1f} fps, {association} {r.association_fps:.0f} fps, "

@@ -5,6 +5,9 @@ NMS); the ``k`` best peaks of each image are kept, then those scoring at least `
 A peak at cell ``(row, col)`` has its reference point at the cell centre
 ``((col + 0.5) * stride, (row + 0.5) * stride)`` pixels, and its box is that point minus /
 plus the predicted side distances.
+
+:func:`merge_mirrored` fuses the outputs of an image and of its mirror image (the flip test
+of CenterNet-style detectors) before decoding.
 """
 
 from __future__ import annotations
@@ -33,6 +36,20 @@ def ltrb_to_xyxy(centres: torch.Tensor, ltrb: torch.Tensor) -> torch.Tensor:
     """Boxes from reference points ``(..., 2)`` and side distances ``(..., 4)`` (pixels) ->
     ``(..., 4)`` xyxy pixels."""
     return torch.cat([centres - ltrb[..., :2], centres + ltrb[..., 2:]], dim=-1)
+
+
+def merge_mirrored(out: dict[str, torch.Tensor], mirrored: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """Dense outputs of a batch fused with those of the same batch mirrored left-right
+    (``images.flip(-1)``), cell by cell: the mean of the two heat-map probabilities (returned
+    as logits), the mean of the side distances with the mirror's left and right swapped
+    (pixels), and the sum of the embeddings (:func:`decode_detections` L2-normalises them).
+    Both dicts hold ``'heatmap'`` ``(B, 1, h, w)`` logits, ``'ltrb'`` ``(B, 4, h, w)`` and
+    ``'embedding'`` ``(B, D, h, w)``; the result is float32."""
+    back = {k: v.float().flip(-1) for k, v in mirrored.items()}
+    prob = (torch.sigmoid(out["heatmap"].float()) + torch.sigmoid(back["heatmap"])) / 2
+    return {"heatmap": torch.logit(prob.clamp(1e-6, 1 - 1e-6)),
+            "ltrb": (out["ltrb"].float() + back["ltrb"][:, [2, 1, 0, 3]]) / 2,
+            "embedding": out["embedding"].float() + back["embedding"]}
 
 
 @torch.no_grad()

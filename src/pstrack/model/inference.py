@@ -11,7 +11,10 @@ frames of any size and returns, per frame, ``{'boxes' (N, 4) float32 xyxy frame 
   traced copy holds bf16 weights in channels-last layout, so that oneDNN runs its
   convolutions on the CPU's bf16 units (AMX / AVX512-BF16 where present: ~2.8x the frames per
   second of float32 here); the outputs are then no longer those of float32 (``bench/
-  track_speed.py`` measures how far the detections move), so it is an opt-in.
+  track_speed.py`` measures how far the detections move), so it is an opt-in. With
+  ``flip_test`` each frame also goes through the network mirrored and the two outputs are
+  fused before decoding (:func:`~pstrack.model.decode.merge_mirrored`): twice the network
+  time, an opt-in too.
 - :class:`MotipInference`: the query-based arm's detector; every query comes back (score
   floor 0) with its decoder embedding, for the ID decoder
   (:class:`~pstrack.track.motip_tracker.MotipTracker`) to threshold and identify.
@@ -25,7 +28,8 @@ import warnings
 import numpy as np
 import torch
 
-from pstrack.errors import warn
+from pstrack.errors import PstrackError, warn
+from pstrack.model.decode import merge_mirrored
 from pstrack.model.transform import Letterbox
 
 
@@ -68,14 +72,19 @@ class DenseInference:
         batch_size: the batch the trace is made with (other batch sizes work too).
         bf16: on the CPU, bf16 weights and activations (the traced copy in bf16 and
             channels-last; bf16 autocast in eager mode). Not equal to float32 outputs.
+        flip_test: fuse each frame's outputs with those of its mirror image (module doc);
+            needs a model with ``forward_dense`` and ``decode``.
 
     :meth:`detect_frames` is :meth:`prepare_frames` (the letterbox, CPU work a tracking
     loop may run on another thread while the network runs) then :meth:`detect_prepared`.
     """
 
     def __init__(self, model, input_size, device: str = "cpu", optimize: bool = True,
-                 batch_size: int = 8, bf16: bool = False):
+                 batch_size: int = 8, bf16: bool = False, flip_test: bool = False):
+        if flip_test and not (hasattr(model, "forward_dense") and hasattr(model, "decode")):
+            raise PstrackError("the flip test needs a dense detector (forward_dense and decode)")
         self.model = model.eval()
+        self.flip_test = bool(flip_test)
         self.letterbox = Letterbox(input_size)
         self.device = device
         self.bf16 = bf16 and device == "cpu"
@@ -102,14 +111,23 @@ class DenseInference:
             return images.to(torch.bfloat16).contiguous(memory_format=torch.channels_last)
         return images
 
+    def _dense(self, images: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The dense outputs (``heatmap``, ``ltrb``, ``embedding``) of input images."""
+        if self.maps is None:
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
+                return self.model.forward_dense(images)
+        heatmap, ltrb, embedding = self.maps(self._network_input(images))
+        return {"heatmap": heatmap, "ltrb": ltrb, "embedding": embedding}
+
     @torch.no_grad()
     def __call__(self, images: torch.Tensor) -> list[dict]:
         """Detections of input images ``(B, 3, H, W)`` in [0, 1]; boxes in input pixels."""
-        if self.maps is None:
+        if self.maps is None and not self.flip_test:
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
                 return self.model(images)
-        heatmap, ltrb, embedding = self.maps(self._network_input(images))
-        out = {"heatmap": heatmap, "ltrb": ltrb, "embedding": embedding}
+        out = self._dense(images)
+        if self.flip_test:
+            out = merge_mirrored(out, self._dense(images.flip(-1)))
         return self.model.decode(out, tuple(images.shape[-2:]))
 
     def prepare_frames(self, frames: list[np.ndarray]) -> tuple[torch.Tensor, list]:
