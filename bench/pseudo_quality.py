@@ -100,6 +100,9 @@ CANDIDATES = {
     "defaults + size template, auto": dict(_template=True, size_source="auto"),
     "defaults + size template everywhere": dict(_template=True, size_source="template"),
     "defaults + centres smoothed where the masks follow the scene line": dict(centre_fusion="auto"),
+    # box width against the labels' convention (seventh session)
+    **{f"defaults + size template, auto, width x{w}": dict(_template=True, size_source="auto", width_scale=w)
+       for w in (0.95, 0.9, 0.85)},
 }
 TEMPLATE_FRAMES = 160     # frames per group the template's positives are taken from (evenly spread)
 

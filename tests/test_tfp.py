@@ -13,7 +13,7 @@ from pstrack.motion.kalman import KalmanBoxFilter, xyxy_to_xyah
 from pstrack.pseudo.scoring import joint_score
 from pstrack.pseudo.segmenters.base import Segmenter, SegResult
 from pstrack.pseudo.segmenters.grabcut import GrabCutSegmenter
-from pstrack.pseudo.tfp import TFP, TFPConfig, centre_on, choose_negatives
+from pstrack.pseudo.tfp import TFP, TFPConfig, centre_on, choose_negatives, scale_widths
 
 
 class ScriptedSegmenter(Segmenter):
@@ -233,6 +233,25 @@ def test_offline_tfp_with_grabcut_beats_naive_on_drawn_figures():
 def test_centre_on_keeps_size():
     b = centre_on(np.array([0, 0, 10, 20], np.float32), np.array([50, 60], np.float32))
     np.testing.assert_allclose(b, [45, 50, 55, 70])
+
+
+def test_width_scale_narrows_the_written_boxes_only():
+    seg = ScriptedSegmenter(lambda k, p: ([90, 100 + k, 110, 200 + k], 0.6))
+    pts = PointTable.make([1, 2, 3, 4], [1, 1, 1, 1], [[100, 151], [100, 152], [100, 153], [100, 154]])
+    plain = TFP(seg, TFPConfig(negatives=False)).run(frames_by_number, pts, 300, 300)
+    narrow = TFP(seg, TFPConfig(negatives=False, width_scale=0.9)).run(frames_by_number, pts, 300, 300)
+    np.testing.assert_allclose(narrow.xywh[:, 2], plain.xywh[:, 2] * 0.9, rtol=1e-5)     # 20 px -> 18
+    np.testing.assert_allclose(narrow.xywh[:, 3], plain.xywh[:, 3])                     # heights kept
+    np.testing.assert_allclose(narrow.xywh[:, 0] + narrow.xywh[:, 2] / 2,               # same centres
+                               plain.xywh[:, 0] + plain.xywh[:, 2] / 2, atol=1e-4)
+    np.testing.assert_array_equal(narrow.score, plain.score)                           # scores unchanged
+    np.testing.assert_array_equal(narrow.iou_prior, plain.iou_prior)
+    # by hand, clipped to the image
+    np.testing.assert_allclose(scale_widths(np.array([[10, 0, 30, 50], [0, 0, 10, 5]], np.float32), 1.5, 25),
+                               [[5, 0, 25, 50], [0, 0, 12.5, 5]])
+    for bad in (0.0, -1.0, 2.5):
+        with pytest.raises(ValueError, match="width_scale"):
+            TFPConfig(width_scale=bad)
 
 
 def test_config_rejects_unknown_modes():

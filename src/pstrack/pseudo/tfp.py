@@ -156,6 +156,9 @@ class TFPConfig:
             width ``template.aspect`` times it) or ``auto`` (the masks where their heights
             follow the scene line, :attr:`ScenePrior.holds`, as standing people's do; the
             template elsewhere).
+        width_scale: the written boxes' width times this, about their centre (the masks'
+            extent against the box convention of the labels: the offline backend's masks
+            run wider than annotators' boxes); the priors and the scores do not change.
     """
 
     mode: str = "offline"
@@ -188,8 +191,11 @@ class TFPConfig:
     scene_min_explained: float = 0.3
     scene_score: float = 0.0
     size_source: str = "auto"
+    width_scale: float = 1.0
 
     def __post_init__(self):
+        if not 0.0 < self.width_scale <= 2.0:
+            raise ValueError(f"width_scale must be in (0, 2], not {self.width_scale!r}")
         if self.size_source not in SIZE_SOURCES:
             raise ValueError(f"size_source must be one of {SIZE_SOURCES}, not {self.size_source!r}")
         if self.centre_fusion not in ("mean", "smooth", "auto"):
@@ -236,6 +242,17 @@ def choose_negatives(xy: np.ndarray, i: int, tau_dist: float, max_negatives: int
     if max_negatives and max_negatives > 0:
         keep = keep[:max_negatives]
     return xy[keep].reshape(-1, 2)
+
+
+def scale_widths(xyxy: np.ndarray, scale: float, image_width: float) -> np.ndarray:
+    """Boxes ``(N, 4)`` xyxy pixels with their widths times ``scale`` about their centres,
+    clipped to ``[0, image_width]``; heights unchanged (NaN rows stay NaN)."""
+    out = np.array(xyxy, np.float32, copy=True)
+    cx = (out[:, 0] + out[:, 2]) / 2
+    half = (out[:, 2] - out[:, 0]) / 2 * scale
+    out[:, 0] = np.clip(cx - half, 0, image_width)
+    out[:, 2] = np.clip(cx + half, 0, image_width)
+    return out
 
 
 def centre_on(box: np.ndarray, point: np.ndarray) -> np.ndarray:
@@ -377,6 +394,8 @@ class TFP:
         iou_out = np.where(has_prior, iou, np.where(ok, cfg.no_prior_iou, 0.0))
         fell_back = ~ok & has_prior
         score[fell_back] = cfg.fail_score
+        if cfg.width_scale != 1.0:
+            out = scale_widths(out, cfg.width_scale, self._size[0])
         failed = ~ok & ~has_prior
         out[failed] = np.concatenate([pts.xy[failed], pts.xy[failed]], axis=1)
         score[failed] = 0.0
