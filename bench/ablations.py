@@ -51,6 +51,7 @@ from pets import RECIPE  # the detector recipe of the headline benchmark
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "PETS09-S2L1"
 VAL_EVERY = 3            # epochs between validations, as the 8-epoch recipe docs/ablations.md ran with
 FILL_GAPS = 0            # docs/ablations.md's rows were linked without gap filling (pstrack.track.interpolate)
+WIDTH_SCALE = 1.0        # ... and their pseudo boxes made before TFP's width_scale (default 0.85 since)
 TRAIN_FRAMES, EVAL_FRAMES = "1-397", "398-795"
 METRICS = ("HOTA", "DetA", "AssA", "MOTA", "IDF1")
 
@@ -268,7 +269,7 @@ class Setting:
                  "lambda_reg": s.lambda_reg}
         if s.pewa_p > 0:
             model["pewa_p"] = s.pewa_p
-        pseudo = {} if s.tfp else {"negatives": False, "prior": False}
+        pseudo = {"width_scale": WIDTH_SCALE, **({} if s.tfp else {"negatives": False, "prior": False})}
         if s.segmenter != "grabcut":
             pseudo.update(segmenter=s.segmenter, checkpoint=s.checkpoint, device=device)
         return PipelineConfig(work=str(work / "runs" / self.slug), data=proto["data"],

@@ -71,7 +71,8 @@ TARGET_IOU = {"PETS09-S2L1": 0.70, "TUD-Campus": 0.55}
 GROUPS = ("PETS09-S2L1", "TUD-Campus", "MOT17-mini")
 # the defaults before issue 13 (every addition of issue 13 off)
 OLD_DEFAULT = {"motion_min_clicks": 0.0, "scene_prior": "off", "scene_score": 0.0, "grabcut_motion_gate": 0.0, "size_window": 10,
-               "keyframe_denoise": False, "centre_fusion": "mean", "resegment": False, "second_fusion": False}
+               "keyframe_denoise": False, "centre_fusion": "mean", "resegment": False, "second_fusion": False,
+               "width_scale": 1.0}
 CENTRES = {"keyframe_denoise": True, "centre_fusion": "smooth", "resegment": True, "second_fusion": True}
 CANDIDATES = {
     "before issue 13": OLD_DEFAULT,
@@ -102,7 +103,7 @@ CANDIDATES = {
     "defaults + centres smoothed where the masks follow the scene line": dict(centre_fusion="auto"),
     # box width against the labels' convention (seventh session)
     **{f"defaults + size template, auto, width x{w}": dict(_template=True, size_source="auto", width_scale=w)
-       for w in (0.95, 0.9, 0.85)},
+       for w in (1.0, 0.95, 0.9, 0.85)},
 }
 TEMPLATE_FRAMES = 160     # frames per group the template's positives are taken from (evenly spread)
 

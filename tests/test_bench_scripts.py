@@ -78,7 +78,9 @@ def test_ablation_rows_run_what_they_say(ablation_run):
         return json.loads((work / "runs" / run / "row.json").read_text())
 
     naive, tfp_l1, tfp_ugl = (cfg(t["components"][i]["run"]) for i in range(3))
-    assert naive["pseudo"] == {"negatives": False, "prior": False} and tfp_l1["pseudo"] == {}
+    # the documented rows' pseudo boxes were made before TFP's width calibration
+    assert naive["pseudo"] == {"width_scale": 1.0, "negatives": False, "prior": False}
+    assert tfp_l1["pseudo"] == {"width_scale": 1.0}
     assert naive["train"]["model"]["box_loss"] == tfp_l1["train"]["model"]["box_loss"] == "l1"
     assert tfp_ugl["train"]["model"]["box_loss"] == "ugl" and not tfp_ugl["train"]["model"]["use_pewa"]
     assert cfg(t["pewa_p"][1]["run"])["train"]["model"]["pewa_p"] == 0.5

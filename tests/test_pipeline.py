@@ -65,6 +65,33 @@ def test_rerun_skips_finished_steps(finished):
     assert again["scores"] == json.loads(json.dumps(results["scores"]))
 
 
+def test_boxes_made_under_other_pseudo_defaults_stop_the_rerun(finished, tmp_path):
+    """A work folder whose pseudo boxes were made when a default was another (an upgrade
+    changed it) stops at the pseudo step and names the setting; --overwrite redoes the
+    pseudo boxes and keeps the box training (the steps after pseudo follow the digest of its
+    record, as for any setting)."""
+    import shutil
+
+    from pstrack.errors import PstrackError
+    from pstrack.pseudo.labelling import PseudoConfig
+
+    work = tmp_path / "work"
+    shutil.copytree(finished[0], work)
+    marker = work / "steps" / "pseudo.json"
+    info = json.loads(marker.read_text())
+    now = PseudoConfig().width_scale
+    info["record"]["settings"]["pseudo_defaults"]["width_scale"] = now + 0.1    # the older default
+    marker.write_text(json.dumps(info))
+    with pytest.raises(PstrackError, match=rf"step pseudo .*pseudo_defaults.width_scale: {now + 0.1} -> {now}"):
+        run_pipeline(_cfg(work), log=lambda *a: None)
+    said = []
+    n = torch.get_num_threads()
+    run_pipeline(_cfg(work), log=said.append, overwrite=True)
+    torch.set_num_threads(n)
+    assert "[pseudo] ..." in said
+    assert any(s.startswith("[train_box] done before, skipped") for s in said)
+
+
 def test_run_command_reads_a_config_file(tmp_path, capsys):
     cfg = _cfg(tmp_path / "w")
     cfg.modes = ["box"]

@@ -110,7 +110,7 @@ def test_tfp_takes_sizes_from_the_template_where_the_masks_do_not_follow_the_sce
     # the template's answer: 2.5 x (the row / 10) pixels tall (a stand-in for a fitted one)
     monkeypatch.setattr(st, "estimate_heights", lambda t, image, c: 2.5 * np.asarray(c)[:, 1] / 10)
     template = st.SizeTemplate(np.zeros(st.feature_size(), np.float32), 0.0, aspect=0.4)
-    tfp = TFP(HalfHeightSegmenter(scene), TFPConfig(negatives=False, size_source=source), template)
+    tfp = TFP(HalfHeightSegmenter(scene), TFPConfig(negatives=False, size_source=source, width_scale=1.0), template)
     table = tfp.run(img, pts, 800, 600)
     assert tfp.size_source_used == expect
     h = table.xywh[:, 3]
@@ -121,7 +121,7 @@ def test_tfp_takes_sizes_from_the_template_where_the_masks_do_not_follow_the_sce
     else:
         np.testing.assert_allclose(h, 20 + 0.3 * rows if scene else 30.0, rtol=0.05)
     # without a template, TFP never asks for one
-    plain = TFP(HalfHeightSegmenter(scene), TFPConfig(negatives=False, size_source=source))
+    plain = TFP(HalfHeightSegmenter(scene), TFPConfig(negatives=False, size_source=source, width_scale=1.0))
     plain.run(img, pts, 800, 600)
     assert plain.size_source_used == "mask"
     with pytest.raises(ValueError, match="size_source"):

@@ -1,5 +1,7 @@
 """TFP: negatives, the Kalman prior (hand-worked numbers), S_joint, failures, the offline
-smoother and an end-to-end run with GrabCut on drawn frames."""
+smoother and an end-to-end run with GrabCut on drawn frames. The tests of the loop's
+mechanics write the segmenter's or the prior's box as it is (``width_scale=1.0``); the
+width calibration has its own test."""
 
 from __future__ import annotations
 
@@ -91,7 +93,7 @@ def test_causal_prior_is_the_kalman_prediction_and_feeds_back():
     boxes = {1: [75, 150 - 50, 125, 150 + 50], 2: [77, 100, 127, 200], 3: [79, 100, 129, 200]}
     seg = ScriptedSegmenter(lambda k, p: (boxes[k], 0.9))
     pts = PointTable.make([1, 2, 3], [7, 7, 7], [[100, 150], [102, 150], [104, 150]])
-    cfg = TFPConfig(mode="causal", recentre=False, negatives=False)
+    cfg = TFPConfig(mode="causal", recentre=False, negatives=False, width_scale=1.0)
     table = TFP(seg, cfg).run(frames_by_number, pts, 300, 200)
     prompts = {k: p for k, p in seg.calls}
     assert prompts[1][0].box is None                     # first appearance: no prior
@@ -121,7 +123,7 @@ def test_written_score_is_s_joint_of_s_seg_and_iou_with_prior():
     box = [90, 100, 110, 200]
     seg = ScriptedSegmenter(lambda k, p: ([90, 100 + k, 110, 200 + k], 0.6))
     pts = PointTable.make([1, 2, 3, 4], [1, 1, 1, 1], [[100, 151], [100, 152], [100, 153], [100, 154]])
-    cfg = TFPConfig(alpha=0.7, beta=0.25, recentre=False, negatives=False)
+    cfg = TFPConfig(alpha=0.7, beta=0.25, recentre=False, negatives=False, width_scale=1.0)
     table = TFP(seg, cfg).run(frames_by_number, pts, 300, 300)
     assert len(table) == 4
     np.testing.assert_allclose(table.xywh[:, 2:], [[box[2] - box[0], box[3] - box[1]]] * 4, atol=1e-3)
@@ -152,7 +154,7 @@ def test_failed_masks_fall_back_to_the_prior_or_score_zero():
     seg = ScriptedSegmenter(answer)
     pts = PointTable.make([1, 2, 3, 4, 1], [1, 1, 1, 1, 2],
                           [[100, 150], [100, 150], [100, 150], [100, 150], [250, 60]])
-    cfg = TFPConfig(fail_score=0.05, negatives=False)
+    cfg = TFPConfig(fail_score=0.05, negatives=False, width_scale=1.0)
     table = TFP(seg, cfg).run(frames_by_number, pts, 300, 300)
     t1 = table.select(table.id == 1)
     f3 = t1.select(t1.frame == 3)
@@ -179,7 +181,7 @@ def test_offline_smoother_fills_gaps_and_rejects_one_frame_outliers():
     seg = ScriptedSegmenter(answer)
     n = 20
     pts = PointTable.make(np.arange(1, n + 1), np.ones(n), np.stack([100 + 2 * np.arange(n), np.full(n, 150)], 1))
-    table = TFP(seg, TFPConfig(negatives=False)).run(frames_by_number, pts, 400, 300)
+    table = TFP(seg, TFPConfig(negatives=False, width_scale=1.0)).run(frames_by_number, pts, 400, 300)
     wh = table.xywh[:, 2:]
     np.testing.assert_allclose(wh, np.tile([40, 100], (n, 1)), atol=1.0)
     np.testing.assert_allclose(table.xywh[:, :2] + wh / 2, pts.xy, atol=1e-3)   # centred on the points
@@ -238,7 +240,7 @@ def test_centre_on_keeps_size():
 def test_width_scale_narrows_the_written_boxes_only():
     seg = ScriptedSegmenter(lambda k, p: ([90, 100 + k, 110, 200 + k], 0.6))
     pts = PointTable.make([1, 2, 3, 4], [1, 1, 1, 1], [[100, 151], [100, 152], [100, 153], [100, 154]])
-    plain = TFP(seg, TFPConfig(negatives=False)).run(frames_by_number, pts, 300, 300)
+    plain = TFP(seg, TFPConfig(negatives=False, width_scale=1.0)).run(frames_by_number, pts, 300, 300)
     narrow = TFP(seg, TFPConfig(negatives=False, width_scale=0.9)).run(frames_by_number, pts, 300, 300)
     np.testing.assert_allclose(narrow.xywh[:, 2], plain.xywh[:, 2] * 0.9, rtol=1e-5)     # 20 px -> 18
     np.testing.assert_allclose(narrow.xywh[:, 3], plain.xywh[:, 3])                     # heights kept

@@ -258,7 +258,9 @@ def test_ddp_two_processes_on_cpu(dataset, tmp_path):
            "--points", str(dataset / "points"), "--pseudo", str(dataset / "pseudo"), "--out", str(out),
            "--config", str(cfg_file), "--epochs", "1", "--input-size", "96x128", "--batch-size", "4",
            "--device", "cpu", "--threads", "1", "--quiet"]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=env)
+    # the timeout only stops a hung rendezvous: on a 2-core machine busy with other jobs two
+    # processes took over 120 s
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=400, env=env)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-4000:]
     assert proc.stdout.count("trained model:") == 1                # rank 0 alone reports and writes
     steps = _rows(out / "losses.csv")

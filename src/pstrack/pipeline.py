@@ -189,6 +189,22 @@ RUN_ONLY = ("work", "progress")
 _LINK_ONLY = ("fill_gaps", "flip_test")
 _RUN_ONLY_NESTED = {"pseudo": ("workers",), "train": ("threads", "num_workers", "progress")}
 _DATA_STEP_KEYS = ("split", "train_sequences", "train_frames", "val_frames", "noise_sigma", "seed")
+# PseudoConfig fields that say where pseudo-labelling reads and writes or how it runs, not
+# what boxes it makes
+_PSEUDO_RUN_ONLY = ("data", "points", "out", "workers", "device")
+
+
+def pseudo_defaults(pseudo: dict) -> dict:
+    """The pseudo-labelling settings a pipeline's ``pseudo`` mapping leaves to pstrack's
+    defaults, with their values (:class:`~pstrack.pseudo.labelling.PseudoConfig`): part of
+    the record of every step that depends on the pseudo boxes, so that a work folder whose
+    boxes were made under other defaults (an upgrade) stops there and names the setting,
+    instead of training on boxes the current defaults would not make."""
+    from dataclasses import fields
+
+    defaults = PseudoConfig()
+    return {f.name: getattr(defaults, f.name) for f in fields(PseudoConfig)
+            if f.name not in pseudo and f.name not in _PSEUDO_RUN_ONLY}
 
 
 class Pipeline:
@@ -235,6 +251,8 @@ class Pipeline:
             settings = {k: v for k, v in values.items() if k not in RUN_ONLY + _LINK_ONLY}
         else:
             settings = {k: values[k] for k in keys}
+        if isinstance(settings.get("pseudo"), dict):
+            settings["pseudo_defaults"] = pseudo_defaults(settings["pseudo"])
         for key, drop in _RUN_ONLY_NESTED.items():      # how a step runs, not what it makes
             if isinstance(settings.get(key), dict):
                 settings[key] = {k: v for k, v in settings[key].items() if k not in drop}

@@ -27,7 +27,11 @@ def demo_config(work: str = "pstrack-demo", data: str | None = None, epochs: int
     training frames validate (checkpoint and BYTE's thresholds), never the scored ones."""
     train = {"epochs": epochs or 6, "input_size": [256, 320], "batch_size": 8, "threads": threads}
     if data is None:
-        return PipelineConfig(work=work, seed=seed,
+        # the synthetic figures' gt boxes are their drawn extents, which the masks follow:
+        # TFP's width calibration (width_scale 0.85, made for annotators' boxes of real
+        # pedestrians) lowers their pseudo boxes' IoU (0.530 -> 0.469 on held-out synthetic
+        # sequences, docs/results.md), so the synthetic demo keeps the masks' widths
+        return PipelineConfig(work=work, seed=seed, pseudo={"width_scale": 1.0},
                               synth={"num_seqs": 4, "num_frames": 120, "num_objects": 6, "seed": seed},
                               train_frames=train_frames or "1-80", eval_frames=eval_frames or "81-120",
                               train=train)

@@ -158,7 +158,9 @@ class TFPConfig:
             template elsewhere).
         width_scale: the written boxes' width times this, about their centre (the masks'
             extent against the box convention of the labels: the offline backend's masks
-            run wider than annotators' boxes); the priors and the scores do not change.
+            run 4-16 % wider than annotators' boxes); the priors and the scores do not
+            change. Default 0.85: chosen by leave-one-out over PETS09-S2L1, TUD-Campus and
+            MOT17-mini (docs/results.md, issue 13).
     """
 
     mode: str = "offline"
@@ -191,7 +193,7 @@ class TFPConfig:
     scene_min_explained: float = 0.3
     scene_score: float = 0.0
     size_source: str = "auto"
-    width_scale: float = 1.0
+    width_scale: float = 0.85
 
     def __post_init__(self):
         if not 0.0 < self.width_scale <= 2.0:
