@@ -231,28 +231,22 @@ def test_validation_chooses_the_associator_before_the_scored_frames_are_read(tmp
     assert "associate_points" not in gt_reads and "track_points" in gt_reads
     again = Pipeline(cfg, log=lambda *a: None).run()             # a rerun skips every step
     assert again["scores"]["points"]["combined"] == scored["combined"]
-    # gap filling changes the linking steps only: the choice and the tracks are redone under
-    # it (a run without --overwrite stops on the difference), the training is kept
+    # gap filling, and then the flip test (it detects the validation and scored frames anew),
+    # change the linking steps only: the choice and the tracks are redone under each (a run
+    # without --overwrite stops on the difference), the training is kept
     from dataclasses import replace
 
     assert scored["fill_gaps"] == cfg.fill_gaps == 20                # the default
-    filled = replace(cfg, fill_gaps=3)
-    with pytest.raises(PstrackError, match="associate_points"):
-        Pipeline(filled, log=lambda *a: None).run()
-    lines = []
-    redo = Pipeline(filled, log=lines.append, overwrite=True).run()
-    assert any(line.startswith("[train_points] done before, skipped") for line in lines)
-    assert "[associate_points] ..." in lines and "[track_points] ..." in lines
-    assert redo["scores"]["points"]["fill_gaps"] == 3
-    # so does the flip test: it detects the validation and scored frames anew
-    flipped = replace(filled, flip_test=True)
-    with pytest.raises(PstrackError, match="associate_points"):
-        Pipeline(flipped, log=lambda *a: None).run()
-    lines = []
-    redo = Pipeline(flipped, log=lines.append, overwrite=True).run()
-    assert any(line.startswith("[train_points] done before, skipped") for line in lines)
-    assert "[associate_points] ..." in lines and "[track_points] ..." in lines
-    assert redo["scores"]["points"]["flip_test"] is True
+    changed = cfg
+    for key, value in (("fill_gaps", 3), ("flip_test", True)):
+        changed = replace(changed, **{key: value})
+        with pytest.raises(PstrackError, match="associate_points"):
+            Pipeline(changed, log=lambda *a: None).run()
+        lines = []
+        redo = Pipeline(changed, log=lines.append, overwrite=True).run()
+        assert any(line.startswith("[train_points] done before, skipped") for line in lines)
+        assert "[associate_points] ..." in lines and "[track_points] ..." in lines
+        assert redo["scores"]["points"][key] == value
 
 
 @pytest.mark.parametrize("settings, match", [

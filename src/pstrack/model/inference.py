@@ -122,7 +122,7 @@ class DenseInference:
     @torch.no_grad()
     def __call__(self, images: torch.Tensor) -> list[dict]:
         """Detections of input images ``(B, 3, H, W)`` in [0, 1]; boxes in input pixels."""
-        if self.maps is None and not self.flip_test:
+        if not hasattr(self.model, "forward_dense"):          # any module mapping images to detections
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
                 return self.model(images)
         out = self._dense(images)
