@@ -52,6 +52,7 @@ DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "PETS09-S2L1"
 VAL_EVERY = 3            # epochs between validations, as the 8-epoch recipe docs/ablations.md ran with
 FILL_GAPS = 0            # docs/ablations.md's rows were linked without gap filling (pstrack.track.interpolate)
 WIDTH_SCALE = 1.0        # ... and their pseudo boxes made before TFP's width_scale (default 0.85 since)
+PRECISION = "fp32"       # ... and detected in float32 (precision auto, bf16 on CPUs with bf16 units, since)
 TRAIN_FRAMES, EVAL_FRAMES = "1-397", "398-795"
 METRICS = ("HOTA", "DetA", "AssA", "MOTA", "IDF1")
 
@@ -277,7 +278,7 @@ class Setting:
                               noise_sigma=s.noise_sigma, seed=proto["seed"], pseudo=pseudo,
                               train={**proto["train"], "model": model}, modes=["points"],
                               val_every=proto.get("val_every", VAL_EVERY), refit=proto.get("refit", False),
-                              fill_gaps=FILL_GAPS, render=False, device=device,
+                              fill_gaps=FILL_GAPS, precision=PRECISION, render=False, device=device,
                               progress=progress)
 
 

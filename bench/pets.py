@@ -10,6 +10,8 @@ interpolation, in the validation that chooses the associator and in the scored t
 (``--fill-gaps 0``: the associator's own output, as the figures before 2026-12-15's sixth
 session were made). ``--flip-test``: the detector fuses each frame's outputs with its mirror
 image's, in the same places (off by default: it halves the detector's frames per second).
+``--precision`` (default ``auto``: bf16 on a CPU with bf16 units, as ``pstrack track``) is the
+detector's arithmetic in the same places; the checkpoint is chosen in float32.
 
 - point-supervised: gt box centres of frames 1-397 -> TFP pseudo boxes (default offline
   GrabCut backend) -> PEWA + UGL training; validated against its own pseudo boxes;
@@ -79,7 +81,8 @@ def score_models(work: Path, data: Path, results: dict, tag: str, refit: bool,
     made = {mode: {"weights": str(_scored_model(work, mode, refit)[1].relative_to(work)),
                    "associator": s.get("associator", "byte"),
                    "association": s.get("association") or {}, "fill_gaps": s.get("fill_gaps", 0),
-                   **({"flip_test": True} if s.get("flip_test") else {})}
+                   **({"flip_test": True} if s.get("flip_test") else {}),
+                   **({"precision": "bf16"} if s.get("precision") == "bf16" else {})}
             for mode, s in results["scores"].items()}
     if done.is_file():
         found = json.loads(done.read_text())
@@ -91,7 +94,7 @@ def score_models(work: Path, data: Path, results: dict, tag: str, refit: bool,
         res = track_dataset(run, data, work / f"{tag}_{mode}", device, frames=frames,
                             association_params=s.get("association") or None, progress=False,
                             associator=s.get("associator", "byte"), fill_gaps=s.get("fill_gaps", 0),
-                            flip_test=bool(s.get("flip_test")),
+                            flip_test=bool(s.get("flip_test")), precision=s.get("precision", "fp32"),
                             sequences=[seq], weights=weights if weights.is_file() else None)
         pred = read_mot(work / f"{tag}_{mode}" / f"{seq.name}.txt")
         raw = (score_sequence(read_gt(seq), pred, frames=frames) if frames
@@ -187,6 +190,9 @@ def main(argv=None) -> int:
     ap.add_argument("--flip-test", action="store_true",
                     help="detect with the flip test (each frame and its mirror image, outputs fused) in the "
                          "validation that chooses the associator, the scored tracks and across videos")
+    ap.add_argument("--precision", default="auto", choices=("auto", "bf16", "fp32"),
+                    help="the detector's arithmetic in the association choice, the scored tracks and across "
+                         "videos (default auto: bf16 on a CPU with bf16 units, float32 elsewhere)")
     ap.add_argument("--overwrite", action="store_true",
                     help="redo the steps of a seed folder whose settings changed (e.g. a new --fill-gaps: "
                          "the association choice and the tracks), keeping the finished training")
@@ -221,7 +227,7 @@ def main(argv=None) -> int:
                              eval_frames=args.eval_frames, noise_sigma=args.noise_sigma, seed=seed, train=train, render=args.render,
                              modes=args.modes.split(","), device="cpu", val_every=args.val_every,
                              refit=args.refit, associators=args.associators.split(","),
-                             fill_gaps=args.fill_gaps, flip_test=args.flip_test)
+                             fill_gaps=args.fill_gaps, flip_test=args.flip_test, precision=args.precision)
         t0 = time.perf_counter()
         results = run_pipeline(cfg, overwrite=args.overwrite)
         if args.cross_video and Path(args.cross_video).is_dir():
@@ -245,7 +251,8 @@ def main(argv=None) -> int:
                   f"{_pct(v.get('HOTA', float('nan')))}, epoch {v.get('epoch')}); recall at "
                   f"{rec['threshold']}: fit {_pct(rec['fit'])} / scored {_pct(rec['scored'])}; "
                   f"{t['fps']:.1f} fps end to end (detector {t['detector_fps']:.1f}); gaps filled up to "
-                  f"{s.get('fill_gaps', 0)} frames" + ("; flip test" if s.get("flip_test") else ""))
+                  f"{s.get('fill_gaps', 0)} frames" + ("; flip test" if s.get("flip_test") else "")
+                  + f"; {s.get('precision', 'fp32')}")
             if "cross" in results:
                 c = results["cross"][mode]
                 print(f"{mode} on TUD-Campus: " + ", ".join(f"{k} {_pct(c[k])}" for k in KEYS))

@@ -16,7 +16,8 @@ Usage::
    included): ``fp32`` (reading on the same thread, as before issue 16), ``fp32 + prefetch``
    (the next batch decoded and letterboxed on a second thread; the tracks are asserted
    equal to the first), ``bf16 + prefetch`` (the traced network in bf16 channels-last: the
-   CPU's bf16 units; opt-in, its outputs differ); with ``--flip-test`` also both with the
+   CPU's bf16 units; what ``precision: auto`` runs on a CPU that has them, its outputs
+   differ from float32's); with ``--flip-test`` also both with the
    flip test (each frame and its mirror image through the network, outputs fused).
 3. **bf16 against float32** on ``--check-frames`` (with ``--model`` and gt): detections
    matched at IoU >= 0.5, score differences, and HOTA / IDF1 of both (BYTE with the run's
@@ -165,6 +166,7 @@ def _match(a: dict, b: dict, threshold: float) -> tuple[int, int, list[float]]:
 def main(argv=None) -> int:
     from pstrack.data.groundtruth import read_gt
     from pstrack.data.motio import read_mot
+    from pstrack.devices import inference_bf16
     from pstrack.eval.metrics import evaluate_sequence
     from pstrack.model.inference import DenseInference
     from pstrack.model.transform import DEFAULT_INPUT_SIZE
@@ -184,6 +186,8 @@ def main(argv=None) -> int:
               f"input {size[0]}x{size[1]}, batch {args.batch_size}, torch threads "
               f"{torch.get_num_threads()}, {'run ' + args.model if args.model else 'random weights'}")
         print(f"load average at start: {out['load_start']} ({os.cpu_count()} CPUs)")
+        out["precision_auto"] = "bf16" if inference_bf16("auto", "cpu") else "fp32"
+        print(f"precision auto (pstrack's default) runs {out['precision_auto']} on this CPU")
         assoc = dict(run_cfg.get("association", {}) or {})
         fp32 = DenseInference(model, size, "cpu", batch_size=args.batch_size)
         variants = {"fp32": (fp32, False), "fp32 + prefetch": (fp32, True)}

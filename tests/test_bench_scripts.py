@@ -81,6 +81,7 @@ def test_ablation_rows_run_what_they_say(ablation_run):
     # the documented rows' pseudo boxes were made before TFP's width calibration
     assert naive["pseudo"] == {"width_scale": 1.0, "negatives": False, "prior": False}
     assert tfp_l1["pseudo"] == {"width_scale": 1.0}
+    assert naive["precision"] == tfp_ugl["precision"] == "fp32"          # ... and detected in float32
     assert naive["train"]["model"]["box_loss"] == tfp_l1["train"]["model"]["box_loss"] == "l1"
     assert tfp_ugl["train"]["model"]["box_loss"] == "ugl" and not tfp_ugl["train"]["model"]["use_pewa"]
     assert cfg(t["pewa_p"][1]["run"])["train"]["model"]["pewa_p"] == 0.5
@@ -207,13 +208,14 @@ def test_pets_cross_video_scores_are_made_again_for_other_weights_or_linking(tmp
 
     pets = load_bench("pets")
     data = make_sequence(tmp_path / "data", "seqA", frames=3)
-    calls = []
+    calls, precisions = [], []
 
     class Result:
         fps = 30.0
 
     def fake_track(run, data_, out, device, **kw):
         calls.append((Path(run).name, Path(kw["weights"]).name if kw["weights"] else None, kw["fill_gaps"]))
+        precisions.append(kw["precision"])
         Path(out).mkdir(parents=True, exist_ok=True)
         (Path(out) / "seqA.txt").write_text("1,1,10,10,20,40,0.9,-1,-1,-1\n")
         return {"seqA": Result()}
@@ -232,3 +234,7 @@ def test_pets_cross_video_scores_are_made_again_for_other_weights_or_linking(tmp
     results["scores"]["box"]["fill_gaps"] = 0                                    # other linking
     pets.score_models(work, data, results, "cross", refit=True)
     assert calls[-1] == ("run_box_refit", "chosen.pt", 0) and len(calls) == 3
+    assert precisions == ["fp32"] * 3                     # a results file from before the setting
+    results["scores"]["box"]["precision"] = "bf16"                               # detected in bf16
+    pets.score_models(work, data, results, "cross", refit=True)
+    assert len(calls) == 4 and precisions[-1] == "bf16"

@@ -211,7 +211,8 @@ def test_validation_chooses_the_associator_before_the_scored_frames_are_read(tmp
     cfg = PipelineConfig(work=str(work), synth={"num_seqs": 1, "num_frames": 14, "num_objects": 3,
                                                 "width": 128, "height": 96, "seed": 2},
                          train_frames="1-10", eval_frames="11-14", val_every=1, train=dict(TINY),
-                         modes=["points"], associators=["byte", "sort"], render=False, progress=False)
+                         modes=["points"], associators=["byte", "sort"], render=False, progress=False,
+                         precision="fp32")
     gt_reads = []
     results, reads = run_spied(cfg, gt_reads)
     choice = json.loads((work / "steps" / "associate_points.json").read_text())["result"]
@@ -231,14 +232,14 @@ def test_validation_chooses_the_associator_before_the_scored_frames_are_read(tmp
     assert "associate_points" not in gt_reads and "track_points" in gt_reads
     again = Pipeline(cfg, log=lambda *a: None).run()             # a rerun skips every step
     assert again["scores"]["points"]["combined"] == scored["combined"]
-    # gap filling, and then the flip test (it detects the validation and scored frames anew),
-    # change the linking steps only: the choice and the tracks are redone under each (a run
+    # gap filling, then the flip test and bf16 detection (they detect the validation and
+    # scored frames anew), change the linking steps only: the choice and the tracks are redone under each (a run
     # without --overwrite stops on the difference), the training is kept
     from dataclasses import replace
 
     assert scored["fill_gaps"] == cfg.fill_gaps == 20                # the default
     changed = cfg
-    for key, value in (("fill_gaps", 3), ("flip_test", True)):
+    for key, value in (("fill_gaps", 3), ("flip_test", True), ("precision", "bf16")):
         changed = replace(changed, **{key: value})
         with pytest.raises(PstrackError, match="associate_points"):
             Pipeline(changed, log=lambda *a: None).run()
@@ -256,6 +257,8 @@ def test_validation_chooses_the_associator_before_the_scored_frames_are_read(tmp
     ({"associators": ["byte", "sort"], "association": {"high_score_threshold": 0.3}}, "set one of the two"),
     ({"flip_test": "yes"}, "flip_test must be true or false"),
     ({"flip_test": True, "train": {"arch": "motip"}}, "flip_test is for the dense detector"),
+    ({"precision": "half"}, "precision must be one of auto, bf16, fp32"),
+    ({"precision": "bf16", "train": {"arch": "motip"}}, "precision bf16 is for the dense detector"),
 ])
 def test_bad_associator_settings_are_refused(settings, match):
     from pstrack.pipeline import PipelineConfig

@@ -223,13 +223,40 @@ def test_track_dataset_uses_the_default_byte_thresholds(tmp_path, run_dir, monke
     assert made[0].new_track_threshold == DETECTOR_BYTE_DEFAULTS["new_track_threshold"]
 
 
-def test_track_command_bf16_writes_the_same_format(tmp_path, run_dir):
+def test_track_command_bf16_writes_the_same_format(tmp_path, run_dir, capsys):
     data = make_sequence(tmp_path / "data", frames=4, width=64, height=48)
     out = tmp_path / "tracks"
-    assert main(["track", "--model", str(run_dir), "--data", str(data), "--out", str(out), "--bf16",
-                 "--device", "cpu"]) == 0
+    assert main(["track", "--model", str(run_dir), "--data", str(data), "--out", str(out),
+                 "--precision", "bf16", "--device", "cpu"]) == 0
     rows = (out / "seq01.txt").read_text().splitlines()
     assert rows and all(r.endswith(",-1,-1,-1") and len(r.split(",")) == 10 for r in rows)
+    assert "detector (bf16)" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("has_units", [True, False])
+def test_precision_auto_is_bf16_only_on_a_cpu_with_bf16_units(monkeypatch, run_dir, has_units):
+    import pstrack.track.dataset as tracking
+    from pstrack import devices
+    from pstrack.runs import load_model
+
+    monkeypatch.setattr(devices, "cpu_has_bf16_units", lambda: has_units)
+    assert devices.inference_bf16("auto", "cpu") is has_units
+    assert devices.inference_bf16("auto", "cuda") is False          # CUDA: float32 (no CPU bf16 path)
+    assert devices.inference_bf16("fp32", "cpu") is False
+    assert devices.inference_bf16("bf16", "cpu") is True
+    model, cfg = load_model(run_dir, device="cpu")
+    assert tracking.run_detector(model, cfg, "cpu").bf16 is has_units   # the default is auto
+    assert tracking.run_detector(model, cfg, "cpu", precision="fp32").bf16 is False
+
+
+def test_bad_precisions_are_refused():
+    from pstrack import devices
+    from pstrack.errors import PstrackError
+
+    with pytest.raises(PstrackError, match="precision must be one of auto, bf16, fp32, got 'half'"):
+        devices.inference_bf16("half", "cpu")
+    with pytest.raises(PstrackError, match="precision bf16 is the CPU's bf16 path"):
+        devices.inference_bf16("bf16", "cuda")
 
 
 def test_track_command_flip_test(tmp_path, run_dir, capsys):

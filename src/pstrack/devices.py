@@ -28,3 +28,31 @@ def amp_dtype(amp: str, device: str) -> torch.dtype | None:
     if amp == "bf16" or not device.startswith("cuda"):
         return torch.bfloat16
     return torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
+
+
+INFERENCE_PRECISIONS = ("auto", "bf16", "fp32")
+
+
+def cpu_has_bf16_units() -> bool:
+    """Whether this CPU does bf16 arithmetic in hardware (AVX512-BF16 or AMX, as torch
+    reports them); without them bf16 is emulated and slower than float32."""
+    checks = ("_is_avx512_bf16_supported", "_is_amx_tile_supported")
+    return any(bool(getattr(torch.cpu, name, lambda: False)()) for name in checks)
+
+
+def inference_bf16(precision: str, device: str) -> bool:
+    """Whether a dense detector tracks in bf16 for ``precision`` on ``device``: ``fp32`` no;
+    ``bf16`` yes (CPU only: an error on CUDA); ``auto`` on a CPU with bf16 units
+    (:func:`cpu_has_bf16_units`), float32 elsewhere. On the validation frames of the PETS
+    benchmark's six detectors bf16 moved HOTA by 0.02-0.09 and found 99.8-100 % of
+    float32's detections (docs/results.md)."""
+    if precision not in INFERENCE_PRECISIONS:
+        raise PstrackError(f"precision must be one of {', '.join(INFERENCE_PRECISIONS)}, got {precision!r}")
+    if precision == "fp32":
+        return False
+    on_cpu = str(device) == "cpu"
+    if precision == "bf16":
+        if not on_cpu:
+            raise PstrackError(f"precision bf16 is the CPU's bf16 path; on {device} use auto or fp32")
+        return True
+    return on_cpu and cpu_has_bf16_units()

@@ -48,7 +48,7 @@ from pstrack.data.motio import read_mot
 from pstrack.data.sequence import find_sequences
 from pstrack.data.splits import parse_range, range_text, resolve_split
 from pstrack.data.synthetic import SynthConfig, generate_dataset
-from pstrack.devices import resolve_device
+from pstrack.devices import INFERENCE_PRECISIONS, inference_bf16, resolve_device
 from pstrack.errors import PstrackError, PstrackWarning
 from pstrack.eval.metrics import combine_scores, score_sequence, summarise
 from pstrack.eval.pseudo_quality import pseudo_quality
@@ -117,6 +117,9 @@ class PipelineConfig:
     0: none. ``flip_test``: the dense detector's outputs fused with those of the mirror image
     (:class:`~pstrack.model.inference.DenseInference`; twice the network time) in the same
     places: the association choice, the scored tracks and their recall figures (default off).
+    ``precision``: the dense detector's arithmetic in those places (``auto``: bf16 on a CPU
+    with bf16 units, float32 elsewhere; ``bf16``, ``fp32``;
+    :func:`~pstrack.devices.inference_bf16`); the checkpoint is chosen in float32.
     """
 
     work: str = "pstrack-demo"
@@ -142,6 +145,7 @@ class PipelineConfig:
     refit: bool = False
     fill_gaps: int = DEFAULT_MAX_GAP
     flip_test: bool = False
+    precision: str = "auto"
     render: bool = True
     device: str = "auto"
     progress: bool = True
@@ -165,6 +169,11 @@ class PipelineConfig:
             raise PstrackError(f"flip_test must be true or false, got {self.flip_test!r}")
         if self.flip_test and self.train.get("arch", "dense") != "dense":
             raise PstrackError("flip_test is for the dense detector (a MOTIP or AR-MOT run decodes queries)")
+        if self.precision not in INFERENCE_PRECISIONS:
+            raise PstrackError(f"precision must be one of {', '.join(INFERENCE_PRECISIONS)}, "
+                               f"got {self.precision!r}")
+        if self.precision == "bf16" and self.train.get("arch", "dense") != "dense":
+            raise PstrackError("precision bf16 is for the dense detector (MOTIP and AR-MOT runs use AMP on CUDA)")
         for name in ("train_frames", "eval_frames", "val_frames"):
             parse_range(getattr(self, name))          # bad text fails here, before any work
         names = list(self.associators or [])
@@ -186,7 +195,7 @@ class PipelineConfig:
 RUN_ONLY = ("work", "progress")
 # settings only the steps that link tracks read (they name them in their keys); a step recorded
 # with all settings (a self-training round) does not depend on them
-_LINK_ONLY = ("fill_gaps", "flip_test")
+_LINK_ONLY = ("fill_gaps", "flip_test", "precision")
 _RUN_ONLY_NESTED = {"pseudo": ("workers",), "train": ("threads", "num_workers", "progress")}
 _DATA_STEP_KEYS = ("split", "train_sequences", "train_frames", "val_frames", "noise_sigma", "seed")
 # PseudoConfig fields that say where pseudo-labelling reads and writes or how it runs, not
@@ -251,6 +260,8 @@ class Pipeline:
             settings = {k: v for k, v in values.items() if k not in RUN_ONLY + _LINK_ONLY}
         else:
             settings = {k: values[k] for k in keys}
+            if "precision" in settings:             # as it resolved here (only recorded when bf16)
+                settings["precision"] = "bf16"
         if isinstance(settings.get("pseudo"), dict):
             settings["pseudo_defaults"] = pseudo_defaults(settings["pseudo"])
         for key, drop in _RUN_ONLY_NESTED.items():      # how a step runs, not what it makes
@@ -339,10 +350,20 @@ class Pipeline:
         return _DATA_STEP_KEYS + (() if disjoint or c.train_frames is not None else ("eval_frames",))
 
     def _link_keys(self) -> tuple[str, ...]:
-        """The :data:`_LINK_ONLY` settings that are on (``fill_gaps`` not 0, ``flip_test``):
-        keys of the steps that detect and link for tracking (left out when off, so the
-        records of runs from before a setting still match)."""
-        return tuple(k for k in _LINK_ONLY if getattr(self.cfg, k))
+        """The :data:`_LINK_ONLY` settings that are on (``fill_gaps`` not 0, ``flip_test``,
+        ``precision`` resolving to bf16): keys of the steps that detect and link for
+        tracking (left out when off, so the records of runs from before a setting still
+        match)."""
+        on = {"fill_gaps": bool(self.cfg.fill_gaps), "flip_test": self.cfg.flip_test, "precision": self.bf16}
+        return tuple(k for k in _LINK_ONLY if on[k])
+
+    @property
+    def bf16(self) -> bool:
+        """Whether the dense detector detects in bf16 for tracking and its choices
+        (``precision`` as it resolves on this machine)."""
+        if self.cfg.train.get("arch", "dense") != "dense":
+            return False
+        return inference_bf16(self.cfg.precision, resolve_device(self.cfg.device))
 
     def _seqmap(self, names: list[str] | None) -> str | None:
         if names is None:
@@ -474,7 +495,7 @@ class Pipeline:
         device = resolve_device(self.cfg.device)
         model, run_cfg = load_model(Path(trained["run"]), device, weights=trained["weights"])
         cached = [(seq, ref, detect_frames_of(model, seq, run_cfg["input_size"], frames, device,
-                                              flip_test=self.cfg.flip_test))
+                                              flip_test=self.cfg.flip_test, bf16=self.bf16))
                   for seq, ref in self.validation_reference(mode, pseudo)]
         best, candidates = choose_associator(cached, frames, self.cfg.associators, self.cfg.fill_gaps)
         for name, c in candidates.items():
@@ -551,7 +572,8 @@ class Pipeline:
                                 association_params=(params or None) if dense else None,
                                 progress=False, sequences=seqs, weights=trained.get("weights"),
                                 keep_detections=dense, associator=associator if dense else "byte",
-                                fill_gaps=self.cfg.fill_gaps, flip_test=self.cfg.flip_test)
+                                fill_gaps=self.cfg.fill_gaps, flip_test=self.cfg.flip_test,
+                                precision="bf16" if self.bf16 else "fp32")
         raws, per_seq, fps = [], {}, []
         for seq in seqs:
             res = results[seq.name]
@@ -578,7 +600,7 @@ class Pipeline:
                   "fps": n / max(sum(w for _, _, _, w in fps), 1e-9)}      # end to end, decoding included
         return {"combined": combined, "sequences": per_seq, "timing": timing, "association": params,
                 "associator": associator, "recall": recall, "fill_gaps": self.cfg.fill_gaps,
-                "flip_test": self.cfg.flip_test}
+                "flip_test": self.cfg.flip_test, "precision": "bf16" if self.bf16 else "fp32"}
 
     def fit_recall(self, run_dir: Path, threshold: float, weights=None, step: int = 4) -> float:
         """Detector recall (IoU 0.5, score >= ``threshold``) on every ``step``-th fit frame of
@@ -590,7 +612,7 @@ class Pipeline:
         for seq in self.sequences(self.cfg.train_sequences):
             fit = self.split.fit or (1, seq.length)
             dets = detect_frames_of(model, seq, cfg["input_size"], fit, device, step=step,
-                                    flip_test=self.cfg.flip_test)
+                                    flip_test=self.cfg.flip_test, bf16=self.bf16)
             gt = read_gt(seq)
             n = int(np.isin(gt.frame, list(dets)).sum())
             found += detection_recall(dets, gt, threshold) * n

@@ -11,6 +11,8 @@ inside each track by linear interpolation (offline: it needs the box after the g
 20, ``--fill-gaps 0`` for the associator's frame-by-frame output). ``--flip-test`` runs
 each frame through a dense detector twice, as it is and mirrored, and fuses the two outputs:
 half the detector's frames per second, for a little more accuracy (docs/results.md).
+``--precision auto`` (the default) runs a dense detector in bf16 on a CPU with bf16 units and
+in float32 elsewhere; ``bf16`` / ``fp32`` force one.
 
 Python: :func:`pstrack.track.dataset.track_dataset`.
 """
@@ -22,6 +24,7 @@ import argparse
 from pstrack.data.ranges import parse_frame_range
 from pstrack.data.sequence import find_sequences
 from pstrack.data.shards import parse_shard, select_shard
+from pstrack.devices import INFERENCE_PRECISIONS, inference_bf16, resolve_device
 from pstrack.errors import PstrackError
 from pstrack.locks import refuse_input_as_output
 from pstrack.runs import read_run_config, run_arch
@@ -37,9 +40,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", required=True, help="dataset root, sequence folder, video file or image folder")
     p.add_argument("--out", required=True, help="folder for <sequence>.txt tracks (and .mp4 with --render)")
     p.add_argument("--render", action="store_true", help="also write an mp4 of boxes, ids and trails")
-    p.add_argument("--bf16", action="store_true",
-                   help="dense runs on the CPU: a bf16 copy of the detector (about 3x the frames per second "
-                        "on CPUs with bf16 units; scores within ~0.004 of float32's)")
+    p.add_argument("--precision", default="auto", choices=list(INFERENCE_PRECISIONS),
+                   help="dense runs: the detector's arithmetic. auto (default): bf16 on a CPU with bf16 "
+                        "units (AVX512-BF16 / AMX; about 1.6x the frames per second of float32 end to end, "
+                        "scores within ~0.005), float32 elsewhere; bf16 or fp32 force one (bf16: CPU only)")
     p.add_argument("--frames", default=None, help="only frames A-B (1-based, inclusive)")
     p.add_argument("--split", default=None, help="dataset split (e.g. val)")
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
@@ -115,14 +119,18 @@ def run(args: argparse.Namespace) -> int:
         return 0
     results = track_dataset(args.model, args.data, args.out, args.device, args.split, frames,
                             args.render, use_embeddings=args.embeddings, motip_thresholds=thresholds,
-                            sequences=seqs, bf16=args.bf16,
+                            sequences=seqs, precision=args.precision,
                             association_params=parse_association(getattr(args, "association", [])) or None,
                             associator=getattr(args, "associator", "byte"),
                             weights=getattr(args, "weights", None), fill_gaps=getattr(args, "fill_gaps", DEFAULT_MAX_GAP),
                             flip_test=getattr(args, "flip_test", False))
-    association = "ID decoder" if run_arch(read_run_config(args.model)) == "motip" else "association"
+    arch = run_arch(read_run_config(args.model))
+    association = "ID decoder" if arch == "motip" else "association"
+    arithmetic = ""
+    if arch == "dense":
+        arithmetic = " (bf16)" if inference_bf16(args.precision, resolve_device(args.device)) else " (float32)"
     for name, r in results.items():
-        speed = (f"detector {r.detector_fps:.1f} fps, {association} {r.association_fps:.0f} fps, "
+        speed = (f"detector{arithmetic} {r.detector_fps:.1f} fps, {association} {r.association_fps:.0f} fps, "
                  f"end-to-end {r.fps:.1f} fps")
         print(f"{name}: {r.frames} frames, {len(set(r.ids.tolist()))} tracks -> {args.out}/{name}.txt | {speed}")
     return 0

@@ -11,7 +11,9 @@ frames of any size and returns, per frame, ``{'boxes' (N, 4) float32 xyxy frame 
   traced copy holds bf16 weights in channels-last layout, so that oneDNN runs its
   convolutions on the CPU's bf16 units (AMX / AVX512-BF16 where present: ~2.8x the frames per
   second of float32 here); the outputs are then no longer those of float32 (``bench/
-  track_speed.py`` measures how far the detections move), so it is an opt-in. With
+  track_speed.py`` measures how far the detections move). The commands choose it with
+  ``precision`` (:func:`~pstrack.devices.inference_bf16`: by default where the CPU has bf16
+  units); the class itself defaults to float32. With
   ``flip_test`` each frame also goes through the network mirrored and the two outputs are
   fused before decoding (:func:`~pstrack.model.decode.merge_mirrored`): twice the network
   time, an opt-in too.

@@ -16,7 +16,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from pstrack.data.sequence import find_sequences
-from pstrack.devices import amp_dtype, resolve_device
+from pstrack.devices import amp_dtype, inference_bf16, resolve_device
 from pstrack.errors import PstrackError
 from pstrack.model.armot.inference import ArmotInference
 from pstrack.model.inference import DenseInference, MotipInference
@@ -86,24 +86,26 @@ def make_association(name: str = "byte", frame_rate: float = 30.0, **params) -> 
     return cls(frame_rate=frame_rate, **{**defaults, **params})
 
 
-def run_detector(model, run_cfg: dict, device: str = "cpu", batch_size: int = 8, bf16: bool = False,
+def run_detector(model, run_cfg: dict, device: str = "cpu", batch_size: int = 8, precision: str = "auto",
                  flip_test: bool = False):
     """The detector of a loaded run (:func:`pstrack.runs.load_model`) for tracking:
     :class:`~pstrack.model.inference.MotipInference` for ``arch: motip`` and
     :class:`~pstrack.model.armot.inference.ArmotInference` for ``armot`` (AMP on CUDA),
-    else :class:`~pstrack.model.inference.DenseInference` (traced on the CPU; ``bf16``: its
-    bf16 copy, for CPUs with bf16 units — opt-in, its scores differ from float32's by ~0.002;
-    ``flip_test``: each frame's dense outputs fused with its mirror image's, twice the network
-    time — opt-in, dense runs only)."""
+    else :class:`~pstrack.model.inference.DenseInference` (traced on the CPU; ``precision``
+    ``auto``: its bf16 copy on a CPU with bf16 units, float32 elsewhere; ``bf16`` / ``fp32``
+    force one, :func:`~pstrack.devices.inference_bf16` — bf16 scores differ from float32's
+    by ~0.002; ``flip_test``: each frame's dense outputs fused with its mirror image's, twice
+    the network time — opt-in, dense runs only)."""
     input_size = tuple(run_cfg["input_size"])
+    bf16 = inference_bf16(precision, device)
     if flip_test and run_arch(run_cfg) != "dense":
         raise PstrackError("--flip-test is for dense-detector runs (a MOTIP or AR-MOT run decodes queries)")
     if run_arch(run_cfg) in ("motip", "armot"):
+        if precision == "bf16":
+            raise PstrackError("--precision bf16 is for dense-detector runs (MOTIP and AR-MOT runs use AMP on CUDA)")
         autocast = amp_dtype("auto", device) if str(device).startswith("cuda") else None
         wrapper = ArmotInference if run_arch(run_cfg) == "armot" else MotipInference
         return wrapper(model, input_size, device, autocast)
-    if bf16 and run_arch(run_cfg) != "dense":
-        raise PstrackError("--bf16 is for dense-detector runs (MOTIP and AR-MOT runs use AMP on CUDA)")
     return DenseInference(model, input_size, device, batch_size=batch_size, bf16=bf16, flip_test=flip_test)
 
 
@@ -148,7 +150,7 @@ def track_dataset(run_dir: str | Path, data: str | Path, out: str | Path, device
                   render: bool = False, association_params: dict | None = None,
                   use_embeddings: bool = False, batch_size: int = 8, progress: bool = True,
                   motip_thresholds: dict | None = None, sequences=None, weights: str | Path | None = None,
-                  keep_detections: bool = False, bf16: bool = False,
+                  keep_detections: bool = False, precision: str = "auto",
                   associator: str = "byte", fill_gaps: int = 0,
                   flip_test: bool = False) -> dict[str, TrackResult]:
     """Track every sequence of ``data`` (a dataset root, a video file or an image folder),
@@ -164,8 +166,8 @@ def track_dataset(run_dir: str | Path, data: str | Path, out: str | Path, device
     ``motip_thresholds`` as in :func:`run_association` (one frame at a time). ``weights``: a
     state dict in place of the run's ``model.pt`` (e.g. the checkpoint chosen on validation
     frames); ``keep_detections`` keeps each frame's detections in ``TrackResult.detections``;
-    ``bf16``: the dense detector's bf16 copy on the CPU, ``flip_test``: its outputs fused with
-    the mirror image's (:func:`run_detector`);
+    ``precision`` (``auto``, ``bf16``, ``fp32``): the dense detector's arithmetic, ``flip_test``:
+    its outputs fused with the mirror image's (:func:`run_detector`);
     ``fill_gaps``: fill gaps of at most that many frames inside each track by linear
     interpolation (:meth:`TrackResult.with_gaps_filled`, offline; 0: none)."""
     device = resolve_device(device)
@@ -176,7 +178,7 @@ def track_dataset(run_dir: str | Path, data: str | Path, out: str | Path, device
                            "options (--embeddings, association parameters) do not apply", run_dir)
     if not motip:
         check_association(associator, association_params)   # a bad name, parameter or extra: now
-    detector = run_detector(model, cfg, device, batch_size, bf16=bf16, flip_test=flip_test)
+    detector = run_detector(model, cfg, device, batch_size, precision=precision, flip_test=flip_test)
     out = Path(out)
     results = {}
     seqs = list(sequences) if sequences is not None else find_sequences(data, split=split)
