@@ -48,7 +48,7 @@ from pstrack.data.motio import read_mot
 from pstrack.data.sequence import find_sequences
 from pstrack.data.splits import parse_range, range_text, resolve_split
 from pstrack.data.synthetic import SynthConfig, generate_dataset
-from pstrack.devices import INFERENCE_PRECISIONS, inference_bf16, resolve_device
+from pstrack.devices import inference_bf16, resolve_device
 from pstrack.errors import PstrackError, PstrackWarning
 from pstrack.eval.metrics import combine_scores, score_sequence, summarise
 from pstrack.eval.pseudo_quality import pseudo_quality
@@ -169,9 +169,7 @@ class PipelineConfig:
             raise PstrackError(f"flip_test must be true or false, got {self.flip_test!r}")
         if self.flip_test and self.train.get("arch", "dense") != "dense":
             raise PstrackError("flip_test is for the dense detector (a MOTIP or AR-MOT run decodes queries)")
-        if self.precision not in INFERENCE_PRECISIONS:
-            raise PstrackError(f"precision must be one of {', '.join(INFERENCE_PRECISIONS)}, "
-                               f"got {self.precision!r}")
+        inference_bf16(self.precision, "cpu")            # a bad value fails here, before any work
         if self.precision == "bf16" and self.train.get("arch", "dense") != "dense":
             raise PstrackError("precision bf16 is for the dense detector (MOTIP and AR-MOT runs use AMP on CUDA)")
         for name in ("train_frames", "eval_frames", "val_frames"):
