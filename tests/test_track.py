@@ -237,13 +237,18 @@ def test_track_command_bf16_writes_the_same_format(tmp_path, run_dir, capsys):
 def test_precision_auto_is_bf16_only_on_a_cpu_with_bf16_units(monkeypatch, run_dir, has_units):
     import pstrack.track.dataset as tracking
     from pstrack import devices
+    from pstrack.errors import PstrackWarning
     from pstrack.runs import load_model
 
     monkeypatch.setattr(devices, "cpu_has_bf16_units", lambda: has_units)
     assert devices.inference_bf16("auto", "cpu") is has_units
     assert devices.inference_bf16("auto", "cuda") is False          # CUDA: float32 (no CPU bf16 path)
     assert devices.inference_bf16("fp32", "cpu") is False
-    assert devices.inference_bf16("bf16", "cpu") is True
+    if has_units:
+        assert devices.inference_bf16("bf16", "cpu") is True
+    else:                                            # forced where it is emulated: said so
+        with pytest.warns(PstrackWarning, match="without bf16 units"):
+            assert devices.inference_bf16("bf16", "cpu") is True
     model, cfg = load_model(run_dir, device="cpu")
     assert tracking.run_detector(model, cfg, "cpu").bf16 is has_units   # the default is auto
     assert tracking.run_detector(model, cfg, "cpu", precision="fp32").bf16 is False

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from pstrack.errors import PstrackError
+from pstrack.errors import PstrackError, warn
 
 
 def resolve_device(device: str) -> str:
@@ -54,5 +54,8 @@ def inference_bf16(precision: str, device: str) -> bool:
     if precision == "bf16":
         if not on_cpu:
             raise PstrackError(f"precision bf16 is the CPU's bf16 path; on {device} use auto or fp32")
+        if not cpu_has_bf16_units():
+            warn("precision bf16 on a CPU without bf16 units: bf16 is emulated there and slower than "
+                 "float32 (auto would choose float32)")
         return True
     return on_cpu and cpu_has_bf16_units()
