@@ -427,9 +427,10 @@ def test_corrupt_checkpoint_is_one_line(ds, trained, tiny_model_cfg, tmp_path, c
 
 @pytest.fixture(scope="module")
 def slow_ds(tmp_path_factory):
-    """Three sequences long enough that the workers are busy when the parent dies."""
+    """Three sequences long enough that the workers are busy when the parent dies (on a
+    loaded machine 40 frames were not: the run had finished and was exiting)."""
     root = tmp_path_factory.mktemp("slow")
-    generate_dataset(root / "data", num_seqs=3, num_frames=40, num_objects=3, width=96, height=96, seed=2)
+    generate_dataset(root / "data", num_seqs=3, num_frames=200, num_objects=4, width=96, height=96, seed=2)
     for s in find_sequences(root / "data"):
         write_points(root / "points" / f"{s.name}.txt", synthesize_points(read_gt(s), s.width, s.height))
     assert cli(["pseudo", "--data", root / "data", "--points", root / "points", "--out", root / "clean",
@@ -447,6 +448,7 @@ def test_9_workers_end_with_their_parent(slow_ds, tmp_path, sig):
     wait_for(lambda: len(children(proc.pid)) >= 2 and (out / "fingerprints").is_dir(), what="workers")
     workers = children(proc.pid)
     time.sleep(0.5)
+    assert proc.poll() is None and len(list(out.glob("*.txt"))) < 3, "the run ended before the signal"
     os.kill(proc.pid, sig)
     rc = proc.wait(timeout=30)
     assert rc == (-signal.SIGKILL if sig == signal.SIGKILL else 130)
