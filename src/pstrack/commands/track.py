@@ -42,8 +42,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--render", action="store_true", help="also write an mp4 of boxes, ids and trails")
     p.add_argument("--precision", default="auto", choices=list(INFERENCE_PRECISIONS),
                    help="dense runs: the detector's arithmetic. auto (default): bf16 on a CPU with bf16 "
-                        "units (AVX512-BF16 / AMX; about 1.6x the frames per second of float32 end to end, "
-                        "scores within ~0.005), float32 elsewhere; bf16 or fp32 force one (bf16: CPU only)")
+                        "units (AVX512-BF16 / AMX; about 1.6x the frames per second of float32 end to end; "
+                        "most scores within 0.005 of float32's), float32 elsewhere; bf16 or fp32 force one (bf16: CPU only)")
     p.add_argument("--frames", default=None, help="only frames A-B (1-based, inclusive)")
     p.add_argument("--split", default=None, help="dataset split (e.g. val)")
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
