@@ -246,9 +246,16 @@ def test_precision_auto_is_bf16_only_on_a_cpu_with_bf16_units(monkeypatch, run_d
     assert devices.inference_bf16("fp32", "cpu") is False
     if has_units:
         assert devices.inference_bf16("bf16", "cpu") is True
-    else:                                            # forced where it is emulated: said so
-        with pytest.warns(PstrackWarning, match="without bf16 units"):
-            assert devices.inference_bf16("bf16", "cpu") is True
+    else:                                            # forced where it is emulated: said so, once
+        import warnings
+
+        devices._warn_emulated_bf16.cache_clear()
+        with warnings.catch_warnings(record=True) as said:
+            warnings.simplefilter("always")
+            assert [devices.inference_bf16("bf16", "cpu") for _ in range(2)] == [True, True]
+        emulated = [w for w in said if issubclass(w.category, PstrackWarning)
+                    and "without bf16 units" in str(w.message)]
+        assert len(emulated) == 1
     model, cfg = load_model(run_dir, device="cpu")
     assert tracking.run_detector(model, cfg, "cpu").bf16 is has_units   # the default is auto
     assert tracking.run_detector(model, cfg, "cpu", precision="fp32").bf16 is False

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import torch
 
 from pstrack.errors import PstrackError, warn
@@ -55,7 +57,13 @@ def inference_bf16(precision: str, device: str) -> bool:
         if not on_cpu:
             raise PstrackError(f"precision bf16 is the CPU's bf16 path; on {device} use auto or fp32")
         if not cpu_has_bf16_units():
-            warn("precision bf16 on a CPU without bf16 units: bf16 is emulated there and slower than "
-                 "float32 (auto would choose float32)")
+            _warn_emulated_bf16()
         return True
     return on_cpu and cpu_has_bf16_units()
+
+
+@functools.cache
+def _warn_emulated_bf16() -> None:
+    """Say once per process that forced bf16 is emulated on this CPU."""
+    warn("precision bf16 on a CPU without bf16 units: bf16 is emulated there and slower than "
+         "float32 (auto would choose float32)")

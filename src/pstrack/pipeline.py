@@ -37,6 +37,7 @@ import logging
 import time
 import warnings
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -257,9 +258,8 @@ class Pipeline:
         if keys is None:
             settings = {k: v for k, v in values.items() if k not in RUN_ONLY + _LINK_ONLY}
         else:
-            settings = {k: values[k] for k in keys}
-            if "precision" in settings:             # as it resolved here (only recorded when bf16)
-                settings["precision"] = "bf16"
+            link = self._link_values()               # linking settings as they take effect here
+            settings = {k: link[k] if k in link else values[k] for k in keys}
         if isinstance(settings.get("pseudo"), dict):
             settings["pseudo_defaults"] = pseudo_defaults(settings["pseudo"])
         for key, drop in _RUN_ONLY_NESTED.items():      # how a step runs, not what it makes
@@ -347,15 +347,20 @@ class Pipeline:
                     and not set(c.train_sequences) & set(c.eval_sequences))
         return _DATA_STEP_KEYS + (() if disjoint or c.train_frames is not None else ("eval_frames",))
 
+    def _link_values(self) -> dict:
+        """The :data:`_LINK_ONLY` settings as they take effect (``precision`` as it resolved
+        on this machine: ``bf16``, or ``None`` for float32)."""
+        return {"fill_gaps": self.cfg.fill_gaps, "flip_test": self.cfg.flip_test,
+                "precision": "bf16" if self.bf16 else None}
+
     def _link_keys(self) -> tuple[str, ...]:
         """The :data:`_LINK_ONLY` settings that are on (``fill_gaps`` not 0, ``flip_test``,
         ``precision`` resolving to bf16): keys of the steps that detect and link for
         tracking (left out when off, so the records of runs from before a setting still
         match)."""
-        on = {"fill_gaps": bool(self.cfg.fill_gaps), "flip_test": self.cfg.flip_test, "precision": self.bf16}
-        return tuple(k for k in _LINK_ONLY if on[k])
+        return tuple(k for k, v in self._link_values().items() if v)
 
-    @property
+    @cached_property
     def bf16(self) -> bool:
         """Whether the dense detector detects in bf16 for tracking and its choices
         (``precision`` as it resolves on this machine)."""

@@ -117,18 +117,19 @@ def run(args: argparse.Namespace) -> int:
     if seqs == []:
         print(f"shard {shard[0]}/{shard[1]} has no sequence to track")
         return 0
+    arch = run_arch(read_run_config(args.model))
+    precision = args.precision                        # resolved once (a warning says it once)
+    if arch == "dense":
+        precision = "bf16" if inference_bf16(precision, resolve_device(args.device)) else "fp32"
     results = track_dataset(args.model, args.data, args.out, args.device, args.split, frames,
                             args.render, use_embeddings=args.embeddings, motip_thresholds=thresholds,
-                            sequences=seqs, precision=args.precision,
+                            sequences=seqs, precision=precision,
                             association_params=parse_association(getattr(args, "association", [])) or None,
                             associator=getattr(args, "associator", "byte"),
                             weights=getattr(args, "weights", None), fill_gaps=getattr(args, "fill_gaps", DEFAULT_MAX_GAP),
                             flip_test=getattr(args, "flip_test", False))
-    arch = run_arch(read_run_config(args.model))
     association = "ID decoder" if arch == "motip" else "association"
-    arithmetic = ""
-    if arch == "dense":
-        arithmetic = " (bf16)" if inference_bf16(args.precision, resolve_device(args.device)) else " (float32)"
+    arithmetic = {"bf16": " (bf16)", "fp32": " (float32)"}.get(precision, "") if arch == "dense" else ""
     for name, r in results.items():
         speed = (f"detector{arithmetic} {r.detector_fps:.1f} fps, {association} {r.association_fps:.0f} fps, "
                  f"end-to-end {r.fps:.1f} fps")
