@@ -12,6 +12,8 @@ session were made). ``--flip-test``: the detector fuses each frame's outputs wit
 image's, in the same places (off by default: it halves the detector's frames per second).
 ``--precision`` (default ``auto``: bf16 on a CPU with bf16 units, as ``pstrack track``) is the
 detector's arithmetic in the same places; the checkpoint is chosen in float32.
+``--association-choice`` (default: the pipeline's) is how the validation sweep's settings
+become the association's: ``argmax`` or ``smoothed`` (:data:`pstrack.eval.validation.CHOICE_RULES`).
 
 - point-supervised: gt box centres of frames 1-397 -> TFP pseudo boxes (default offline
   GrabCut backend) -> PEWA + UGL training; validated against its own pseudo boxes;
@@ -156,6 +158,7 @@ def summary(work: Path) -> str:
 
 
 def main(argv=None) -> int:
+    from pstrack.eval.validation import CHOICE_RULES
     from pstrack.pipeline import PipelineConfig, results_table, run_pipeline
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -193,6 +196,10 @@ def main(argv=None) -> int:
     ap.add_argument("--precision", default="auto", choices=("auto", "bf16", "fp32"),
                     help="the detector's arithmetic in the association choice, the scored tracks and across "
                          "videos (default auto: bf16 on a CPU with bf16 units, float32 elsewhere)")
+    ap.add_argument("--association-choice", default=PipelineConfig.association_choice, choices=CHOICE_RULES,
+                    help="how validation's sweep becomes the association setting: the best HOTA (argmax) or "
+                         "the best mean HOTA of a setting and its neighbours along the score cut (smoothed); "
+                         f"default {PipelineConfig.association_choice}")
     ap.add_argument("--overwrite", action="store_true",
                     help="redo the steps of a seed folder whose settings changed (e.g. a new --fill-gaps: "
                          "the association choice and the tracks), keeping the finished training")
@@ -227,7 +234,8 @@ def main(argv=None) -> int:
                              eval_frames=args.eval_frames, noise_sigma=args.noise_sigma, seed=seed, train=train, render=args.render,
                              modes=args.modes.split(","), device="cpu", val_every=args.val_every,
                              refit=args.refit, associators=args.associators.split(","),
-                             fill_gaps=args.fill_gaps, flip_test=args.flip_test, precision=args.precision)
+                             fill_gaps=args.fill_gaps, flip_test=args.flip_test, precision=args.precision,
+                             association_choice=args.association_choice)
         t0 = time.perf_counter()
         results = run_pipeline(cfg, overwrite=args.overwrite)
         if args.cross_video and Path(args.cross_video).is_dir():
@@ -252,7 +260,7 @@ def main(argv=None) -> int:
                   f"{rec['threshold']}: fit {_pct(rec['fit'])} / scored {_pct(rec['scored'])}; "
                   f"{t['fps']:.1f} fps end to end (detector {t['detector_fps']:.1f}); gaps filled up to "
                   f"{s.get('fill_gaps', 0)} frames" + ("; flip test" if s.get("flip_test") else "")
-                  + f"; {s.get('precision', 'fp32')}")
+                  + f"; {s.get('precision', 'fp32')}; chosen by {s.get('association_choice', 'argmax')}")
             if "cross" in results:
                 c = results["cross"][mode]
                 print(f"{mode} on TUD-Campus: " + ", ".join(f"{k} {_pct(c[k])}" for k in KEYS))

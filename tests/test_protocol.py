@@ -144,6 +144,8 @@ def test_scored_frames_are_read_only_to_score(spied_run):
 
 
 def test_choices_come_from_validation_and_are_saved(spied_run):
+    from pstrack.eval.validation import choose_in_sweep
+
     work, results, _ = spied_run
     for mode in ("points", "box"):
         v = results["validation"][mode]
@@ -152,10 +154,35 @@ def test_choices_come_from_validation_and_are_saved(spied_run):
         assert [r["epoch"] for r in rows] == [1, 2]
         assert v["HOTA"] == max(r["HOTA"] for r in rows)
         assert (work / f"run_{mode}" / "val_best.pt").is_file()
-        assert results["scores"][mode]["association"] == v["association"]
+        # BYTE's thresholds: by the default rule from the chosen epoch's sweep
+        sweep = next(r for r in rows if r["epoch"] == v["epoch"])["sweep"]
+        assert results["scores"][mode]["association"] == choose_in_sweep(sweep, "byte", "smoothed")[0]
+        assert results["scores"][mode]["association_choice"] == "smoothed"
         saved = json.loads((work / "steps" / f"train_{mode}.json").read_text())["result"]
         assert saved["validation"]["association"] == v["association"]
         assert 0.0 <= results["scores"][mode]["recall"]["scored"] <= 1.0
+
+
+def test_argmax_choice_relinks_a_byte_run_without_training_again(spied_run, tmp_path):
+    import shutil
+
+    from pstrack.pipeline import Pipeline, PipelineConfig
+
+    work, results, _ = spied_run
+    copy = tmp_path / "work"
+    shutil.copytree(work, copy)
+    cfg = PipelineConfig(work=str(copy), synth={"num_seqs": 1, "num_frames": 14, "num_objects": 3,
+                                                "width": 128, "height": 96, "seed": 2},
+                         train_frames="1-10", eval_frames="11-14", val_every=1, train=dict(TINY),
+                         render=False, progress=False, association_choice="argmax")
+    with pytest.raises(PstrackError, match="association_choice"):
+        Pipeline(cfg, log=lambda *a: None).run()                  # a changed rule stops a rerun
+    lines = []
+    redo = Pipeline(cfg, log=lines.append, overwrite=True).run()
+    assert any(line.startswith("[train_box] done before, skipped") for line in lines)
+    for mode in ("points", "box"):
+        assert redo["scores"][mode]["association"] == results["validation"][mode]["association"]
+        assert redo["scores"][mode]["association_choice"] == "argmax"
 
 
 def test_overlapping_ranges_refused_by_the_pipeline_and_the_commands(tmp_path, capsys):
@@ -196,8 +223,12 @@ def test_refit_retrains_on_fit_and_validation_frames_with_the_choices_fixed(tmp_
     assert len(epochs) == chosen["epoch"] and (refit / "chosen.pt").is_file()
     saved = json.loads((work / "steps" / "refit_box.json").read_text())["result"]
     assert saved["weights"] == str(refit / "chosen.pt") and saved["validation"]["refit_frames"] == "1-10"
-    # the thresholds chosen on validation are kept; scored frames are read only to score
-    assert results["scores"]["box"]["association"] == chosen["association"]
+    # the thresholds chosen on the fitted run's validation are kept; scored frames are read only to score
+    from pstrack.eval.validation import choose_in_sweep
+
+    rows = [json.loads(r) for r in (work / "run_box" / "validation.jsonl").read_text().splitlines()]
+    sweep = next(r for r in rows if r["epoch"] == chosen["epoch"])["sweep"]
+    assert results["scores"]["box"]["association"] == choose_in_sweep(sweep, "byte", "smoothed")[0]
     assert {s for s, k in reads if k >= 11} == {"track_box"}
     # a rerun skips every finished step
     again = Pipeline(cfg, log=lambda *a: None).run()
@@ -212,7 +243,7 @@ def test_validation_chooses_the_associator_before_the_scored_frames_are_read(tmp
                                                 "width": 128, "height": 96, "seed": 2},
                          train_frames="1-10", eval_frames="11-14", val_every=1, train=dict(TINY),
                          modes=["points"], associators=["byte", "sort"], render=False, progress=False,
-                         precision="fp32")
+                         precision="fp32", association_choice="argmax")
     gt_reads = []
     results, reads = run_spied(cfg, gt_reads)
     choice = json.loads((work / "steps" / "associate_points.json").read_text())["result"]
@@ -239,7 +270,8 @@ def test_validation_chooses_the_associator_before_the_scored_frames_are_read(tmp
 
     assert scored["fill_gaps"] == cfg.fill_gaps == 20                # the default
     changed = cfg
-    for key, value in (("fill_gaps", 3), ("flip_test", True), ("precision", "bf16")):
+    for key, value in (("fill_gaps", 3), ("flip_test", True), ("precision", "bf16"),
+                       ("association_choice", "smoothed")):
         changed = replace(changed, **{key: value})
         with pytest.raises(PstrackError, match="associate_points"):
             Pipeline(changed, log=lambda *a: None).run()
@@ -248,6 +280,38 @@ def test_validation_chooses_the_associator_before_the_scored_frames_are_read(tmp
         assert any(line.startswith("[train_points] done before, skipped") for line in lines)
         assert "[associate_points] ..." in lines and "[track_points] ..." in lines
         assert redo["scores"]["points"][key] == value
+    choice = json.loads((work / "steps" / "associate_points.json").read_text())["result"]
+    assert choice["candidates"][choice["associator"]]["ranked_by"] == max(
+        c["ranked_by"] for c in choice["candidates"].values())
+    assert (redo["scores"]["points"]["associator"], redo["scores"]["points"]["association"]) == \
+        (choice["associator"], choice["association"])
+
+
+def test_smoothed_choice_prefers_a_plateau_to_a_lone_peak_along_the_score_cut():
+    from pstrack.eval.validation import choose_in_sweep, smoothed_hota
+
+    # SORT rows: a lone peak at cut 0.4 (min_iou 0.1), a plateau at 0.2-0.3; another min_iou
+    # and another new-track offset are other curves, never neighbours
+    def row(cut, hota, iou=0.1, off=0.0):
+        return {"score_threshold": cut, "new_track_threshold": round(cut + off, 4), "min_iou": iou, "HOTA": hota}
+
+    rows = [row(0.2, 0.66), row(0.3, 0.66), row(0.4, 0.68), row(0.5, 0.50),
+            row(0.2, 0.10, iou=0.3), row(0.3, 0.10, off=0.1)]
+    smooth = smoothed_hota(rows, "sort")
+    assert smooth[:4] == pytest.approx([0.66, (0.66 + 0.66 + 0.68) / 3, (0.66 + 0.68 + 0.50) / 3, 0.59])
+    assert smooth[4:] == pytest.approx([0.10, 0.10])          # alone on their curves
+    assert choose_in_sweep(rows, "sort") == ({"score_threshold": 0.4, "new_track_threshold": 0.4,
+                                              "min_iou": 0.1}, 0.68, 0.68)
+    params, hota, ranked = choose_in_sweep(rows, "sort", "smoothed")
+    assert params["score_threshold"] == 0.3 and hota == 0.66 and ranked == pytest.approx(2.0 / 3)
+    # BYTE: the axis is the high threshold, the new-track threshold moves with it
+    byte = [{"high_score_threshold": h, "new_track_threshold": round(h + o, 4), "HOTA": v}
+            for (h, o), v in {(0.2, 0.0): 0.5, (0.3, 0.0): 0.7, (0.4, 0.0): 0.5, (0.2, 0.1): 0.62,
+                              (0.3, 0.1): 0.62, (0.4, 0.1): 0.62}.items()]
+    assert choose_in_sweep(byte, "byte")[0] == {"high_score_threshold": 0.3, "new_track_threshold": 0.3}
+    assert choose_in_sweep(byte, "byte", "smoothed")[0] == {"high_score_threshold": 0.2, "new_track_threshold": 0.3}
+    with pytest.raises(PstrackError, match="association choice must be one of argmax, smoothed"):
+        choose_in_sweep(rows, "sort", "median")
 
 
 @pytest.mark.parametrize("settings, match", [
@@ -258,6 +322,7 @@ def test_validation_chooses_the_associator_before_the_scored_frames_are_read(tmp
     ({"flip_test": "yes"}, "flip_test must be true or false"),
     ({"flip_test": True, "train": {"arch": "motip"}}, "flip_test is for the dense detector"),
     ({"precision": "half"}, "precision must be one of auto, bf16, fp32"),
+    ({"association_choice": "mean"}, "association_choice must be one of argmax, smoothed"),
     ({"precision": "bf16", "train": {"arch": "motip"}}, "precision bf16 is for the dense detector"),
 ])
 def test_bad_associator_settings_are_refused(settings, match):

@@ -55,7 +55,9 @@ from pstrack.eval.metrics import combine_scores, score_sequence, summarise
 from pstrack.eval.pseudo_quality import pseudo_quality
 from pstrack.eval.pseudo_quality import summarise as summarise_pseudo
 from pstrack.eval.validation import (
+    CHOICE_RULES,
     choose_associator,
+    choose_in_sweep,
     detect_frames_of,
     detection_recall,
     validate,
@@ -121,6 +123,11 @@ class PipelineConfig:
     ``precision``: the dense detector's arithmetic in those places (``auto``: bf16 on a CPU
     with bf16 units, float32 elsewhere; ``bf16``, ``fp32``;
     :func:`~pstrack.devices.inference_bf16`); the checkpoint is chosen in float32.
+    ``association_choice``: how the validation sweep's settings become the association's
+    (:data:`~pstrack.eval.validation.CHOICE_RULES`): ``smoothed`` (the default) takes the
+    best mean HOTA of a setting and its neighbours one step along the score cut
+    (:func:`~pstrack.eval.validation.smoothed_hota`), ``argmax`` the setting of best
+    validation HOTA; BYTE alone re-chooses from the chosen epoch's saved sweep.
     """
 
     work: str = "pstrack-demo"
@@ -147,6 +154,7 @@ class PipelineConfig:
     fill_gaps: int = DEFAULT_MAX_GAP
     flip_test: bool = False
     precision: str = "auto"
+    association_choice: str = "smoothed"
     render: bool = True
     device: str = "auto"
     progress: bool = True
@@ -173,6 +181,9 @@ class PipelineConfig:
         inference_bf16(self.precision, "cpu")            # a bad value fails here, before any work
         if self.precision == "bf16" and self.train.get("arch", "dense") != "dense":
             raise PstrackError("precision bf16 is for the dense detector (MOTIP and AR-MOT runs use AMP on CUDA)")
+        if self.association_choice not in CHOICE_RULES:
+            raise PstrackError(f"association_choice must be one of {', '.join(CHOICE_RULES)}, "
+                               f"got {self.association_choice!r}")
         for name in ("train_frames", "eval_frames", "val_frames"):
             parse_range(getattr(self, name))          # bad text fails here, before any work
         names = list(self.associators or [])
@@ -194,7 +205,7 @@ class PipelineConfig:
 RUN_ONLY = ("work", "progress")
 # settings only the steps that link tracks read (they name them in their keys); a step recorded
 # with all settings (a self-training round) does not depend on them
-_LINK_ONLY = ("fill_gaps", "flip_test", "precision")
+_LINK_ONLY = ("fill_gaps", "flip_test", "precision", "association_choice")
 _RUN_ONLY_NESTED = {"pseudo": ("workers",), "train": ("threads", "num_workers", "progress")}
 _DATA_STEP_KEYS = ("split", "train_sequences", "train_frames", "val_frames", "noise_sigma", "seed")
 # PseudoConfig fields that say where pseudo-labelling reads and writes or how it runs, not
@@ -349,9 +360,12 @@ class Pipeline:
 
     def _link_values(self) -> dict:
         """The :data:`_LINK_ONLY` settings as they take effect (``precision`` as it resolved
-        on this machine: ``bf16``, or ``None`` for float32)."""
+        on this machine: ``bf16``, or ``None`` for float32; ``association_choice``: ``None``
+        for ``argmax``, the rule before there was a choice, so that older records match)."""
         return {"fill_gaps": self.cfg.fill_gaps, "flip_test": self.cfg.flip_test,
-                "precision": "bf16" if self.bf16 else None}
+                "precision": "bf16" if self.bf16 else None,
+                "association_choice": None if self.cfg.association_choice == "argmax"
+                else self.cfg.association_choice}
 
     def _link_keys(self) -> tuple[str, ...]:
         """The :data:`_LINK_ONLY` settings that are on (``fill_gaps`` not 0, ``flip_test``,
@@ -500,7 +514,8 @@ class Pipeline:
         cached = [(seq, ref, detect_frames_of(model, seq, run_cfg["input_size"], frames, device,
                                               flip_test=self.cfg.flip_test, bf16=self.bf16))
                   for seq, ref in self.validation_reference(mode, pseudo)]
-        best, candidates = choose_associator(cached, frames, self.cfg.associators, self.cfg.fill_gaps)
+        best, candidates = choose_associator(cached, frames, self.cfg.associators, self.cfg.fill_gaps,
+                                             self.cfg.association_choice)
         for name, c in candidates.items():
             self.log(f"[associate_{mode}] {name}: validation HOTA {100 * c['HOTA']:.1f} with {c['association']}")
         return {"associator": best, **candidates[best], "frames": range_text(frames),
@@ -528,7 +543,8 @@ class Pipeline:
         train(cfg, resume=(run / "checkpoint.pt").is_file(), overwrite=self.overwrite,
               on_epoch_end=on_epoch_end, stop_after=epoch)
         return {"run": str(run), "weights": str(run / "chosen.pt"),
-                "validation": {**chosen, "refit_frames": range_text(self.split.train)}}
+                "validation": {**chosen, "refit_frames": range_text(self.split.train),
+                               "fitted_run": str(trained["run"])}}
 
     def refine_round(self, r: int, points_dir: Path) -> dict:
         """Self-training round ``r``: the points run of round ``r - 1`` refines that round's
@@ -568,6 +584,8 @@ class Pipeline:
             associator, params = choice["associator"], dict(choice["association"])
         else:
             chosen = dict((trained.get("validation") or {}).get("association") or {})
+            if chosen and self.cfg.association_choice != "argmax":
+                chosen = self._byte_choice(run_dir, trained)
             associator, params = "byte", {**chosen, **(self.cfg.association or {})}
         dense = self.cfg.train.get("arch", "dense") == "dense"   # the other arms link with their decoders
         results = track_dataset(run_dir, self.data_root, out, self.cfg.device,
@@ -603,7 +621,20 @@ class Pipeline:
                   "fps": n / max(sum(w for _, _, _, w in fps), 1e-9)}      # end to end, decoding included
         return {"combined": combined, "sequences": per_seq, "timing": timing, "association": params,
                 "associator": associator, "recall": recall, "fill_gaps": self.cfg.fill_gaps,
-                "flip_test": self.cfg.flip_test, "precision": "bf16" if self.bf16 else "fp32"}
+                "flip_test": self.cfg.flip_test, "precision": "bf16" if self.bf16 else "fp32",
+                "association_choice": self.cfg.association_choice}
+
+    def _byte_choice(self, run_dir: Path, trained: dict) -> dict:
+        """BYTE's thresholds by ``association_choice`` from the validation sweep of the
+        chosen checkpoint's epoch (``<run>/validation.jsonl``)."""
+        chosen = trained["validation"]
+        run = Path(chosen.get("fitted_run") or trained.get("run") or run_dir)
+        if run.name.endswith("_refit") and not (run / "validation.jsonl").is_file():
+            run = run.with_name(run.name[:-len("_refit")])        # a refit record from before fitted_run
+        epoch, path = chosen["epoch"], run / "validation.jsonl"
+        rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+        row = next(r for r in rows if r["epoch"] == epoch)
+        return choose_in_sweep(row["sweep"], "byte", self.cfg.association_choice)[0]
 
     def fit_recall(self, run_dir: Path, threshold: float, weights=None, step: int = 4) -> float:
         """Detector recall (IoU 0.5, score >= ``threshold``) on every ``step``-th fit frame of

@@ -184,6 +184,49 @@ def sweep(cached: list[tuple], frames: tuple[int, int], grid: list[dict], associ
     return dict(best[0]), best[1], rows
 
 
+# how a sweep's rows become a choice: the best HOTA (``argmax``), or the best mean HOTA of a
+# setting and its neighbours one grid step along the score-cut axis (``smoothed``)
+CHOICE_RULES = ("argmax", "smoothed")
+# each method's score cut: the axis ``smoothed`` averages along (grid step 0.1)
+SCORE_AXIS = {"byte": "high_score_threshold", "sort": "score_threshold", "ocsort": "score_threshold"}
+SCORE_STEP = 0.1
+
+
+def smoothed_hota(rows: list[dict], associator: str, step: float = SCORE_STEP) -> list[float]:
+    """Per row of a :func:`sweep` of ``associator`` (parameters and ``'HOTA'``, 0-1), the mean
+    HOTA of that row and its neighbours on the score axis (:data:`SCORE_AXIS`): the rows whose
+    other settings are the same (a new-track threshold counted as its offset from the cut)
+    and whose cut differs by at most ``step``. A choice by these values prefers a setting
+    whose neighbours also link well, not a lone peak of a few validation frames."""
+    axis = SCORE_AXIS[associator]
+
+    def rest(row):
+        out = {k: v for k, v in row.items() if k not in (axis, "HOTA")}
+        if "new_track_threshold" in out:
+            out["new_track_threshold"] = round(out["new_track_threshold"] - row[axis], 4)
+        return tuple(sorted(out.items()))
+
+    keys = [rest(r) for r in rows]
+    return [float(np.mean([r2["HOTA"] for r2, k2 in zip(rows, keys)
+                           if k2 == k and abs(r2[axis] - r[axis]) <= step + 1e-9]))
+            for r, k in zip(rows, keys)]
+
+
+def choose_in_sweep(rows: list[dict], associator: str, rule: str = "argmax") -> tuple[dict, float, float]:
+    """The setting a choice ``rule`` (:data:`CHOICE_RULES`) takes from a sweep's rows (ties:
+    the first in grid order): ``(its parameters, its HOTA, the value the rule ranked it by)``
+    (HOTA 0-1; the two values are the same for ``argmax``)."""
+    if rule not in CHOICE_RULES:
+        raise PstrackError(f"association choice must be one of {', '.join(CHOICE_RULES)}, not {rule!r}")
+    ranked = [r["HOTA"] for r in rows] if rule == "argmax" else smoothed_hota(rows, associator)
+    best = 0
+    for i, v in enumerate(ranked):
+        if v > ranked[best] + 1e-12:
+            best = i
+    params = {k: v for k, v in rows[best].items() if k != "HOTA"}
+    return params, float(rows[best]["HOTA"]), float(ranked[best])
+
+
 def validation_labels(seqs, frames: tuple[int, int], pseudo_dir: str | Path | None = None) -> list[tuple]:
     """``(sequence, table)`` of the labels a run may judge its choices by on ``frames``
     (1-based, inclusive): the pseudo boxes of ``pseudo_dir`` with score > 0 (a point user's
@@ -208,15 +251,18 @@ def validation_labels(seqs, frames: tuple[int, int], pseudo_dir: str | Path | No
 
 
 def choose_associator(cached: list[tuple], frames: tuple[int, int], associators,
-                      fill_gaps: int = 0) -> tuple[str, dict]:
+                      fill_gaps: int = 0, rule: str = "argmax") -> tuple[str, dict]:
     """Sweep each association method of ``associators`` over its :func:`association_grid`
-    on the cached detections (as :func:`sweep`, with ``fill_gaps``); returns the method of best HOTA (the first
-    listed on ties) and, per method, ``{'association': its best parameters, 'HOTA'}``."""
+    on the cached detections (as :func:`sweep`, with ``fill_gaps``) and choose by ``rule``
+    (:func:`choose_in_sweep`); returns the method ranked best (the first listed on ties) and,
+    per method, ``{'association': its chosen parameters, 'HOTA', 'ranked_by'}`` (HOTA 0-1;
+    ``ranked_by``: the value the rule ranked it by)."""
     candidates = {}
     for name in associators:
-        params, summary, _ = sweep(cached, frames, association_grid(name), name, fill_gaps=fill_gaps)
-        candidates[name] = {"association": params, "HOTA": float(summary["HOTA"])}
-    return max(candidates, key=lambda n: candidates[n]["HOTA"]), candidates
+        _, _, rows = sweep(cached, frames, association_grid(name), name, fill_gaps=fill_gaps)
+        params, hota, ranked = choose_in_sweep(rows, name, rule)
+        candidates[name] = {"association": params, "HOTA": hota, "ranked_by": ranked}
+    return max(candidates, key=lambda n: candidates[n]["ranked_by"]), candidates
 
 
 def validate(model, seq_gts: list[tuple], input_size, frames: tuple[int, int], device: str = "cpu",
