@@ -369,9 +369,9 @@ class Pipeline:
 
     def _link_keys(self) -> tuple[str, ...]:
         """The :data:`_LINK_ONLY` settings that are on (``fill_gaps`` not 0, ``flip_test``,
-        ``precision`` resolving to bf16): keys of the steps that detect and link for
-        tracking (left out when off, so the records of runs from before a setting still
-        match)."""
+        ``precision`` resolving to bf16, ``association_choice`` other than ``argmax``): keys
+        of the steps that detect and link for tracking (left out when off, so the records of
+        runs from before a setting still match)."""
         return tuple(k for k, v in self._link_values().items() if v)
 
     @cached_property
@@ -517,7 +517,9 @@ class Pipeline:
         best, candidates = choose_associator(cached, frames, self.cfg.associators, self.cfg.fill_gaps,
                                              self.cfg.association_choice)
         for name, c in candidates.items():
-            self.log(f"[associate_{mode}] {name}: validation HOTA {100 * c['HOTA']:.1f} with {c['association']}")
+            ranked = (f" (ranked by {100 * c['ranked_by']:.1f}, {self.cfg.association_choice})"
+                      if self.cfg.association_choice != "argmax" else "")
+            self.log(f"[associate_{mode}] {name}: validation HOTA {100 * c['HOTA']:.1f}{ranked} with {c['association']}")
         return {"associator": best, **candidates[best], "frames": range_text(frames),
                 "candidates": candidates}
 
