@@ -363,7 +363,7 @@ class Pipeline:
         on this machine: ``bf16``, or ``None`` for float32; ``association_choice``: ``None``
         for ``argmax``, the rule before there was a choice, so that older records match)."""
         return {"fill_gaps": self.cfg.fill_gaps, "flip_test": self.cfg.flip_test,
-                "precision": "bf16" if self.bf16 else None,
+                "precision": "bf16" if self.bf16 else None,          # float32: as before the setting
                 "association_choice": None if self.cfg.association_choice == "argmax"
                 else self.cfg.association_choice}
 
@@ -373,6 +373,11 @@ class Pipeline:
         of the steps that detect and link for tracking (left out when off, so the records of
         runs from before a setting still match)."""
         return tuple(k for k, v in self._link_values().items() if v)
+
+    @property
+    def precision_used(self) -> str:
+        """``bf16`` or ``fp32``: :attr:`bf16` as the setting's name."""
+        return "bf16" if self.bf16 else "fp32"
 
     @cached_property
     def bf16(self) -> bool:
@@ -545,8 +550,7 @@ class Pipeline:
         train(cfg, resume=(run / "checkpoint.pt").is_file(), overwrite=self.overwrite,
               on_epoch_end=on_epoch_end, stop_after=epoch)
         return {"run": str(run), "weights": str(run / "chosen.pt"),
-                "validation": {**chosen, "refit_frames": range_text(self.split.train),
-                               "fitted_run": str(trained["run"])}}
+                "validation": {**chosen, "refit_frames": range_text(self.split.train)}}
 
     def refine_round(self, r: int, points_dir: Path) -> dict:
         """Self-training round ``r``: the points run of round ``r - 1`` refines that round's
@@ -586,8 +590,6 @@ class Pipeline:
             associator, params = choice["associator"], dict(choice["association"])
         else:
             chosen = dict((trained.get("validation") or {}).get("association") or {})
-            if chosen and self.cfg.association_choice != "argmax":
-                chosen = self._byte_choice(run_dir, trained)
             associator, params = "byte", {**chosen, **(self.cfg.association or {})}
         dense = self.cfg.train.get("arch", "dense") == "dense"   # the other arms link with their decoders
         results = track_dataset(run_dir, self.data_root, out, self.cfg.device,
@@ -596,7 +598,7 @@ class Pipeline:
                                 progress=False, sequences=seqs, weights=trained.get("weights"),
                                 keep_detections=dense, associator=associator if dense else "byte",
                                 fill_gaps=self.cfg.fill_gaps, flip_test=self.cfg.flip_test,
-                                precision="bf16" if self.bf16 else "fp32")
+                                precision=self.precision_used)
         raws, per_seq, fps = [], {}, []
         for seq in seqs:
             res = results[seq.name]
@@ -623,17 +625,14 @@ class Pipeline:
                   "fps": n / max(sum(w for _, _, _, w in fps), 1e-9)}      # end to end, decoding included
         return {"combined": combined, "sequences": per_seq, "timing": timing, "association": params,
                 "associator": associator, "recall": recall, "fill_gaps": self.cfg.fill_gaps,
-                "flip_test": self.cfg.flip_test, "precision": "bf16" if self.bf16 else "fp32",
+                "flip_test": self.cfg.flip_test, "precision": self.precision_used,
                 "association_choice": self.cfg.association_choice}
 
-    def _byte_choice(self, run_dir: Path, trained: dict) -> dict:
+    def _byte_choice(self, trained: dict) -> dict:
         """BYTE's thresholds by ``association_choice`` from the validation sweep of the
-        chosen checkpoint's epoch (``<run>/validation.jsonl``)."""
-        chosen = trained["validation"]
-        run = Path(chosen.get("fitted_run") or trained.get("run") or run_dir)
-        if run.name.endswith("_refit") and not (run / "validation.jsonl").is_file():
-            run = run.with_name(run.name[:-len("_refit")])        # a refit record from before fitted_run
-        epoch, path = chosen["epoch"], run / "validation.jsonl"
+        chosen checkpoint's epoch (``<run>/validation.jsonl`` of :meth:`train_mode`'s
+        ``trained``)."""
+        epoch, path = trained["validation"]["epoch"], Path(trained["run"]) / "validation.jsonl"
         rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
         row = next(r for r in rows if r["epoch"] == epoch)
         return choose_in_sweep(row["sweep"], "byte", self.cfg.association_choice)[0]
@@ -711,6 +710,10 @@ class Pipeline:
                                    after=("synth", last_train))
                 if isinstance(choice, dict):
                     validation[mode] = {**(validation[mode] or {}), "associator_choice": choice}
+            elif dense and self.cfg.association_choice != "argmax" and (trained.get("validation") or {}).get("association"):
+                # BYTE alone: the rule applied to the fitted run's saved sweep, before any refit
+                choice = {"associator": "byte",
+                          "association": {**self._byte_choice(trained), **(self.cfg.association or {})}}
             if self.cfg.refit:
                 fitted = trained
                 trained = self.step(f"refit_{mode}", lambda m=mode, t=fitted, n=run_name: self.refit_mode(

@@ -163,6 +163,15 @@ def association_grid(associator: str = "byte", iou_gate: bool = False) -> list[d
     raise PstrackError(f"no default validation grid for {associator!r}: pass grid=")
 
 
+def _first_best(values: list[float]) -> int:
+    """Index of the largest value (ties, within 1e-12: the first)."""
+    best = 0
+    for i, v in enumerate(values):
+        if v > values[best] + 1e-12:
+            best = i
+    return best
+
+
 def sweep(cached: list[tuple], frames: tuple[int, int], grid: list[dict], associator: str = "byte",
           base_params: dict | None = None, fill_gaps: int = 0) -> tuple[dict, dict, list]:
     """Link cached detections ``[(sequence, reference table, frame -> detections)]`` with
@@ -172,16 +181,15 @@ def sweep(cached: list[tuple], frames: tuple[int, int], grid: list[dict], associ
     row per setting (its parameters and ``'HOTA'``)."""
     from pstrack.eval.metrics import combine_scores, score_sequence, summarise
 
-    rows, best = [], None
+    rows, summaries = [], []
     for params in grid:
         p = {**(base_params or {}), **params}
         raws = [score_sequence(gt, link(d, seq.fps, p, associator, fill_gaps), frames=frames)
                 for seq, gt, d in cached]
-        s = summarise(combine_scores(raws))
-        rows.append({**params, "HOTA": s["HOTA"]})
-        if best is None or s["HOTA"] > best[1]["HOTA"] + 1e-12:
-            best = (params, s)
-    return dict(best[0]), best[1], rows
+        summaries.append(summarise(combine_scores(raws)))
+        rows.append({**params, "HOTA": summaries[-1]["HOTA"]})
+    best = _first_best([r["HOTA"] for r in rows])
+    return dict(grid[best]), summaries[best], rows
 
 
 # how a sweep's rows become a choice: the best HOTA (``argmax``), or the best mean HOTA of a
@@ -219,10 +227,7 @@ def choose_in_sweep(rows: list[dict], associator: str, rule: str = "argmax") -> 
     if rule not in CHOICE_RULES:
         raise PstrackError(f"association choice must be one of {', '.join(CHOICE_RULES)}, not {rule!r}")
     ranked = [r["HOTA"] for r in rows] if rule == "argmax" else smoothed_hota(rows, associator)
-    best = 0
-    for i, v in enumerate(ranked):
-        if v > ranked[best] + 1e-12:
-            best = i
+    best = _first_best(ranked)
     params = {k: v for k, v in rows[best].items() if k != "HOTA"}
     return params, float(rows[best]["HOTA"]), float(ranked[best])
 

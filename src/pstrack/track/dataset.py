@@ -97,7 +97,6 @@ def run_detector(model, run_cfg: dict, device: str = "cpu", batch_size: int = 8,
     by ~0.002; ``flip_test``: each frame's dense outputs fused with its mirror image's, twice
     the network time — opt-in, dense runs only)."""
     input_size = tuple(run_cfg["input_size"])
-    bf16 = inference_bf16(precision, device)
     if flip_test and run_arch(run_cfg) != "dense":
         raise PstrackError("--flip-test is for dense-detector runs (a MOTIP or AR-MOT run decodes queries)")
     if run_arch(run_cfg) in ("motip", "armot"):
@@ -106,7 +105,8 @@ def run_detector(model, run_cfg: dict, device: str = "cpu", batch_size: int = 8,
         autocast = amp_dtype("auto", device) if str(device).startswith("cuda") else None
         wrapper = ArmotInference if run_arch(run_cfg) == "armot" else MotipInference
         return wrapper(model, input_size, device, autocast)
-    return DenseInference(model, input_size, device, batch_size=batch_size, bf16=bf16, flip_test=flip_test)
+    return DenseInference(model, input_size, device, batch_size=batch_size,
+                          bf16=inference_bf16(precision, device), flip_test=flip_test)
 
 
 def run_association(model, run_cfg: dict, frame_rate: float, association_params: dict | None = None,
