@@ -270,7 +270,7 @@ def test_validation_chooses_the_associator_before_the_scored_frames_are_read(tmp
 
     assert scored["fill_gaps"] == cfg.fill_gaps == 20                # the default
     changed = cfg
-    for key, value in (("fill_gaps", 3), ("flip_test", True), ("precision", "bf16"),
+    for key, value in (("fill_gaps", 3), ("flip_test", True), ("nms_iou", 0.5), ("precision", "bf16"),
                        ("association_choice", "smoothed")):
         changed = replace(changed, **{key: value})
         with pytest.raises(PstrackError, match="associate_points"):
@@ -322,6 +322,8 @@ def test_smoothed_choice_prefers_a_plateau_to_a_lone_peak_along_the_score_cut():
     ({"flip_test": "yes"}, "flip_test must be true or false"),
     ({"flip_test": True, "train": {"arch": "motip"}}, "flip_test is for the dense detector"),
     ({"precision": "half"}, "precision must be one of auto, bf16, fp32"),
+    ({"nms_iou": 1.0}, r"nms_iou: the NMS IoU must be a number in \[0, 1\)"),
+    ({"nms_iou": 0.5, "train": {"arch": "motip"}}, "nms_iou is for the dense detector"),
     ({"association_choice": "mean"}, "association_choice must be one of argmax, smoothed"),
     ({"precision": "bf16", "train": {"arch": "motip"}}, "precision bf16 is for the dense detector"),
 ])

@@ -204,6 +204,42 @@ def test_flip_test_is_the_same_traced_or_eager_and_needs_a_dense_model():
         DenseInference(torch.nn.Identity(), INPUT, flip_test=True)
 
 
+def test_box_nms_drops_the_lower_of_two_peaks_on_one_object():
+    from pstrack.errors import PstrackError
+    from pstrack.model.decode import check_nms_iou, suppress_overlaps
+
+    # two cells two apart (8 px) on one 8 x 8 px box: IoU (6 x 8) / (2 * 64 - 48) = 0.6
+    boxes = torch.tensor([[20.0, 40.0, 28.0, 48.0], [22.0, 40.0, 30.0, 48.0], [60.0, 10.0, 70.0, 30.0]])
+    scores = torch.tensor([0.9, 0.7, 0.4])
+    assert suppress_overlaps(boxes, scores, 0.5).tolist() == [0, 2]
+    assert suppress_overlaps(boxes, scores, 0.7).tolist() == [0, 1, 2]     # IoU 0.6 is kept at 0.7
+    assert suppress_overlaps(boxes, torch.tensor([0.5, 0.7, 0.4]), 0.5).tolist() == [1, 2]
+    for bad in (1.0, -0.1, "0.5", True):
+        with pytest.raises(ValueError, match=r"NMS IoU must be a number in \[0, 1\)"):
+            check_nms_iou(bad)
+    # in a detector: two bright cells two apart (8 px), whose boxes (32 x 8 px around each
+    # cell) overlap by IoU 24 / 40 = 0.6; a third far away
+
+    class WideBoxes(LopsidedDetector):
+        def forward_dense(self, images):
+            out = super().forward_dense(images)
+            out["ltrb"] = torch.tensor([16.0, 3.0, 16.0, 5.0]).view(1, 4, 1, 1).expand_as(out["ltrb"])
+            return out
+
+    images = torch.zeros(1, 3, *INPUT)
+    images[..., 40:44, 20:24] = 1.0
+    images[..., 40:44, 28:32] = 0.9
+    images[..., 8:12, 48:52] = 1.0
+    plain = DenseInference(WideBoxes(), INPUT, optimize=False)(images)[0]
+    kept = DenseInference(WideBoxes(), INPUT, optimize=False, nms_iou=0.5)(images)[0]
+    assert len(plain["boxes"]) == 3 and len(kept["boxes"]) == 2
+    assert kept["scores"].tolist() == plain["scores"][[0, 1]].tolist()     # the weaker neighbour goes
+    assert len(kept["embeddings"]) == 2
+    assert len(DenseInference(WideBoxes(), INPUT, optimize=False, nms_iou=0.7)(images)[0]["boxes"]) == 3
+    with pytest.raises(PstrackError, match="NMS IoU must be"):
+        DenseInference(WideBoxes(), INPUT, optimize=False, nms_iou=1.5)
+
+
 def test_track_dataset_uses_the_default_byte_thresholds(tmp_path, run_dir, monkeypatch):
     import pstrack.track.dataset as tracking
 
@@ -277,3 +313,9 @@ def test_track_command_flip_test(tmp_path, run_dir, capsys):
     assert main(["track", "--model", str(run_dir), "--data", str(data), "--out", str(out), "--flip-test",
                  "--device", "cpu"]) == 0
     assert (out / "seq01.txt").is_file()
+    assert main(["track", "--model", str(run_dir), "--data", str(data), "--out", str(tmp_path / "nms"),
+                 "--nms-iou", "0.5", "--device", "cpu"]) == 0
+    assert (tmp_path / "nms" / "seq01.txt").is_file()
+    with pytest.raises(SystemExit):
+        main(["track", "--model", str(run_dir), "--data", str(data), "--out", str(out), "--nms-iou", "1"])
+    assert "NMS IoU must be a number in [0, 1)" in capsys.readouterr().err

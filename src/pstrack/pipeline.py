@@ -73,6 +73,7 @@ from pstrack.labels.points import (
 )
 from pstrack.labels.pseudo_boxes import read_pseudo
 from pstrack.locks import folder_lock, refuse_input_as_output
+from pstrack.model.decode import DEFAULT_NMS_IOU, check_nms_iou
 from pstrack.pseudo.labelling import PseudoConfig, pseudo_label
 from pstrack.pseudo.show import show_pseudo
 from pstrack.runs import load_model
@@ -120,6 +121,9 @@ class PipelineConfig:
     0: none. ``flip_test``: the dense detector's outputs fused with those of the mirror image
     (:class:`~pstrack.model.inference.DenseInference`; twice the network time) in the same
     places: the association choice, the scored tracks and their recall figures (default off).
+    ``nms_iou``: a greedy box NMS after the dense detector's peaks, dropping a detection that
+    overlaps a better-scoring one by more than this IoU (0: none;
+    :func:`~pstrack.model.decode.suppress_overlaps`), in the same places.
     ``precision``: the dense detector's arithmetic in those places (``auto``: bf16 on a CPU
     with bf16 units, float32 elsewhere; ``bf16``, ``fp32``;
     :func:`~pstrack.devices.inference_bf16`); the checkpoint is chosen in float32.
@@ -153,6 +157,7 @@ class PipelineConfig:
     refit: bool = False
     fill_gaps: int = DEFAULT_MAX_GAP
     flip_test: bool = False
+    nms_iou: float = DEFAULT_NMS_IOU
     precision: str = "auto"
     association_choice: str = "smoothed"
     render: bool = True
@@ -178,6 +183,12 @@ class PipelineConfig:
             raise PstrackError(f"flip_test must be true or false, got {self.flip_test!r}")
         if self.flip_test and self.train.get("arch", "dense") != "dense":
             raise PstrackError("flip_test is for the dense detector (a MOTIP or AR-MOT run decodes queries)")
+        try:
+            check_nms_iou(self.nms_iou)
+        except ValueError as exc:
+            raise PstrackError(f"nms_iou: {exc}") from None
+        if self.nms_iou and self.train.get("arch", "dense") != "dense":
+            raise PstrackError("nms_iou is for the dense detector (a MOTIP or AR-MOT run decodes queries)")
         inference_bf16(self.precision, "cpu")            # a bad value fails here, before any work
         if self.precision == "bf16" and self.train.get("arch", "dense") != "dense":
             raise PstrackError("precision bf16 is for the dense detector (MOTIP and AR-MOT runs use AMP on CUDA)")
@@ -205,7 +216,7 @@ class PipelineConfig:
 RUN_ONLY = ("work", "progress")
 # settings only the steps that link tracks read (they name them in their keys); a step recorded
 # with all settings (a self-training round) does not depend on them
-_LINK_ONLY = ("fill_gaps", "flip_test", "precision", "association_choice")
+_LINK_ONLY = ("fill_gaps", "flip_test", "nms_iou", "precision", "association_choice")
 _RUN_ONLY_NESTED = {"pseudo": ("workers",), "train": ("threads", "num_workers", "progress")}
 _DATA_STEP_KEYS = ("split", "train_sequences", "train_frames", "val_frames", "noise_sigma", "seed")
 # PseudoConfig fields that say where pseudo-labelling reads and writes or how it runs, not
@@ -363,12 +374,14 @@ class Pipeline:
         on this machine: ``bf16``, or ``None`` for float32; ``association_choice``: ``None``
         for ``argmax``, the rule before there was a choice, so that older records match)."""
         return {"fill_gaps": self.cfg.fill_gaps, "flip_test": self.cfg.flip_test,
+                "nms_iou": self.cfg.nms_iou,
                 "precision": "bf16" if self.bf16 else None,          # float32: as before the setting
                 "association_choice": None if self.cfg.association_choice == "argmax"
                 else self.cfg.association_choice}
 
     def _link_keys(self) -> tuple[str, ...]:
         """The :data:`_LINK_ONLY` settings that are on (``fill_gaps`` not 0, ``flip_test``,
+        ``nms_iou`` not 0,
         ``precision`` resolving to bf16, ``association_choice`` other than ``argmax``): keys
         of the steps that detect and link for tracking (left out when off, so the records of
         runs from before a setting still match)."""
@@ -517,7 +530,8 @@ class Pipeline:
         device = resolve_device(self.cfg.device)
         model, run_cfg = load_model(Path(trained["run"]), device, weights=trained["weights"])
         cached = [(seq, ref, detect_frames_of(model, seq, run_cfg["input_size"], frames, device,
-                                              flip_test=self.cfg.flip_test, bf16=self.bf16))
+                                              flip_test=self.cfg.flip_test, bf16=self.bf16,
+                                              nms_iou=self.cfg.nms_iou))
                   for seq, ref in self.validation_reference(mode, pseudo)]
         best, candidates = choose_associator(cached, frames, self.cfg.associators, self.cfg.fill_gaps,
                                              self.cfg.association_choice)
@@ -598,7 +612,7 @@ class Pipeline:
                                 progress=False, sequences=seqs, weights=trained.get("weights"),
                                 keep_detections=dense, associator=associator if dense else "byte",
                                 fill_gaps=self.cfg.fill_gaps, flip_test=self.cfg.flip_test,
-                                precision=self.precision_used)
+                                nms_iou=self.cfg.nms_iou, precision=self.precision_used)
         raws, per_seq, fps = [], {}, []
         for seq in seqs:
             res = results[seq.name]
@@ -625,7 +639,7 @@ class Pipeline:
                   "fps": n / max(sum(w for _, _, _, w in fps), 1e-9)}      # end to end, decoding included
         return {"combined": combined, "sequences": per_seq, "timing": timing, "association": params,
                 "associator": associator, "recall": recall, "fill_gaps": self.cfg.fill_gaps,
-                "flip_test": self.cfg.flip_test, "precision": self.precision_used,
+                "flip_test": self.cfg.flip_test, "nms_iou": self.cfg.nms_iou, "precision": self.precision_used,
                 "association_choice": self.cfg.association_choice}
 
     def _byte_choice(self, trained: dict) -> dict:
@@ -647,7 +661,7 @@ class Pipeline:
         for seq in self.sequences(self.cfg.train_sequences):
             fit = self.split.fit or (1, seq.length)
             dets = detect_frames_of(model, seq, cfg["input_size"], fit, device, step=step,
-                                    flip_test=self.cfg.flip_test, bf16=self.bf16)
+                                    flip_test=self.cfg.flip_test, bf16=self.bf16, nms_iou=self.cfg.nms_iou)
             gt = read_gt(seq)
             n = int(np.isin(gt.frame, list(dets)).sum())
             found += detection_recall(dets, gt, threshold) * n

@@ -27,6 +27,7 @@ from pstrack.data.shards import parse_shard, select_shard
 from pstrack.devices import INFERENCE_PRECISIONS, inference_bf16, resolve_device
 from pstrack.errors import PstrackError
 from pstrack.locks import refuse_input_as_output
+from pstrack.model.decode import DEFAULT_NMS_IOU, check_nms_iou
 from pstrack.runs import read_run_config, run_arch
 from pstrack.track.dataset import ASSOCIATORS, MOTIP_THRESHOLDS, track_dataset
 from pstrack.track.interpolate import DEFAULT_MAX_GAP
@@ -68,6 +69,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--flip-test", dest="flip_test", action="store_true",
                    help="dense runs: fuse each frame's detector outputs with those of its mirror image "
                         "(twice the detector's time)")
+    p.add_argument("--nms-iou", dest="nms_iou", type=_nms_iou, default=DEFAULT_NMS_IOU, metavar="IOU",
+                   help="dense runs: drop a detection whose box overlaps a better-scoring one by more than "
+                        f"this IoU (greedy box NMS after the heat-map peaks; default {DEFAULT_NMS_IOU:g}; "
+                        "0: none)")
     g = p.add_argument_group("MOTIP runs (defaults: the run's config; the paper's 0.3 / 0.6 / 0.2 / 30)")
     g.add_argument("--det-thresh", dest="det_thresh", type=float,
                    help="keep detections scoring above this")
@@ -87,6 +92,13 @@ def _frames_at_least_0(text: str) -> int:
     if value < 0:
         raise argparse.ArgumentTypeError(f"{value} frames: must be >= 0")
     return value
+
+
+def _nms_iou(text: str) -> float:
+    try:
+        return check_nms_iou(float(text))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"{text!r}: {exc}") from None
 
 
 def parse_association(items: list[str]) -> dict:
@@ -127,7 +139,8 @@ def run(args: argparse.Namespace) -> int:
                             association_params=parse_association(getattr(args, "association", [])) or None,
                             associator=getattr(args, "associator", "byte"),
                             weights=getattr(args, "weights", None), fill_gaps=getattr(args, "fill_gaps", DEFAULT_MAX_GAP),
-                            flip_test=getattr(args, "flip_test", False))
+                            flip_test=getattr(args, "flip_test", False),
+                            nms_iou=getattr(args, "nms_iou", DEFAULT_NMS_IOU))
     association = "ID decoder" if arch == "motip" else "association"
     arithmetic = {"bf16": " (bf16)", "fp32": " (float32)"}.get(precision, "") if arch == "dense" else ""
     for name, r in results.items():

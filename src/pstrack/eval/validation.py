@@ -68,17 +68,19 @@ class Validation:
 
 def detect_frames_of(model, seq, input_size, frames: tuple[int, int], device: str = "cpu",
                      batch_size: int = 8, step: int = 1, flip_test: bool = False,
-                     bf16: bool = False) -> dict[int, dict]:
+                     bf16: bool = False, nms_iou: float = 0.0) -> dict[int, dict]:
     """Detections on frames ``first..last`` of ``seq`` (every ``step``-th of them; only
     those frames are read):
     frame -> ``{'boxes' (N, 4) xyxy frame pixels, 'scores' (N,), 'embeddings'}``. ``model``
     is a trained dense model (``flip_test``: detected with the flip test; ``bf16``: the
-    CPU's bf16 path; :class:`~pstrack.model.inference.DenseInference`) or a
+    CPU's bf16 path; ``nms_iou``: box NMS after decoding, 0: none;
+    :class:`~pstrack.model.inference.DenseInference`) or a
     ``DenseInference`` of one."""
     from pstrack.model.inference import DenseInference
 
     detector = model if hasattr(model, "detect_frames") else DenseInference(
-        model, tuple(input_size), device, batch_size=batch_size, bf16=bf16, flip_test=flip_test)
+        model, tuple(input_size), device, batch_size=batch_size, bf16=bf16, flip_test=flip_test,
+        nms_iou=nms_iou)
     numbers = [k for k in seq.frame_numbers if frames[0] <= k <= frames[1]][::max(1, int(step))]
     out = {}
     for start in range(0, len(numbers), batch_size):

@@ -7,7 +7,8 @@ A peak at cell ``(row, col)`` has its reference point at the cell centre
 plus the predicted side distances.
 
 :func:`merge_mirrored` fuses the outputs of an image and of its mirror image (the flip test
-of CenterNet-style detectors) before decoding.
+of CenterNet-style detectors) before decoding. :func:`suppress_overlaps` is a greedy box
+NMS on decoded detections: two peaks on one object (cells at least 2 apart) both decode.
 """
 
 from __future__ import annotations
@@ -50,6 +51,28 @@ def merge_mirrored(out: dict[str, torch.Tensor], mirrored: dict[str, torch.Tenso
     return {"heatmap": torch.logit(prob.clamp(1e-6, 1 - 1e-6)),
             "ltrb": (out["ltrb"].float() + back["ltrb"][:, [2, 1, 0, 3]]) / 2,
             "embedding": out["embedding"].float() + back["embedding"]}
+
+
+# IoU above which a greedy box NMS drops the lower-scoring of two decoded detections
+# (0: no NMS, every 3x3 peak is a detection)
+DEFAULT_NMS_IOU = 0.0
+
+
+def check_nms_iou(iou) -> float:
+    """``iou`` as a float in [0, 1) (0: no NMS); anything else raises ``ValueError``."""
+    if isinstance(iou, bool) or not isinstance(iou, (int, float)) or not 0.0 <= float(iou) < 1.0:
+        raise ValueError(f"the NMS IoU must be a number in [0, 1) (0: none), got {iou!r}")
+    return float(iou)
+
+
+def suppress_overlaps(boxes: torch.Tensor, scores: torch.Tensor, iou: float) -> torch.Tensor:
+    """Indices (best score first) of the detections a greedy NMS keeps: a detection is
+    dropped when its box overlaps a better-scoring kept one with IoU > ``iou`` (in (0, 1)).
+    ``boxes`` ``(N, 4)`` xyxy in any pixels (the IoU does not change under a uniform scale
+    and shift, so input and frame pixels give the same answer), ``scores`` ``(N,)``."""
+    from torchvision.ops import nms
+
+    return nms(boxes.float(), scores.float(), check_nms_iou(iou))
 
 
 @torch.no_grad()

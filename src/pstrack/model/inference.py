@@ -16,7 +16,8 @@ frames of any size and returns, per frame, ``{'boxes' (N, 4) float32 xyxy frame 
   units); the class itself defaults to float32. With
   ``flip_test`` each frame also goes through the network mirrored and the two outputs are
   fused before decoding (:func:`~pstrack.model.decode.merge_mirrored`): twice the network
-  time, an opt-in too.
+  time, an opt-in too. With ``nms_iou`` a greedy box NMS drops a detection overlapping a
+  better one by more than that IoU (:func:`~pstrack.model.decode.suppress_overlaps`).
 - :class:`MotipInference`: the query-based arm's detector; every query comes back (score
   floor 0) with its decoder embedding, for the ID decoder
   (:class:`~pstrack.track.motip_tracker.MotipTracker`) to threshold and identify.
@@ -31,7 +32,7 @@ import numpy as np
 import torch
 
 from pstrack.errors import PstrackError, warn
-from pstrack.model.decode import merge_mirrored
+from pstrack.model.decode import check_nms_iou, merge_mirrored, suppress_overlaps
 from pstrack.model.transform import Letterbox
 
 
@@ -59,6 +60,11 @@ def _numpy_detections(out: dict, meta) -> dict:
             "embeddings": None if emb is None else emb.float().cpu().numpy()}
 
 
+def _keep(dets: dict, index: torch.Tensor) -> dict:
+    """The detections of one image at ``index`` (every value indexed alike; None stays)."""
+    return {k: None if v is None else v[index] for k, v in dets.items()}
+
+
 class DenseInference:
     """A dense detector (eval mode) ready for tracking.
 
@@ -76,13 +82,18 @@ class DenseInference:
             channels-last; bf16 autocast in eager mode). Not equal to float32 outputs.
         flip_test: fuse each frame's outputs with those of its mirror image (module doc);
             needs a model with ``forward_dense`` and ``decode``.
+        nms_iou: greedy box NMS at this IoU after decoding (0: none, every peak is kept).
 
     :meth:`detect_frames` is :meth:`prepare_frames` (the letterbox, CPU work a tracking
     loop may run on another thread while the network runs) then :meth:`detect_prepared`.
     """
 
     def __init__(self, model, input_size, device: str = "cpu", optimize: bool = True,
-                 batch_size: int = 8, bf16: bool = False, flip_test: bool = False):
+                 batch_size: int = 8, bf16: bool = False, flip_test: bool = False, nms_iou: float = 0.0):
+        try:
+            self.nms_iou = check_nms_iou(nms_iou)
+        except ValueError as exc:
+            raise PstrackError(str(exc)) from None
         if flip_test and not (hasattr(model, "forward_dense") and hasattr(model, "decode")):
             raise PstrackError("the flip test needs a dense detector (forward_dense and decode)")
         self.model = model.eval()
@@ -130,7 +141,10 @@ class DenseInference:
         out = self._dense(images)
         if self.flip_test:
             out = merge_mirrored(out, self._dense(images.flip(-1)))
-        return self.model.decode(out, tuple(images.shape[-2:]))
+        dets = self.model.decode(out, tuple(images.shape[-2:]))
+        if self.nms_iou:
+            dets = [_keep(d, suppress_overlaps(d["boxes"], d["scores"], self.nms_iou)) for d in dets]
+        return dets
 
     def prepare_frames(self, frames: list[np.ndarray]) -> tuple[torch.Tensor, list]:
         """The letterboxed batch ``(B, 3, H, W)`` of RGB uint8 frames and their

@@ -19,6 +19,7 @@ from pstrack.data.sequence import find_sequences
 from pstrack.devices import amp_dtype, inference_bf16, resolve_device
 from pstrack.errors import PstrackError
 from pstrack.model.armot.inference import ArmotInference
+from pstrack.model.decode import DEFAULT_NMS_IOU
 from pstrack.model.inference import DenseInference, MotipInference
 from pstrack.runs import load_model, run_arch
 from pstrack.track.armot_tracker import ArmotTracker
@@ -87,7 +88,7 @@ def make_association(name: str = "byte", frame_rate: float = 30.0, **params) -> 
 
 
 def run_detector(model, run_cfg: dict, device: str = "cpu", batch_size: int = 8, precision: str = "auto",
-                 flip_test: bool = False):
+                 flip_test: bool = False, nms_iou: float = DEFAULT_NMS_IOU):
     """The detector of a loaded run (:func:`pstrack.runs.load_model`) for tracking:
     :class:`~pstrack.model.inference.MotipInference` for ``arch: motip`` and
     :class:`~pstrack.model.armot.inference.ArmotInference` for ``armot`` (AMP on CUDA),
@@ -95,10 +96,13 @@ def run_detector(model, run_cfg: dict, device: str = "cpu", batch_size: int = 8,
     ``auto``: its bf16 copy on a CPU with bf16 units, float32 elsewhere; ``bf16`` / ``fp32``
     force one, :func:`~pstrack.devices.inference_bf16` — bf16 scores differ from float32's
     by ~0.002; ``flip_test``: each frame's dense outputs fused with its mirror image's, twice
-    the network time — opt-in, dense runs only)."""
+    the network time — opt-in, dense runs only; ``nms_iou``: a greedy box NMS at that IoU
+    after decoding, 0: none)."""
     input_size = tuple(run_cfg["input_size"])
     if flip_test and run_arch(run_cfg) != "dense":
         raise PstrackError("--flip-test is for dense-detector runs (a MOTIP or AR-MOT run decodes queries)")
+    if nms_iou and run_arch(run_cfg) != "dense":
+        raise PstrackError("--nms-iou is for dense-detector runs (a MOTIP or AR-MOT run decodes queries)")
     if run_arch(run_cfg) in ("motip", "armot"):
         if precision == "bf16":
             raise PstrackError("--precision bf16 is for dense-detector runs (MOTIP and AR-MOT runs use AMP on CUDA)")
@@ -106,7 +110,8 @@ def run_detector(model, run_cfg: dict, device: str = "cpu", batch_size: int = 8,
         wrapper = ArmotInference if run_arch(run_cfg) == "armot" else MotipInference
         return wrapper(model, input_size, device, autocast)
     return DenseInference(model, input_size, device, batch_size=batch_size,
-                          bf16=inference_bf16(precision, device), flip_test=flip_test)
+                          bf16=inference_bf16(precision, device), flip_test=flip_test,
+                          nms_iou=nms_iou)
 
 
 def run_association(model, run_cfg: dict, frame_rate: float, association_params: dict | None = None,
@@ -152,7 +157,7 @@ def track_dataset(run_dir: str | Path, data: str | Path, out: str | Path, device
                   motip_thresholds: dict | None = None, sequences=None, weights: str | Path | None = None,
                   keep_detections: bool = False, precision: str = "auto",
                   associator: str = "byte", fill_gaps: int = 0,
-                  flip_test: bool = False) -> dict[str, TrackResult]:
+                  flip_test: bool = False, nms_iou: float = DEFAULT_NMS_IOU) -> dict[str, TrackResult]:
     """Track every sequence of ``data`` (a dataset root, a video file or an image folder),
     or the given ``sequences`` (:class:`~pstrack.data.sequence.Sequence` objects), with the
     model in ``run_dir``; write ``<out>/<seq>.txt`` (MOT tracker format) and, with
@@ -167,7 +172,8 @@ def track_dataset(run_dir: str | Path, data: str | Path, out: str | Path, device
     state dict in place of the run's ``model.pt`` (e.g. the checkpoint chosen on validation
     frames); ``keep_detections`` keeps each frame's detections in ``TrackResult.detections``;
     ``precision`` (``auto``, ``bf16``, ``fp32``): the dense detector's arithmetic, ``flip_test``:
-    its outputs fused with the mirror image's (:func:`run_detector`);
+    its outputs fused with the mirror image's, ``nms_iou``: box NMS after decoding
+    (:func:`run_detector`);
     ``fill_gaps``: fill gaps of at most that many frames inside each track by linear
     interpolation (:meth:`TrackResult.with_gaps_filled`, offline; 0: none)."""
     device = resolve_device(device)
@@ -178,7 +184,8 @@ def track_dataset(run_dir: str | Path, data: str | Path, out: str | Path, device
                            "options (--embeddings, association parameters) do not apply", run_dir)
     if not motip:
         check_association(associator, association_params)   # a bad name, parameter or extra: now
-    detector = run_detector(model, cfg, device, batch_size, precision=precision, flip_test=flip_test)
+    detector = run_detector(model, cfg, device, batch_size, precision=precision, flip_test=flip_test,
+                            nms_iou=nms_iou)
     out = Path(out)
     results = {}
     seqs = list(sequences) if sequences is not None else find_sequences(data, split=split)
