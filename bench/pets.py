@@ -83,6 +83,7 @@ def score_models(work: Path, data: Path, results: dict, tag: str, refit: bool,
     made = {mode: {"weights": str(_scored_model(work, mode, refit)[1].relative_to(work)),
                    "associator": s.get("associator", "byte"),
                    "association": s.get("association") or {}, "fill_gaps": s.get("fill_gaps", 0),
+                   **({"smooth_seconds": s["smooth_seconds"]} if s.get("smooth_seconds") else {}),
                    **({"flip_test": True} if s.get("flip_test") else {}),
                    **({"nms_iou": s["nms_iou"]} if s.get("nms_iou") else {}),
                    **({"precision": "bf16"} if s.get("precision") == "bf16" else {})}
@@ -98,7 +99,7 @@ def score_models(work: Path, data: Path, results: dict, tag: str, refit: bool,
                             association_params=s.get("association") or None, progress=False,
                             associator=s.get("associator", "byte"), fill_gaps=s.get("fill_gaps", 0),
                             flip_test=bool(s.get("flip_test")), precision=s.get("precision", "fp32"),
-                            nms_iou=s.get("nms_iou", 0.0),
+                            nms_iou=s.get("nms_iou", 0.0), smooth_seconds=s.get("smooth_seconds", 0.0),
                             sequences=[seq], weights=weights if weights.is_file() else None)
         pred = read_mot(work / f"{tag}_{mode}" / f"{seq.name}.txt")
         raw = (score_sequence(read_gt(seq), pred, frames=frames) if frames
@@ -195,6 +196,9 @@ def main(argv=None) -> int:
     ap.add_argument("--flip-test", action="store_true",
                     help="detect with the flip test (each frame and its mirror image, outputs fused) in the "
                          "validation that chooses the associator, the scored tracks and across videos")
+    ap.add_argument("--smooth-seconds", type=float, default=PipelineConfig.smooth_seconds,
+                    help="smooth each track's boxes over time with a Gaussian of this many seconds after the gap "
+                         "filling, in the validation that chooses the associator and in the scored tracks (0: none)")
     ap.add_argument("--nms-iou", type=float, default=PipelineConfig.nms_iou,
                     help="greedy box NMS after the detector's peaks at this IoU (0: none) in the validation "
                          "that chooses the associator, the scored tracks and across videos")
@@ -239,7 +243,8 @@ def main(argv=None) -> int:
                              eval_frames=args.eval_frames, noise_sigma=args.noise_sigma, seed=seed, train=train, render=args.render,
                              modes=args.modes.split(","), device="cpu", val_every=args.val_every,
                              refit=args.refit, associators=args.associators.split(","),
-                             fill_gaps=args.fill_gaps, flip_test=args.flip_test, nms_iou=args.nms_iou,
+                             fill_gaps=args.fill_gaps, smooth_seconds=args.smooth_seconds,
+                             flip_test=args.flip_test, nms_iou=args.nms_iou,
                              precision=args.precision,
                              association_choice=args.association_choice)
         t0 = time.perf_counter()
@@ -266,6 +271,7 @@ def main(argv=None) -> int:
                   f"{rec['threshold']}: fit {_pct(rec['fit'])} / scored {_pct(rec['scored'])}; "
                   f"{t['fps']:.1f} fps end to end (detector {t['detector_fps']:.1f}); gaps filled up to "
                   f"{s.get('fill_gaps', 0)} frames" + ("; flip test" if s.get("flip_test") else "")
+                  + (f"; boxes smoothed over {s['smooth_seconds']:g} s" if s.get("smooth_seconds") else "")
                   + (f"; box NMS at IoU {s['nms_iou']:g}" if s.get("nms_iou") else "")
                   + f"; {s.get('precision', 'fp32')}; chosen by {s.get('association_choice', 'argmax')}")
             if "cross" in results:

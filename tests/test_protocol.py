@@ -263,14 +263,15 @@ def test_validation_chooses_the_associator_before_the_scored_frames_are_read(tmp
     assert "associate_points" not in gt_reads and "track_points" in gt_reads
     again = Pipeline(cfg, log=lambda *a: None).run()             # a rerun skips every step
     assert again["scores"]["points"]["combined"] == scored["combined"]
-    # gap filling, then the flip test and bf16 detection (they detect the validation and
-    # scored frames anew), change the linking steps only: the choice and the tracks are redone under each (a run
+    # gap filling, box smoothing, then the flip test, box NMS and bf16 detection (they detect the
+    # validation and scored frames anew), change the linking steps only: the choice and the tracks are redone under each (a run
     # without --overwrite stops on the difference), the training is kept
     from dataclasses import replace
 
     assert scored["fill_gaps"] == cfg.fill_gaps == 20                # the default
     changed = cfg
-    for key, value in (("fill_gaps", 3), ("flip_test", True), ("nms_iou", 0.5), ("precision", "bf16"),
+    for key, value in (("fill_gaps", 3), ("smooth_seconds", 0.2), ("flip_test", True), ("nms_iou", 0.5),
+                       ("precision", "bf16"),
                        ("association_choice", "smoothed")):
         changed = replace(changed, **{key: value})
         with pytest.raises(PstrackError, match="associate_points"):

@@ -94,6 +94,22 @@ def run_dir(tmp_path):
     return run
 
 
+def test_track_dataset_smooths_each_sequence_at_its_frame_rate(tmp_path, run_dir, monkeypatch):
+    from pstrack.data.sequence import open_sequence
+    from pstrack.track.dataset import track_dataset
+    from pstrack.track.sequence import TrackResult
+
+    widths = []
+    smooth = TrackResult.with_boxes_smoothed
+    monkeypatch.setattr(TrackResult, "with_boxes_smoothed", lambda self, s: widths.append(s) or smooth(self, s))
+    data = make_sequence(tmp_path / "data", frames=4, width=64, height=48)
+    plain = track_dataset(run_dir, data, tmp_path / "plain", "cpu", progress=False)["seq01"]
+    got = track_dataset(run_dir, data, tmp_path / "out", "cpu", smooth_seconds=0.5, progress=False)["seq01"]
+    assert widths == [0.0, pytest.approx(0.5 * open_sequence(data).fps)]
+    assert got.frame.tolist() == plain.frame.tolist() and got.ids.tolist() == plain.ids.tolist()
+    assert len(got.frame) and not np.allclose(got.xyxy, plain.xyxy)
+
+
 def test_track_command_writes_mot_and_video(tmp_path, run_dir, capsys):
     data = make_sequence(tmp_path / "data", frames=4, width=64, height=48)
     out = tmp_path / "tracks"

@@ -80,6 +80,7 @@ from pstrack.runs import load_model
 from pstrack.track.byte import ByteTracker
 from pstrack.track.dataset import DETECTOR_BYTE_DEFAULTS, track_dataset
 from pstrack.track.interpolate import DEFAULT_MAX_GAP
+from pstrack.track.smoothing import DEFAULT_SMOOTH_SECONDS, check_smooth_seconds
 from pstrack.train.config import TrainConfig, load_train_config
 from pstrack.train.loop import train
 from pstrack.train.refine import RefineConfig, refine
@@ -118,7 +119,10 @@ class PipelineConfig:
     interpolation (:mod:`pstrack.track.interpolate`; offline; default
     :data:`~pstrack.track.interpolate.DEFAULT_MAX_GAP`) in the tracks scored and in the
     validation that chooses the association method (the checkpoint is chosen without it);
-    0: none. ``flip_test``: the dense detector's outputs fused with those of the mirror image
+    0: none. ``smooth_seconds``: then smooth each track's boxes over time with a Gaussian of
+    this many seconds (:mod:`pstrack.track.smoothing`; offline; default
+    :data:`~pstrack.track.smoothing.DEFAULT_SMOOTH_SECONDS`; 0: none), in the same places as
+    the gap filling. ``flip_test``: the dense detector's outputs fused with those of the mirror image
     (:class:`~pstrack.model.inference.DenseInference`; twice the network time) in the same
     places: the association choice, the scored tracks and their recall figures (default off).
     ``nms_iou``: a greedy box NMS after the dense detector's peaks, dropping a detection that
@@ -156,6 +160,7 @@ class PipelineConfig:
     refine: dict = field(default_factory=dict)
     refit: bool = False
     fill_gaps: int = DEFAULT_MAX_GAP
+    smooth_seconds: float = DEFAULT_SMOOTH_SECONDS
     flip_test: bool = False
     nms_iou: float = DEFAULT_NMS_IOU
     precision: str = "auto"
@@ -179,6 +184,10 @@ class PipelineConfig:
             raise PstrackError(f"val_every must be an integer >= 0, got {self.val_every!r}")
         if isinstance(self.fill_gaps, bool) or not isinstance(self.fill_gaps, int) or self.fill_gaps < 0:
             raise PstrackError(f"fill_gaps must be a whole number of frames >= 0, got {self.fill_gaps!r}")
+        try:
+            check_smooth_seconds(self.smooth_seconds)
+        except ValueError as exc:
+            raise PstrackError(f"smooth_seconds: {exc}") from None
         if not isinstance(self.flip_test, bool):
             raise PstrackError(f"flip_test must be true or false, got {self.flip_test!r}")
         if self.flip_test and self.train.get("arch", "dense") != "dense":
@@ -216,7 +225,7 @@ class PipelineConfig:
 RUN_ONLY = ("work", "progress")
 # settings only the steps that link tracks read (they name them in their keys); a step recorded
 # with all settings (a self-training round) does not depend on them
-_LINK_ONLY = ("fill_gaps", "flip_test", "nms_iou", "precision", "association_choice")
+_LINK_ONLY = ("fill_gaps", "smooth_seconds", "flip_test", "nms_iou", "precision", "association_choice")
 _RUN_ONLY_NESTED = {"pseudo": ("workers",), "train": ("threads", "num_workers", "progress")}
 _DATA_STEP_KEYS = ("split", "train_sequences", "train_frames", "val_frames", "noise_sigma", "seed")
 # PseudoConfig fields that say where pseudo-labelling reads and writes or how it runs, not
@@ -373,14 +382,15 @@ class Pipeline:
         """The :data:`_LINK_ONLY` settings as they take effect (``precision`` as it resolved
         on this machine: ``bf16``, or ``None`` for float32; ``association_choice``: ``None``
         for ``argmax``, the rule before there was a choice, so that older records match)."""
-        return {"fill_gaps": self.cfg.fill_gaps, "flip_test": self.cfg.flip_test,
+        return {"fill_gaps": self.cfg.fill_gaps, "smooth_seconds": self.cfg.smooth_seconds,
+                "flip_test": self.cfg.flip_test,
                 "nms_iou": self.cfg.nms_iou,
                 "precision": "bf16" if self.bf16 else None,          # float32: as before the setting
                 "association_choice": None if self.cfg.association_choice == "argmax"
                 else self.cfg.association_choice}
 
     def _link_keys(self) -> tuple[str, ...]:
-        """The :data:`_LINK_ONLY` settings that are on (``fill_gaps`` not 0, ``flip_test``,
+        """The :data:`_LINK_ONLY` settings that are on (``fill_gaps`` and ``smooth_seconds`` not 0, ``flip_test``,
         ``nms_iou`` not 0,
         ``precision`` resolving to bf16, ``association_choice`` other than ``argmax``): keys
         of the steps that detect and link for tracking (left out when off, so the records of
@@ -534,7 +544,7 @@ class Pipeline:
                                               nms_iou=self.cfg.nms_iou))
                   for seq, ref in self.validation_reference(mode, pseudo)]
         best, candidates = choose_associator(cached, frames, self.cfg.associators, self.cfg.fill_gaps,
-                                             self.cfg.association_choice)
+                                             self.cfg.association_choice, self.cfg.smooth_seconds)
         for name, c in candidates.items():
             ranked = (f" (ranked by {100 * c['ranked_by']:.1f}, {self.cfg.association_choice})"
                       if self.cfg.association_choice != "argmax" else "")
@@ -611,8 +621,8 @@ class Pipeline:
                                 association_params=(params or None) if dense else None,
                                 progress=False, sequences=seqs, weights=trained.get("weights"),
                                 keep_detections=dense, associator=associator if dense else "byte",
-                                fill_gaps=self.cfg.fill_gaps, flip_test=self.cfg.flip_test,
-                                nms_iou=self.cfg.nms_iou, precision=self.precision_used)
+                                fill_gaps=self.cfg.fill_gaps, smooth_seconds=self.cfg.smooth_seconds,
+                                flip_test=self.cfg.flip_test, nms_iou=self.cfg.nms_iou, precision=self.precision_used)
         raws, per_seq, fps = [], {}, []
         for seq in seqs:
             res = results[seq.name]
@@ -639,6 +649,7 @@ class Pipeline:
                   "fps": n / max(sum(w for _, _, _, w in fps), 1e-9)}      # end to end, decoding included
         return {"combined": combined, "sequences": per_seq, "timing": timing, "association": params,
                 "associator": associator, "recall": recall, "fill_gaps": self.cfg.fill_gaps,
+                "smooth_seconds": self.cfg.smooth_seconds,
                 "flip_test": self.cfg.flip_test, "nms_iou": self.cfg.nms_iou, "precision": self.precision_used,
                 "association_choice": self.cfg.association_choice}
 

@@ -31,6 +31,7 @@ from pstrack.model.decode import DEFAULT_NMS_IOU, check_nms_iou
 from pstrack.runs import read_run_config, run_arch
 from pstrack.track.dataset import ASSOCIATORS, MOTIP_THRESHOLDS, track_dataset
 from pstrack.track.interpolate import DEFAULT_MAX_GAP
+from pstrack.track.smoothing import DEFAULT_SMOOTH_SECONDS, check_smooth_seconds
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -66,6 +67,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="fill gaps of at most FRAMES frames inside a track by linear interpolation between "
                         f"its boxes either side (an offline step over the finished tracks; default "
                         f"{DEFAULT_MAX_GAP}; 0 writes only what the associator output, frame by frame)")
+    p.add_argument("--smooth-seconds", dest="smooth_seconds", type=_smooth_seconds,
+                   default=DEFAULT_SMOOTH_SECONDS, metavar="SECONDS",
+                   help="then smooth each track's boxes over time: each box becomes a Gaussian-weighted mean of "
+                        "the track's boxes, standard deviation SECONDS (an offline step after the gap filling; "
+                        f"default {DEFAULT_SMOOTH_SECONDS:g}; 0: none)")
     p.add_argument("--flip-test", dest="flip_test", action="store_true",
                    help="dense runs: fuse each frame's detector outputs with those of its mirror image "
                         "(twice the detector's time)")
@@ -92,6 +98,13 @@ def _frames_at_least_0(text: str) -> int:
     if value < 0:
         raise argparse.ArgumentTypeError(f"{value} frames: must be >= 0")
     return value
+
+
+def _smooth_seconds(text: str) -> float:
+    try:
+        return check_smooth_seconds(float(text))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"{text!r}: {exc}") from None
 
 
 def _nms_iou(text: str) -> float:
@@ -139,6 +152,7 @@ def run(args: argparse.Namespace) -> int:
                             association_params=parse_association(getattr(args, "association", [])) or None,
                             associator=getattr(args, "associator", "byte"),
                             weights=getattr(args, "weights", None), fill_gaps=getattr(args, "fill_gaps", DEFAULT_MAX_GAP),
+                            smooth_seconds=getattr(args, "smooth_seconds", DEFAULT_SMOOTH_SECONDS),
                             flip_test=getattr(args, "flip_test", False),
                             nms_iou=getattr(args, "nms_iou", DEFAULT_NMS_IOU))
     association = "ID decoder" if arch == "motip" else "association"

@@ -109,14 +109,17 @@ def detection_recall(dets: dict[int, dict], gt: MotTable, threshold: float, iou:
 
 
 def link(dets: dict[int, dict], fps: float, params: dict, associator: str = "byte",
-         fill_gaps: int = 0) -> MotTable:
+         fill_gaps: int = 0, smooth_seconds: float = 0.0) -> MotTable:
     """An association method (``byte``, ``sort``, ``ocsort``;
     :func:`~pstrack.track.dataset.make_association`) over cached detections (frame order)
     -> tracker rows (xywh pixels); ``fill_gaps``: then fill gaps of at most that many
-    frames inside each track (:func:`~pstrack.track.interpolate.fill_track_gaps`)."""
+    frames inside each track (:func:`~pstrack.track.interpolate.fill_track_gaps`);
+    ``smooth_seconds``: then smooth each track's boxes over time with a Gaussian of that
+    many seconds (:func:`~pstrack.track.smoothing.smooth_track_boxes`; 0: none)."""
     from pstrack.track.base import Detections
     from pstrack.track.dataset import make_association
     from pstrack.track.interpolate import fill_track_gaps
+    from pstrack.track.smoothing import smooth_track_boxes
 
     tracker = make_association(associator, fps, **params)
     tracker.reset()
@@ -133,6 +136,8 @@ def link(dets: dict[int, dict], fps: float, params: dict, associator: str = "byt
                                 a[:, 2:6].astype(np.float32), a[:, 6].astype(np.float32))
     if fill_gaps:
         frame, ids, xyxy, scores = fill_track_gaps(frame, ids, xyxy, scores, fill_gaps)
+    if smooth_seconds:
+        xyxy = smooth_track_boxes(frame, ids, xyxy, smooth_seconds * fps)
     n = len(frame)
     return MotTable(frame, ids, xyxy_to_xywh(xyxy), scores, np.zeros((n, 0)), np.arange(1, n + 1))
 
@@ -175,9 +180,11 @@ def _first_best(values: list[float]) -> int:
 
 
 def sweep(cached: list[tuple], frames: tuple[int, int], grid: list[dict], associator: str = "byte",
-          base_params: dict | None = None, fill_gaps: int = 0) -> tuple[dict, dict, list]:
+          base_params: dict | None = None, fill_gaps: int = 0,
+          smooth_seconds: float = 0.0) -> tuple[dict, dict, list]:
     """Link cached detections ``[(sequence, reference table, frame -> detections)]`` with
-    each setting of ``grid`` (over ``base_params``; tracks gap-filled as in :func:`link`)
+    each setting of ``grid`` (over ``base_params``; tracks gap-filled and smoothed as in
+    :func:`link`)
     and score them on ``frames``: returns
     the setting of best combined HOTA (ties: the first in grid order), its summary and one
     row per setting (its parameters and ``'HOTA'``)."""
@@ -186,7 +193,8 @@ def sweep(cached: list[tuple], frames: tuple[int, int], grid: list[dict], associ
     rows, summaries = [], []
     for params in grid:
         p = {**(base_params or {}), **params}
-        raws = [score_sequence(gt, link(d, seq.fps, p, associator, fill_gaps), frames=frames)
+        raws = [score_sequence(gt, link(d, seq.fps, p, associator, fill_gaps, smooth_seconds),
+                               frames=frames)
                 for seq, gt, d in cached]
         summaries.append(summarise(combine_scores(raws)))
         rows.append({**params, "HOTA": summaries[-1]["HOTA"]})
@@ -258,15 +266,16 @@ def validation_labels(seqs, frames: tuple[int, int], pseudo_dir: str | Path | No
 
 
 def choose_associator(cached: list[tuple], frames: tuple[int, int], associators,
-                      fill_gaps: int = 0, rule: str = "argmax") -> tuple[str, dict]:
+                      fill_gaps: int = 0, rule: str = "argmax", smooth_seconds: float = 0.0) -> tuple[str, dict]:
     """Sweep each association method of ``associators`` over its :func:`association_grid`
-    on the cached detections (as :func:`sweep`, with ``fill_gaps``) and choose by ``rule``
+    on the cached detections (as :func:`sweep`, with ``fill_gaps`` and ``smooth_seconds``) and choose by ``rule``
     (:func:`choose_in_sweep`); returns the method ranked best (the first listed on ties) and,
     per method, ``{'association': its chosen parameters, 'HOTA', 'ranked_by'}`` (HOTA 0-1;
     ``ranked_by``: the value the rule ranked it by)."""
     candidates = {}
     for name in associators:
-        _, _, rows = sweep(cached, frames, association_grid(name), name, fill_gaps=fill_gaps)
+        _, _, rows = sweep(cached, frames, association_grid(name), name, fill_gaps=fill_gaps,
+                           smooth_seconds=smooth_seconds)
         params, hota, ranked = choose_in_sweep(rows, name, rule)
         candidates[name] = {"association": params, "HOTA": hota, "ranked_by": ranked}
     return max(candidates, key=lambda n: candidates[n]["ranked_by"]), candidates

@@ -156,7 +156,7 @@ def track_dataset(run_dir: str | Path, data: str | Path, out: str | Path, device
                   use_embeddings: bool = False, batch_size: int = 8, progress: bool = True,
                   motip_thresholds: dict | None = None, sequences=None, weights: str | Path | None = None,
                   keep_detections: bool = False, precision: str = "auto",
-                  associator: str = "byte", fill_gaps: int = 0,
+                  associator: str = "byte", fill_gaps: int = 0, smooth_seconds: float = 0.0,
                   flip_test: bool = False, nms_iou: float = DEFAULT_NMS_IOU) -> dict[str, TrackResult]:
     """Track every sequence of ``data`` (a dataset root, a video file or an image folder),
     or the given ``sequences`` (:class:`~pstrack.data.sequence.Sequence` objects), with the
@@ -175,7 +175,9 @@ def track_dataset(run_dir: str | Path, data: str | Path, out: str | Path, device
     its outputs fused with the mirror image's, ``nms_iou``: box NMS after decoding
     (:func:`run_detector`);
     ``fill_gaps``: fill gaps of at most that many frames inside each track by linear
-    interpolation (:meth:`TrackResult.with_gaps_filled`, offline; 0: none)."""
+    interpolation (:meth:`TrackResult.with_gaps_filled`, offline; 0: none);
+    ``smooth_seconds``: then smooth each track's boxes over time with a Gaussian of that many
+    seconds (:meth:`TrackResult.with_boxes_smoothed`, offline; 0: none)."""
     device = resolve_device(device)
     model, cfg = load_model(run_dir, device=device, weights=weights)
     motip = run_arch(cfg) in ("motip", "armot")
@@ -194,6 +196,7 @@ def track_dataset(run_dir: str | Path, data: str | Path, out: str | Path, device
                                   associator)
         res = track_sequence(detector, tracker, seq, frames, batch_size=1 if motip else batch_size,
                              keep_detections=keep_detections).with_gaps_filled(fill_gaps)
+        res = res.with_boxes_smoothed(smooth_seconds * seq.fps)
         res.write(out / f"{seq.name}.txt")
         if render:
             render_tracks(seq, res, out / f"{seq.name}.mp4", frames=frames)

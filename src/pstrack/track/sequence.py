@@ -24,6 +24,7 @@ from pstrack.boxes import xyxy_to_xywh
 from pstrack.data.motio import write_mot
 from pstrack.track.base import Detections, Tracker
 from pstrack.track.interpolate import fill_track_gaps
+from pstrack.track.smoothing import smooth_track_boxes
 
 
 @dataclass
@@ -76,6 +77,14 @@ class TrackResult:
             return self
         frame, ids, xyxy, scores = fill_track_gaps(self.frame, self.ids, self.xyxy, self.scores, max_gap)
         return replace(self, frame=frame, ids=ids, xyxy=xyxy, scores=scores)
+
+    def with_boxes_smoothed(self, sigma_frames: float) -> TrackResult:
+        """This result with each track's boxes smoothed over time by a Gaussian of
+        ``sigma_frames`` frames (:func:`~pstrack.track.smoothing.smooth_track_boxes`; an
+        offline step; 0: unchanged); timings and detections are kept."""
+        if not sigma_frames:
+            return self
+        return replace(self, xyxy=smooth_track_boxes(self.frame, self.ids, self.xyxy, sigma_frames))
 
     def write(self, path: str | Path) -> Path:
         """Write the MOT tracker file (top-left xywh pixels)."""

@@ -1,0 +1,60 @@
+"""Smoothing each track's boxes over time: a Gaussian-weighted mean of its boxes at nearby frames.
+
+A detector's box for a person jitters from frame to frame by a few pixels while the person
+moves smoothly; HOTA's localisation term counts that jitter at every IoU level from 0.05 to
+0.95. :func:`smooth_track_boxes` replaces each box of a track by the mean of the track's
+boxes within three standard deviations in time, weighted by a Gaussian of the frame
+distance: an offline step over finished tracks (it reads the boxes after each frame), the
+idea of StrongSORT's Gaussian-smoothed interpolation without its regression. No frame is
+added or removed, IDs and scores are kept; a track's first and last boxes are averaged over
+the frames it has on one side only.
+
+Boxes are xyxy pixels, frames 1-based; the width is given in seconds so that one setting
+means the same at 7 and at 30 frames per second.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# the standard deviation of the smoothing, seconds (0: none)
+DEFAULT_SMOOTH_SECONDS = 0.0
+
+
+def check_smooth_seconds(seconds) -> float:
+    """``seconds`` as a float >= 0 (0: no smoothing); anything else raises ``ValueError``."""
+    if isinstance(seconds, bool) or not isinstance(seconds, (int, float)) or not float(seconds) >= 0.0:
+        raise ValueError(f"the smoothing width must be a number of seconds >= 0 (0: none), got {seconds!r}")
+    return float(seconds)
+
+
+def smooth_track_boxes(frame: np.ndarray, ids: np.ndarray, xyxy: np.ndarray,
+                       sigma_frames: float) -> np.ndarray:
+    """Each track's boxes smoothed over time (module doc).
+
+    Args:
+        frame, ids: ``(N,)`` one row per track box (frame 1-based, any order).
+        xyxy: ``(N, 4)`` boxes, pixels.
+        sigma_frames: standard deviation of the Gaussian, frames (0: the boxes unchanged);
+            boxes more than three of them apart are not averaged.
+
+    Returns the ``(N, 4)`` float32 smoothed boxes, row for row. Raises ``ValueError`` for a
+    negative width or two boxes of one ID in one frame."""
+    sigma = float(sigma_frames)
+    if not sigma >= 0.0:
+        raise ValueError(f"the smoothing width must be >= 0 frames, got {sigma_frames!r}")
+    frame = np.asarray(frame, np.int64)
+    ids = np.asarray(ids, np.int64)
+    boxes = np.asarray(xyxy, np.float64).reshape(-1, 4)
+    out = boxes.copy()
+    if sigma == 0.0:
+        return out.astype(np.float32)
+    for tid in np.unique(ids):
+        rows = np.flatnonzero(ids == tid)
+        f = frame[rows]
+        if len(np.unique(f)) != len(f):
+            raise ValueError(f"track {int(tid)} has two boxes in one frame")
+        d = (f[:, None] - f[None, :]).astype(np.float64)
+        w = np.exp(-0.5 * (d / sigma) ** 2) * (np.abs(d) <= 3.0 * sigma)
+        out[rows] = (w @ boxes[rows]) / w.sum(axis=1, keepdims=True)
+    return out.astype(np.float32)
