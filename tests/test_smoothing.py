@@ -21,9 +21,10 @@ def test_a_straight_track_is_kept_and_jitter_is_averaged_away():
     xyxy = np.concatenate([walker, still]).astype(np.float32)
     out = smooth_track_boxes(frame, ids, xyxy, sigma_frames=1.0)
     assert out.shape == xyxy.shape and out.dtype == np.float32
-    # linear motion is kept where the kernel is whole (3 frames each side); jitter shrinks
+    # straight motion is kept everywhere, at the track's ends too; the jitter shrinks inside
     inner = (frames >= 4) & (frames <= 8)
-    np.testing.assert_allclose(out[:11][inner, 0], walker[inner, 0], atol=1e-4)
+    np.testing.assert_allclose(out[:11, 0], walker[:, 0], atol=1e-4)
+    np.testing.assert_allclose(out[:11, 1], 0.0, atol=1e-4)
     width = out[:11, 2] - out[:11, 0]
     assert np.abs(width[inner] - 20).max() < 0.5 * np.abs(jitter).max()
     # another track is never mixed in; a box more than 3 sigma away counts for nothing
@@ -31,6 +32,12 @@ def test_a_straight_track_is_kept_and_jitter_is_averaged_away():
     far = smooth_track_boxes(np.array([1, 2, 9]), np.array([4, 4, 4]),
                              np.array([[0, 0, 10, 10], [2, 0, 12, 10], [50, 0, 60, 10]], np.float32), 2.0)
     np.testing.assert_allclose(far[2], [50, 0, 60, 10])
+    np.testing.assert_allclose(far[:2], [[0, 0, 10, 10], [2, 0, 12, 10]], atol=1e-4)   # a line through two
+    # a weighted mean would pull a track's last box back towards its inside; the line does not,
+    # across a gap too
+    gap = np.array([1, 2, 3, 4, 7, 8])
+    moving = np.stack([10.0 * gap, 0 * gap, 10.0 * gap + 20, 0 * gap + 40], 1).astype(np.float32)
+    np.testing.assert_allclose(smooth_track_boxes(gap, np.ones(6), moving, 3.0), moving, atol=1e-3)
     # 0 frames: the boxes as given; any row order gives the same boxes row for row
     np.testing.assert_array_equal(smooth_track_boxes(frame, ids, xyxy, 0.0), xyxy)
     order = np.random.default_rng(0).permutation(len(frame))

@@ -1,13 +1,17 @@
-"""Smoothing each track's boxes over time: a Gaussian-weighted mean of its boxes at nearby frames.
+"""Smoothing each track's boxes over time: a Gaussian-weighted local linear fit over nearby frames.
 
 A detector's box for a person jitters from frame to frame by a few pixels while the person
 moves smoothly; HOTA's localisation term counts that jitter at every IoU level from 0.05 to
-0.95. :func:`smooth_track_boxes` replaces each box of a track by the mean of the track's
-boxes within three standard deviations in time, weighted by a Gaussian of the frame
-distance: an offline step over finished tracks (it reads the boxes after each frame), the
-idea of StrongSORT's Gaussian-smoothed interpolation without its regression. No frame is
-added or removed, IDs and scores are kept; a track's first and last boxes are averaged over
-the frames it has on one side only.
+0.95. :func:`smooth_track_boxes` replaces each box coordinate of a track at frame ``f`` by
+the value at ``f`` of the weighted least-squares line through the track's coordinates at
+frames within three standard deviations of ``f``, weighted by a Gaussian of the frame
+distance (local linear kernel regression). Where a frame's neighbours lie on both sides
+alike this is their weighted mean; at a track's first and last frames, and beside a gap, the
+line keeps a box moving at constant speed where it is, where a weighted mean would pull it
+towards the track's inside by about 0.8 standard deviations times the speed. An offline step
+over finished tracks (it reads the boxes after each frame), the idea of StrongSORT's
+Gaussian-smoothed interpolation without its regression of missing frames. No frame is added
+or removed, IDs and scores are kept.
 
 Boxes are xyxy pixels, frames 1-based; the width is given in seconds so that one setting
 means the same at 7 and at 30 frames per second.
@@ -30,7 +34,7 @@ def check_smooth_seconds(seconds) -> float:
 
 def smooth_track_boxes(frame: np.ndarray, ids: np.ndarray, xyxy: np.ndarray,
                        sigma_frames: float) -> np.ndarray:
-    """Each track's boxes smoothed over time (module doc).
+    """Each track's boxes smoothed over time by a Gaussian-weighted local linear fit (module doc).
 
     Args:
         frame, ids: ``(N,)`` one row per track box (frame 1-based, any order).
@@ -54,7 +58,14 @@ def smooth_track_boxes(frame: np.ndarray, ids: np.ndarray, xyxy: np.ndarray,
         f = frame[rows]
         if len(np.unique(f)) != len(f):
             raise ValueError(f"track {int(tid)} has two boxes in one frame")
-        d = (f[:, None] - f[None, :]).astype(np.float64)
+        d = (f[None, :] - f[:, None]).astype(np.float64)       # d[i, j]: frame j minus frame i
         w = np.exp(-0.5 * (d / sigma) ** 2) * (np.abs(d) <= 3.0 * sigma)
-        out[rows] = (w @ boxes[rows]) / w.sum(axis=1, keepdims=True)
+        y = boxes[rows]
+        s0, s1, s2 = w.sum(1), (w * d).sum(1), (w * d * d).sum(1)
+        sy, sdy = w @ y, (w * d) @ y
+        det = s0 * s2 - s1 * s1
+        line = det > 1e-9 * np.maximum(s0 * s2, 1e-300)          # else one frame (or all at one)
+        mean = sy / s0[:, None]
+        fit = (s2[:, None] * sy - s1[:, None] * sdy) / np.where(line, det, 1.0)[:, None]
+        out[rows] = np.where(line[:, None], fit, mean)
     return out.astype(np.float32)
