@@ -54,6 +54,7 @@ FILL_GAPS = 0            # docs/ablations.md's rows were linked without gap fill
 WIDTH_SCALE = 1.0        # ... and their pseudo boxes made before TFP's width_scale (default 0.85 since)
 PRECISION = "fp32"       # ... and detected in float32 (precision auto, bf16 on CPUs with bf16 units, since)
 CHOICE = "argmax"        # ... and BYTE's thresholds taken as validation's argmax (association_choice smoothed since)
+SMOOTH = 0.0             # ... and their boxes not smoothed over time (pstrack.track.smoothing)
 TRAIN_FRAMES, EVAL_FRAMES = "1-397", "398-795"
 METRICS = ("HOTA", "DetA", "AssA", "MOTA", "IDF1")
 
@@ -279,9 +280,8 @@ class Setting:
                               noise_sigma=s.noise_sigma, seed=proto["seed"], pseudo=pseudo,
                               train={**proto["train"], "model": model}, modes=["points"],
                               val_every=proto.get("val_every", VAL_EVERY), refit=proto.get("refit", False),
-                              fill_gaps=FILL_GAPS, precision=PRECISION, association_choice=CHOICE, render=False,
-                              device=device,
-                              progress=progress)
+                              fill_gaps=FILL_GAPS, smooth_seconds=SMOOTH, precision=PRECISION,
+                              association_choice=CHOICE, render=False, device=device, progress=progress)
 
 
 COMPONENTS = (

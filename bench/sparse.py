@@ -155,10 +155,11 @@ def k_config(k: int, args, proto: dict, work: Path):
                           eval_frames=proto["eval_frames"], points_dir=str(kdir / "points"),
                           seed=proto["seed"], train={**proto["train"], "model": dict(proto["model"])},
                           modes=["points"], render=False, device=args.device, progress=not args.smoke,
-                          # docs/results.md's K table was linked without gap filling, in float32, by
-                          # validation's argmax, from pseudo boxes made before TFP's width_scale (default
-                          # 0.85 since)
-                          fill_gaps=0, precision="fp32", association_choice="argmax", pseudo={"width_scale": 1.0})
+                          # docs/results.md's K table was linked without gap filling or smoothing, in
+                          # float32, by validation's argmax, from pseudo boxes made before TFP's
+                          # width_scale (default 0.85 since)
+                          fill_gaps=0, smooth_seconds=0.0, precision="fp32", association_choice="argmax",
+                          pseudo={"width_scale": 1.0})
 
 
 def record(k: int, outcome: dict) -> dict:

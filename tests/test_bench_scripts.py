@@ -83,6 +83,7 @@ def test_ablation_rows_run_what_they_say(ablation_run):
     assert tfp_l1["pseudo"] == {"width_scale": 1.0}
     assert naive["precision"] == tfp_ugl["precision"] == "fp32"          # ... and detected in float32
     assert naive["association_choice"] == tfp_ugl["association_choice"] == "argmax"   # ... by the argmax
+    assert naive["smooth_seconds"] == tfp_ugl["smooth_seconds"] == 0.0   # ... and not smoothed
     assert naive["train"]["model"]["box_loss"] == tfp_l1["train"]["model"]["box_loss"] == "l1"
     assert tfp_ugl["train"]["model"]["box_loss"] == "ugl" and not tfp_ugl["train"]["model"]["use_pewa"]
     assert cfg(t["pewa_p"][1]["run"])["train"]["model"]["pewa_p"] == 0.5

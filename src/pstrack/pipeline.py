@@ -119,8 +119,8 @@ class PipelineConfig:
     interpolation (:mod:`pstrack.track.interpolate`; offline; default
     :data:`~pstrack.track.interpolate.DEFAULT_MAX_GAP`) in the tracks scored and in the
     validation that chooses the association method (the checkpoint is chosen without it);
-    0: none. ``smooth_seconds``: then smooth each track's boxes over time with a Gaussian of
-    this many seconds (:mod:`pstrack.track.smoothing`; offline; default
+    0: none. ``smooth_seconds``: then smooth each track's boxes over time by a Gaussian-weighted
+    local linear fit of this standard deviation in seconds (:mod:`pstrack.track.smoothing`; offline; default
     :data:`~pstrack.track.smoothing.DEFAULT_SMOOTH_SECONDS`; 0: none), in the same places as
     the gap filling. ``flip_test``: the dense detector's outputs fused with those of the mirror image
     (:class:`~pstrack.model.inference.DenseInference`; twice the network time) in the same
@@ -390,9 +390,8 @@ class Pipeline:
                 else self.cfg.association_choice}
 
     def _link_keys(self) -> tuple[str, ...]:
-        """The :data:`_LINK_ONLY` settings that are on (``fill_gaps`` and ``smooth_seconds`` not 0, ``flip_test``,
-        ``nms_iou`` not 0,
-        ``precision`` resolving to bf16, ``association_choice`` other than ``argmax``): keys
+        """The :data:`_LINK_ONLY` settings that are on (``fill_gaps``, ``smooth_seconds`` and
+        ``nms_iou`` not 0, ``flip_test``, ``precision`` resolving to bf16, ``association_choice`` other than ``argmax``): keys
         of the steps that detect and link for tracking (left out when off, so the records of
         runs from before a setting still match)."""
         return tuple(k for k, v in self._link_values().items() if v)

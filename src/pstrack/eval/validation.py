@@ -114,8 +114,8 @@ def link(dets: dict[int, dict], fps: float, params: dict, associator: str = "byt
     :func:`~pstrack.track.dataset.make_association`) over cached detections (frame order)
     -> tracker rows (xywh pixels); ``fill_gaps``: then fill gaps of at most that many
     frames inside each track (:func:`~pstrack.track.interpolate.fill_track_gaps`);
-    ``smooth_seconds``: then smooth each track's boxes over time with a Gaussian of that
-    many seconds (:func:`~pstrack.track.smoothing.smooth_track_boxes`; 0: none)."""
+    ``smooth_seconds``: then smooth each track's boxes over time, a Gaussian of that
+    standard deviation in seconds (:func:`~pstrack.track.smoothing.smooth_track_boxes`; 0: none)."""
     from pstrack.track.base import Detections
     from pstrack.track.dataset import make_association
     from pstrack.track.interpolate import fill_track_gaps

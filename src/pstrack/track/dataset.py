@@ -176,8 +176,8 @@ def track_dataset(run_dir: str | Path, data: str | Path, out: str | Path, device
     (:func:`run_detector`);
     ``fill_gaps``: fill gaps of at most that many frames inside each track by linear
     interpolation (:meth:`TrackResult.with_gaps_filled`, offline; 0: none);
-    ``smooth_seconds``: then smooth each track's boxes over time with a Gaussian of that many
-    seconds (:meth:`TrackResult.with_boxes_smoothed`, offline; 0: none)."""
+    ``smooth_seconds``: then smooth each track's boxes over time, a Gaussian of that standard
+    deviation in seconds (:meth:`TrackResult.with_boxes_smoothed`, offline; 0: none)."""
     device = resolve_device(device)
     model, cfg = load_model(run_dir, device=device, weights=weights)
     motip = run_arch(cfg) in ("motip", "armot")

@@ -21,8 +21,14 @@ from __future__ import annotations
 
 import numpy as np
 
-# the standard deviation of the smoothing, seconds (0: none)
-DEFAULT_SMOOTH_SECONDS = 0.0
+# the standard deviation of the smoothing used by the pipeline, ``pstrack track`` and
+# ``bench/pets.py`` unless told otherwise (seconds; 0: none). Chosen on PETS09-S2L1's
+# validation frames 318-397 by the three seeds of the recipe, both label modes, among 0, 0.1,
+# 0.2, 0.4 and 0.8 s, by a rule written down before it ran: each value chose the association
+# on one half of those frames and was scored on the other (12 held-out scores), and 0.4 s won
+# by +1.7 HOTA over no smoothing, ahead in 10 of 12 (docs/results.md, tenth session). On
+# TUD-Campus (25 fps), trained and scored on itself, it added 2.2 (box) and 0.4 (points).
+DEFAULT_SMOOTH_SECONDS = 0.4
 
 
 def check_smooth_seconds(seconds) -> float:
