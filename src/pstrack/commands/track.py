@@ -69,8 +69,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         f"{DEFAULT_MAX_GAP}; 0 writes only what the associator output, frame by frame)")
     p.add_argument("--smooth-seconds", dest="smooth_seconds", type=_smooth_seconds,
                    default=DEFAULT_SMOOTH_SECONDS, metavar="SECONDS",
-                   help="then smooth each track's boxes over time: each box becomes a Gaussian-weighted mean of "
-                        "the track's boxes, standard deviation SECONDS (an offline step after the gap filling; "
+                   help="then smooth each track's boxes over time: each box coordinate becomes the value of a "
+                        "Gaussian-weighted local line fit through the track's boxes, standard deviation SECONDS "
+                        "(an offline step after the gap filling; "
                         f"default {DEFAULT_SMOOTH_SECONDS:g}; 0: none)")
     p.add_argument("--flip-test", dest="flip_test", action="store_true",
                    help="dense runs: fuse each frame's detector outputs with those of its mirror image "
