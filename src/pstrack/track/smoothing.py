@@ -59,11 +59,12 @@ def smooth_track_boxes(frame: np.ndarray, ids: np.ndarray, xyxy: np.ndarray,
     out = boxes.copy()
     if sigma == 0.0:
         return out.astype(np.float32)
-    for tid in np.unique(ids):
-        rows = np.flatnonzero(ids == tid)
+    order = np.argsort(ids, kind="stable")
+    starts = np.flatnonzero(np.r_[True, ids[order][1:] != ids[order][:-1]]) if len(ids) else []
+    for rows in np.split(order, starts[1:]) if len(ids) else []:     # one track's rows at a time
         f = frame[rows]
         if len(np.unique(f)) != len(f):
-            raise ValueError(f"track {int(tid)} has two boxes in one frame")
+            raise ValueError(f"track {int(ids[rows[0]])} has two boxes in one frame")
         d = (f[None, :] - f[:, None]).astype(np.float64)       # d[i, j]: frame j minus frame i
         w = np.exp(-0.5 * (d / sigma) ** 2) * (np.abs(d) <= 3.0 * sigma)
         y = boxes[rows]
