@@ -17,7 +17,10 @@ Usage::
    (the next batch decoded and letterboxed on a second thread; the tracks are asserted
    equal to the first), ``bf16 + prefetch`` (the traced network in bf16 channels-last: the
    CPU's bf16 units; what ``precision: auto`` runs on a CPU that has them, its outputs
-   differ from float32's); with ``--flip-test`` also both with the
+   differ from float32's); ``default`` (what ``pstrack track`` runs by default: the
+   precision ``auto`` picks, prefetching, and no embedding head, since BYTE without
+   appearance, SORT and OC-SORT read no embeddings; its tracks are asserted equal to those of
+   the same precision with the head); with ``--flip-test`` also both with the
    flip test (each frame and its mirror image through the network, outputs fused).
 3. **bf16 against float32** on ``--check-frames`` (with ``--model`` and gt): detections
    matched at IoU >= 0.5, score differences, and HOTA / IDF1 of both (BYTE with the run's
@@ -194,6 +197,10 @@ def main(argv=None) -> int:
         if not args.no_bf16:
             variants["bf16 + prefetch"] = (DenseInference(model, size, "cpu", batch_size=args.batch_size,
                                                           bf16=True), True)
+        default_bf16 = out["precision_auto"] == "bf16" and not args.no_bf16
+        with_head = "bf16 + prefetch" if default_bf16 else "fp32 + prefetch"
+        variants["default (no embedding head)"] = (DenseInference(
+            model, size, "cpu", batch_size=args.batch_size, bf16=default_bf16, embeddings=False), True)
         if args.flip_test:
             variants["fp32 + prefetch + flip test"] = (DenseInference(model, size, "cpu", batch_size=args.batch_size,
                                                                       flip_test=True), True)
@@ -231,11 +238,12 @@ def main(argv=None) -> int:
                 fps[name].append(res.fps)
                 if r == 0:
                     results[name] = res
-        a, b = results["fp32"], results["fp32 + prefetch"]
-        same = all(np.array_equal(getattr(a, f), getattr(b, f)) for f in ("frame", "ids", "xyxy", "scores"))
-        if not same:
-            print("ERROR: the prefetching loop gave other tracks than the plain one", file=sys.stderr)
-            return 1
+        for (a, b), what in (((results["fp32"], results["fp32 + prefetch"]), "the prefetching loop"),
+                             ((results[with_head], results["default (no embedding head)"]),
+                              "skipping the embedding head")):
+            if not all(np.array_equal(getattr(a, f), getattr(b, f)) for f in ("frame", "ids", "xyxy", "scores")):
+                print(f"ERROR: {what} gave other tracks", file=sys.stderr)
+                return 1
         print(f"\n2. end to end (track_sequence, decoding included), {args.rounds} rounds, median:")
         print("| variant | fps per round | median fps | vs fp32 |")
         print("|---|---|---|---|")
@@ -244,6 +252,7 @@ def main(argv=None) -> int:
             m = statistics.median(fps[name])
             print(f"| {name} | {' '.join(f'{v:.1f}' for v in fps[name])} | {m:.1f} | {m / base:.2f}x |")
         print("fp32 + prefetch gave tracks identical to fp32 (frames, ids, boxes, scores): yes")
+        print(f"the default gave tracks identical to {with_head} (with the embedding head): yes")
         out["end_to_end"] = {n: fps[n] for n in names}
 
         # 3. bf16 against float32

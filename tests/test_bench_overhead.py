@@ -42,5 +42,6 @@ def test_track_speed_smoke(tmp_path, capsys):
     assert set(payload["split"]) == {"decode", "letterbox", "network", "peaks", "to frame", "BYTE"}
     assert all(w >= 0 and c >= 0 for w, c in payload["split"].values())
     assert set(payload["end_to_end"]) == {"fp32", "fp32 + prefetch", "bf16 + prefetch", "fp32 + prefetch + flip test",
-                                          "bf16 + prefetch + flip test"}
-    assert "identical to fp32" in capsys.readouterr().out
+                                          "bf16 + prefetch + flip test", "default (no embedding head)"}
+    text = capsys.readouterr().out
+    assert "identical to fp32" in text and "(with the embedding head): yes" in text

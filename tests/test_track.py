@@ -220,6 +220,71 @@ def test_flip_test_is_the_same_traced_or_eager_and_needs_a_dense_model():
         DenseInference(torch.nn.Identity(), INPUT, flip_test=True)
 
 
+@pytest.mark.parametrize("variant", [{"optimize": False}, {}, {"bf16": True}, {"flip_test": True}])
+def test_skipping_the_embedding_head_keeps_boxes_and_scores(variant):
+    from pstrack.model.detector import DetectorConfig, PointDetector
+
+    torch.manual_seed(0)
+    model = PointDetector(DetectorConfig(head_channels=16, embed_dim=8, score_threshold=0.0,
+                                         max_detections=20)).eval()
+    images = torch.rand(2, 3, *INPUT)
+    with_emb = DenseInference(model, INPUT, "cpu", batch_size=2, **variant)
+    without = DenseInference(model, INPUT, "cpu", batch_size=2, embeddings=False, **variant)
+    assert with_emb.optimized == without.optimized == variant.get("optimize", True)
+    calls = []
+    hook = model.heads.embedding.register_forward_hook(lambda *a: calls.append(1))
+    try:
+        got = without(images)
+        assert calls == []            # eager: the head is not run (a traced graph calls no hooks)
+        want = with_emb(images)
+    finally:
+        hook.remove()
+    for w, g in zip(want, got):
+        assert torch.equal(w["scores"], g["scores"]) and torch.equal(w["boxes"], g["boxes"])
+        assert w["embeddings"].shape == (len(w["scores"]), 8) and g["embeddings"] is None
+
+
+def test_embeddings_without_an_embedding_head_are_dropped_too(tmp_path):
+    seq = open_sequence(make_sequence(tmp_path, frames=3, width=64, height=48))
+    (det,) = DenseInference(OracleModel(seq, [2]), INPUT, embeddings=False).detect_frames([seq.frame(2)])
+    assert det["embeddings"] is None and len(det["boxes"]) == 1
+    plain = LopsidedDetector()
+    images = torch.zeros(1, 3, *INPUT)
+    images[..., 40:44, 20:24] = 1.0
+    (a,) = DenseInference(plain, INPUT, optimize=False)(images)
+    (b,) = DenseInference(plain, INPUT, optimize=False, embeddings=False)(images)
+    assert torch.equal(a["boxes"], b["boxes"]) and b["embeddings"] is None
+
+
+def test_tracking_runs_the_embedding_head_only_for_an_appearance_association(tmp_path, run_dir, monkeypatch):
+    import pstrack.track.dataset as tracking
+    from pstrack.track.dataset import uses_appearance
+
+    assert not uses_appearance("byte", None, False)
+    assert uses_appearance("byte", None, True)
+    assert uses_appearance("byte", {"embedding_weight": 0.3}, False)
+    assert not uses_appearance("byte", {"embedding_weight": 0.0}, False)
+    assert not uses_appearance("sort", None, False)
+    made = []
+    real = tracking.DenseInference
+
+    def spy(*args, **kwargs):
+        made.append(kwargs["embeddings"])
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(tracking, "DenseInference", spy)
+    data = make_sequence(tmp_path / "data", frames=3, width=64, height=48)
+    plain = tracking.track_dataset(run_dir, data, tmp_path / "a", device="cpu", progress=False,
+                                   keep_detections=True)["seq01"]
+    appearance = tracking.track_dataset(run_dir, data, tmp_path / "b", device="cpu", progress=False,
+                                        keep_detections=True, use_embeddings=True)["seq01"]
+    assert made == [False, True]
+    assert all(d["embeddings"] is None for d in plain.detections.values())
+    assert all(d["embeddings"] is not None for d in appearance.detections.values())
+    for k, d in plain.detections.items():
+        assert np.array_equal(d["boxes"], appearance.detections[k]["boxes"])
+
+
 def test_box_nms_drops_the_lower_of_two_peaks_on_one_object():
     from pstrack.errors import PstrackError
     from pstrack.model.decode import check_nms_iou, suppress_overlaps

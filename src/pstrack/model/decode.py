@@ -45,12 +45,13 @@ def merge_mirrored(out: dict[str, torch.Tensor], mirrored: dict[str, torch.Tenso
     as logits), the mean of the side distances with the mirror's left and right swapped
     (pixels), and the sum of the embeddings (:func:`decode_detections` L2-normalises them).
     Both dicts hold ``'heatmap'`` ``(B, 1, h, w)`` logits, ``'ltrb'`` ``(B, 4, h, w)`` and
-    ``'embedding'`` ``(B, D, h, w)``; the result is float32."""
-    back = {k: v.float().flip(-1) for k, v in mirrored.items()}
+    ``'embedding'`` ``(B, D, h, w)`` (or None in both); the result is float32."""
+    back = {k: None if v is None else v.float().flip(-1) for k, v in mirrored.items()}
     prob = (torch.sigmoid(out["heatmap"].float()) + torch.sigmoid(back["heatmap"])) / 2
+    emb = out.get("embedding")
     return {"heatmap": torch.logit(prob.clamp(1e-6, 1 - 1e-6)),
             "ltrb": (out["ltrb"].float() + back["ltrb"][:, [2, 1, 0, 3]]) / 2,
-            "embedding": out["embedding"].float() + back["embedding"]}
+            "embedding": None if emb is None else emb.float() + back["embedding"]}
 
 
 # IoU above which a greedy box NMS drops the lower-scoring of two decoded detections
@@ -84,14 +85,14 @@ def decode_detections(heatmap_logits: torch.Tensor, ltrb: torch.Tensor, embeddin
     Args:
         heatmap_logits: ``(B, 1, h, w)`` logits.
         ltrb: ``(B, 4, h, w)`` side distances in input pixels.
-        embedding: ``(B, D, h, w)`` raw embeddings.
+        embedding: ``(B, D, h, w)`` raw embeddings, or None (then ``'embeddings'`` is None).
         stride: input pixels per cell.
         image_size: ``(H, W)`` of the input tensor; boxes are clipped to it.
         k: at most this many detections per image; ``threshold``: minimum score.
 
     Returns:
         per image ``{'boxes': (N, 4) xyxy input pixels, 'scores': (N,) in [0, 1] sorted
-        descending, 'embeddings': (N, D) L2-normalised}`` (float32).
+        descending, 'embeddings': (N, D) L2-normalised or None}`` (float32).
     """
     heat = torch.sigmoid(heatmap_logits.float())
     b, _, h, w = heat.shape
@@ -102,7 +103,7 @@ def decode_detections(heatmap_logits: torch.Tensor, ltrb: torch.Tensor, embeddin
     hh, ww = image_size
     boxes[..., 0::2] = boxes[..., 0::2].clamp(0, ww)
     boxes[..., 1::2] = boxes[..., 1::2].clamp(0, hh)
-    emb = F.normalize(gather_cells(embedding.float(), index), dim=-1)
+    emb = None if embedding is None else F.normalize(gather_cells(embedding.float(), index), dim=-1)
     keep = scores >= threshold
     return [{"boxes": boxes[i][keep[i]], "scores": scores[i][keep[i]],
-             "embeddings": emb[i][keep[i]]} for i in range(b)]
+             "embeddings": None if emb is None else emb[i][keep[i]]} for i in range(b)]

@@ -195,18 +195,19 @@ class PointDetector(nn.Module):
             return self.losses(out, targets)
         return self.decode(self.forward_dense(images), tuple(images.shape[-2:]))
 
-    def forward_dense(self, images: torch.Tensor,
-                      points: list[torch.Tensor] | None = None) -> dict[str, torch.Tensor]:
+    def forward_dense(self, images: torch.Tensor, points: list[torch.Tensor] | None = None,
+                      embedding: bool = True) -> dict[str, torch.Tensor | None]:
         """Raw dense outputs (see :class:`DenseHeads`) of ``(B, 3, H, W)`` images in [0, 1].
         ``points`` (per image ``(N_i, 2)`` input pixels) feed PEWA, which runs only in train
-        mode, with ``use_pewa``, and with probability ``pewa_p``."""
+        mode, with ``use_pewa``, and with probability ``pewa_p``. With ``embedding`` False
+        the embedding head is skipped (``'embedding'`` None; inference without appearance)."""
         x = (images - self.mean) / self.std
         feats = self.backbone(x)
         self.pewa_applied = False
         if self.training and points is not None and self.pewa is not None and draw_pewa(self.cfg.pewa_p):
             feats = modulate_levels(self.pewa, feats, points)
             self.pewa_applied = True
-        return self.heads(self.neck(feats))
+        return self.heads(self.neck(feats), embedding=embedding)
 
     def decode(self, out: dict[str, torch.Tensor],
                image_size: tuple[int, int]) -> list[dict[str, torch.Tensor]]:

@@ -88,7 +88,9 @@ class DenseHeads(nn.Module):
         self.box = _branch(channels, 4, bias=math.log(INITIAL_SIDE))
         self.embedding = _branch(channels, embed_dim)
 
-    def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
+    def forward(self, x: torch.Tensor, embedding: bool = True) -> dict[str, torch.Tensor | None]:
+        """The three outputs (class doc); with ``embedding`` False the embedding branch is
+        not run and ``'embedding'`` is None (an associator without appearance needs none)."""
         raw = self.box(x).float().clamp(max=MAX_LOG_SIDE)
         return {"heatmap": self.heatmap(x), "ltrb": self.stride * torch.exp(raw),
-                "embedding": self.embedding(x)}
+                "embedding": self.embedding(x) if embedding else None}

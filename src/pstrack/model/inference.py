@@ -16,7 +16,9 @@ frames of any size and returns, per frame, ``{'boxes' (N, 4) float32 xyxy frame 
   units); the class itself defaults to float32. With
   ``flip_test`` each frame also goes through the network mirrored and the two outputs are
   fused before decoding (:func:`~pstrack.model.decode.merge_mirrored`): twice the network
-  time, an opt-in too. With ``nms_iou`` a greedy box NMS drops a detection overlapping a
+  time, an opt-in too. With ``embeddings=False`` the embedding head is not run (an
+  associator without appearance: the tracking commands' default) and the detections carry
+  no embeddings. With ``nms_iou`` a greedy box NMS drops a detection overlapping a
   better one by more than that IoU (:func:`~pstrack.model.decode.suppress_overlaps`).
 - :class:`MotipInference`: the query-based arm's detector; every query comes back (score
   floor 0) with its decoder embedding, for the ID decoder
@@ -26,6 +28,7 @@ frames of any size and returns, per frame, ``{'boxes' (N, 4) float32 xyxy frame 
 from __future__ import annotations
 
 import copy
+import inspect
 import warnings
 
 import numpy as np
@@ -36,16 +39,31 @@ from pstrack.model.decode import check_nms_iou, merge_mirrored, suppress_overlap
 from pstrack.model.transform import Letterbox
 
 
-class _DenseMaps(torch.nn.Module):
-    """The detector's dense part as a module returning a tuple (traceable)."""
+def _dense_outputs(model, images: torch.Tensor, embedding: bool) -> dict:
+    """``model.forward_dense(images)``; with ``embedding`` False the embedding head is
+    skipped where ``forward_dense`` takes ``embedding`` (a :class:`PointDetector` does) and
+    ``'embedding'`` is None in any case."""
+    if embedding:
+        return model.forward_dense(images)
+    if "embedding" in inspect.signature(model.forward_dense).parameters:
+        return model.forward_dense(images, embedding=False)
+    return {**model.forward_dense(images), "embedding": None}
 
-    def __init__(self, model):
+
+class _DenseMaps(torch.nn.Module):
+    """The detector's dense part as a module returning a tuple (traceable): heat-map and
+    side distances, then the embedding map if ``embedding``."""
+
+    def __init__(self, model, embedding: bool = True):
         super().__init__()
         self.model = model
+        self.embedding = embedding
 
     def forward(self, images):
-        out = self.model.forward_dense(images)
-        return out["heatmap"], out["ltrb"], out["embedding"]
+        out = _dense_outputs(self.model, images, self.embedding)
+        if self.embedding:
+            return out["heatmap"], out["ltrb"], out["embedding"]
+        return out["heatmap"], out["ltrb"]
 
 
 def _bf16_copy(model: torch.nn.Module) -> torch.nn.Module:
@@ -83,13 +101,17 @@ class DenseInference:
         flip_test: fuse each frame's outputs with those of its mirror image (module doc);
             needs a model with ``forward_dense`` and ``decode``.
         nms_iou: greedy box NMS at this IoU after decoding (0: none, every peak is kept).
+        embeddings: run the embedding head; False when the associator uses no appearance
+            (the detections' ``'embeddings'`` are then None): ~4 % of the network's time
+            on a CPU at 288x384 (``bench/track_speed.py``).
 
     :meth:`detect_frames` is :meth:`prepare_frames` (the letterbox, CPU work a tracking
     loop may run on another thread while the network runs) then :meth:`detect_prepared`.
     """
 
     def __init__(self, model, input_size, device: str = "cpu", optimize: bool = True,
-                 batch_size: int = 8, bf16: bool = False, flip_test: bool = False, nms_iou: float = 0.0):
+                 batch_size: int = 8, bf16: bool = False, flip_test: bool = False, nms_iou: float = 0.0,
+                 embeddings: bool = True):
         try:
             self.nms_iou = check_nms_iou(nms_iou)
         except ValueError as exc:
@@ -98,13 +120,14 @@ class DenseInference:
             raise PstrackError("the flip test needs a dense detector (forward_dense and decode)")
         self.model = model.eval()
         self.flip_test = bool(flip_test)
+        self.embeddings = bool(embeddings)
         self.letterbox = Letterbox(input_size)
         self.device = device
         self.bf16 = bf16 and device == "cpu"
         self.maps = None
         if optimize and device == "cpu" and hasattr(model, "forward_dense"):
             try:
-                net = _DenseMaps(_bf16_copy(self.model) if self.bf16 else self.model)
+                net = _DenseMaps(_bf16_copy(self.model) if self.bf16 else self.model, self.embeddings)
                 example = self._network_input(torch.zeros(batch_size, 3, *self.letterbox.input_size))
                 with warnings.catch_warnings(), torch.no_grad():
                     warnings.simplefilter("ignore")
@@ -124,20 +147,21 @@ class DenseInference:
             return images.to(torch.bfloat16).contiguous(memory_format=torch.channels_last)
         return images
 
-    def _dense(self, images: torch.Tensor) -> dict[str, torch.Tensor]:
-        """The dense outputs (``heatmap``, ``ltrb``, ``embedding``) of input images."""
+    def _dense(self, images: torch.Tensor) -> dict[str, torch.Tensor | None]:
+        """The dense outputs (``heatmap``, ``ltrb``, ``embedding`` or None) of input images."""
         if self.maps is None:
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
-                return self.model.forward_dense(images)
-        heatmap, ltrb, embedding = self.maps(self._network_input(images))
-        return {"heatmap": heatmap, "ltrb": ltrb, "embedding": embedding}
+                return _dense_outputs(self.model, images, self.embeddings)
+        heatmap, ltrb, *embedding = self.maps(self._network_input(images))
+        return {"heatmap": heatmap, "ltrb": ltrb, "embedding": embedding[0] if embedding else None}
 
     @torch.no_grad()
     def __call__(self, images: torch.Tensor) -> list[dict]:
         """Detections of input images ``(B, 3, H, W)`` in [0, 1]; boxes in input pixels."""
         if not hasattr(self.model, "forward_dense"):          # any module mapping images to detections
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
-                return self.model(images)
+                dets = self.model(images)
+            return dets if self.embeddings else [{**d, "embeddings": None} for d in dets]
         out = self._dense(images)
         if self.flip_test:
             out = merge_mirrored(out, self._dense(images.flip(-1)))

@@ -88,7 +88,7 @@ def make_association(name: str = "byte", frame_rate: float = 30.0, **params) -> 
 
 
 def run_detector(model, run_cfg: dict, device: str = "cpu", batch_size: int = 8, precision: str = "auto",
-                 flip_test: bool = False, nms_iou: float = DEFAULT_NMS_IOU):
+                 flip_test: bool = False, nms_iou: float = DEFAULT_NMS_IOU, embeddings: bool = True):
     """The detector of a loaded run (:func:`pstrack.runs.load_model`) for tracking:
     :class:`~pstrack.model.inference.MotipInference` for ``arch: motip`` and
     :class:`~pstrack.model.armot.inference.ArmotInference` for ``armot`` (AMP on CUDA),
@@ -97,7 +97,8 @@ def run_detector(model, run_cfg: dict, device: str = "cpu", batch_size: int = 8,
     force one, :func:`~pstrack.devices.inference_bf16` — bf16 scores differ from float32's
     by ~0.002; ``flip_test``: each frame's dense outputs fused with its mirror image's, twice
     the network time — opt-in, dense runs only; ``nms_iou``: a greedy box NMS at that IoU
-    after decoding, 0: none)."""
+    after decoding, 0: none; ``embeddings`` False: the dense detector skips its embedding
+    head, the detections carry none)."""
     input_size = tuple(run_cfg["input_size"])
     if flip_test and run_arch(run_cfg) != "dense":
         raise PstrackError("--flip-test is for dense-detector runs (a MOTIP or AR-MOT run decodes queries)")
@@ -111,7 +112,14 @@ def run_detector(model, run_cfg: dict, device: str = "cpu", batch_size: int = 8,
         return wrapper(model, input_size, device, autocast)
     return DenseInference(model, input_size, device, batch_size=batch_size,
                           bf16=inference_bf16(precision, device), flip_test=flip_test,
-                          nms_iou=nms_iou)
+                          nms_iou=nms_iou, embeddings=embeddings)
+
+
+def uses_appearance(associator: str, association_params: dict | None, use_embeddings: bool) -> bool:
+    """Whether a dense run's association reads the detections' embeddings: BYTE with
+    ``use_embeddings`` or an ``embedding_weight`` > 0 (SORT and OC-SORT never do)."""
+    weight = float((association_params or {}).get("embedding_weight", 0.0))
+    return associator == "byte" and (use_embeddings or weight > 0.0)
 
 
 def run_association(model, run_cfg: dict, frame_rate: float, association_params: dict | None = None,
@@ -170,7 +178,9 @@ def track_dataset(run_dir: str | Path, data: str | Path, out: str | Path, device
     with constrained decoding (:class:`~pstrack.track.armot_tracker.ArmotTracker`),
     ``motip_thresholds`` as in :func:`run_association` (one frame at a time). ``weights``: a
     state dict in place of the run's ``model.pt`` (e.g. the checkpoint chosen on validation
-    frames); ``keep_detections`` keeps each frame's detections in ``TrackResult.detections``;
+    frames); ``keep_detections`` keeps each frame's detections in ``TrackResult.detections``
+    (with embeddings only where the association uses them, :func:`uses_appearance`: the
+    dense detector runs its embedding head only then);
     ``precision`` (``auto``, ``bf16``, ``fp32``): the dense detector's arithmetic, ``flip_test``:
     its outputs fused with the mirror image's, ``nms_iou``: box NMS after decoding
     (:func:`run_detector`);
@@ -187,7 +197,8 @@ def track_dataset(run_dir: str | Path, data: str | Path, out: str | Path, device
     if not motip:
         check_association(associator, association_params)   # a bad name, parameter or extra: now
     detector = run_detector(model, cfg, device, batch_size, precision=precision, flip_test=flip_test,
-                            nms_iou=nms_iou)
+                            nms_iou=nms_iou, embeddings=uses_appearance(associator, association_params,
+                                                                        use_embeddings))
     out = Path(out)
     results = {}
     seqs = list(sequences) if sequences is not None else find_sequences(data, split=split)
