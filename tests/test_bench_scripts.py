@@ -240,3 +240,26 @@ def test_pets_cross_video_scores_are_made_again_for_other_weights_or_linking(tmp
     results["scores"]["box"]["precision"] = "bf16"                               # detected in bf16
     pets.score_models(work, data, results, "cross", refit=True)
     assert len(calls) == 4 and precisions[-1] == "bf16"
+
+
+def test_recall_regions_counts_each_gt_box_in_its_groups():
+    from pstrack.data.motio import MotTable
+    from pstrack.eval.validation import found_gt_boxes
+
+    regions = load_bench("recall_regions")
+    # a 300 x 300 frame: a tall person top-left (found), a short one bottom-right (missed),
+    # and two overlapping ones in the middle (one found, one only by a detection below the cut)
+    xywh = np.array([[10, 10, 30, 95], [250, 250, 20, 40], [120, 120, 30, 70], [130, 120, 30, 70]], np.float32)
+    gt = MotTable(np.ones(4, int), np.arange(4), xywh, np.ones(4, np.float32), np.zeros((4, 0)), np.arange(4))
+    boxes = np.array([[10, 10, 40, 105], [120, 120, 150, 190], [130, 120, 160, 190]], np.float32)
+    det = {"boxes": boxes, "scores": np.array([0.9, 0.8, 0.2], np.float32)}
+    assert found_gt_boxes(gt.xyxy, det, 0.3).tolist() == [True, False, True, False]
+    assert found_gt_boxes(gt.xyxy, det, 0.1).tolist() == [True, False, True, True]
+    counts = regions.found_by_group({1: det}, gt, 0.3, 300, 300)
+    assert counts["all"] == [2, 4]
+    assert counts["top"] == [1, 1] and counts["bottom"] == [0, 1] and counts["middle"] == [1, 2]
+    assert counts["left"] == [1, 1] and counts["right"] == [0, 1] and counts["centre"] == [1, 2]
+    assert counts["h >= 90"] == [1, 1] and counts["h < 60"] == [0, 1] and counts["h 60-90"] == [1, 2]
+    assert counts["overlap 0"] == [1, 2] and counts["overlap >= 0.3"] == [1, 2]    # IoU 20/40 = 0.5
+    rows = regions.table(counts, counts)
+    assert rows[0] == "| all | 50.0 (4) | 50.0 (4) | 0.0 |"

@@ -90,21 +90,30 @@ def detect_frames_of(model, seq, input_size, frames: tuple[int, int], device: st
     return out
 
 
+def found_gt_boxes(gt_xyxy: np.ndarray, det: dict, threshold: float, iou: float = 0.5) -> np.ndarray:
+    """Per gt box of one frame (``(N, 4)`` xyxy pixels), whether a detection of ``det``
+    (``boxes`` xyxy pixels, ``scores``) scoring ``>= threshold`` matches it one-to-one
+    (Hungarian on IoU) with IoU ``>= iou``: ``(N,)`` bool."""
+    from scipy.optimize import linear_sum_assignment
+
+    found = np.zeros(len(gt_xyxy), bool)
+    keep = det["scores"] >= threshold
+    if not len(gt_xyxy) or not keep.any():
+        return found
+    m = iou_matrix(gt_xyxy, det["boxes"][keep])
+    r, c = linear_sum_assignment(-m)
+    found[r[m[r, c] >= iou]] = True
+    return found
+
+
 def detection_recall(dets: dict[int, dict], gt: MotTable, threshold: float, iou: float = 0.5) -> float:
     """Fraction of gt boxes (rows of ``gt`` on the frames of ``dets``) matched one-to-one
     (Hungarian on IoU) by a detection scoring ``>= threshold`` with IoU ``>= iou``."""
-    from scipy.optimize import linear_sum_assignment
-
     found = total = 0
     for k, d in dets.items():
         g = gt.xyxy[gt.frame == k]
         total += len(g)
-        keep = d["scores"] >= threshold
-        if not len(g) or not keep.any():
-            continue
-        m = iou_matrix(g, d["boxes"][keep])
-        r, c = linear_sum_assignment(-m)
-        found += int((m[r, c] >= iou).sum())
+        found += int(found_gt_boxes(g, d, threshold, iou).sum())
     return found / max(total, 1)
 
 
