@@ -1,4 +1,4 @@
-"""The training recipe's parts: mosaic samples, the cosine schedule, EMA weights."""
+"""The training recipe's parts: mosaic samples, copy-paste, the cosine schedule, EMA weights."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import torch
 
 from pstrack.errors import PstrackError
 from pstrack.labels.targets import FrameLabels
-from pstrack.train.augment import Augment, mosaic
+from pstrack.train.augment import Augment, copy_paste, mosaic
 from pstrack.train.config import TrainConfig
 from pstrack.train.loop import lr_factor, make_ema
 
@@ -51,6 +51,82 @@ def test_mosaic_drops_boxes_clipped_to_nothing():
 def test_mosaic_probability_is_checked():
     with pytest.raises(PstrackError, match="mosaic_p"):
         Augment(mosaic_p=1.5)
+
+
+def _source():
+    """A 64 x 96 frame with one 20 x 30 px object: a gradient patch (so that position and
+    mirroring show), its point at (3, 25) inside the patch, identity 7, box score 0.6."""
+    img = np.zeros((64, 96, 3), np.uint8)
+    img[10:40, 50:70, 0] = (np.arange(20, dtype=np.uint8) * 10 + 50)[None, :]
+    img[10:40, 50:70, 1] = 200
+    lab = FrameLabels(np.array([[53.0, 35.0]], np.float32), np.array([7]), np.array([[50, 10, 70, 40]], np.float32),
+                      np.array([0.6], np.float32))
+    return img, lab
+
+
+@pytest.mark.parametrize("flip", [0.0, 1.0])
+def test_copy_paste_puts_a_cut_out_object_at_a_free_place(flip):
+    aug = Augment(scale_range=(1.0, 1.0), hflip_p=flip, copy_paste_p=1.0, copy_paste_max=1)
+    canvas = np.full((64, 96, 3), 30, np.uint8)
+    own = FrameLabels(np.array([[10.0, 30.0], [80.0, 10.0]], np.float32), np.array([1, 2]),
+                      np.array([[0, 5, 25, 60], [0, 0, 0, 0]], np.float32), np.array([1.0, 0.0], np.float32))
+    for seed in range(20):
+        out, lab = copy_paste(canvas, own, [_source()], aug, np.random.default_rng(seed))
+        assert len(lab) == 3
+        assert np.array_equal(lab.points[:2], own.points) and lab.ids.tolist() == [1, 2, 7]
+        assert lab.box_scores.tolist() == pytest.approx([1.0, 0.0, 0.6])
+        x0, y0, x1, y1 = lab.boxes[2]
+        assert (x1 - x0, y1 - y0) == (20, 30) and 0 <= x0 and x1 <= 96 and 0 <= y0 and y1 <= 64
+        assert x0 >= 25 or y1 <= 5                               # off the first object's box ...
+        assert not (x0 <= 80 < x1 and y0 <= 10 < y1)             # ... and the second one's point
+        px, py = lab.points[2]
+        assert (px - x0, py - y0) == ((20 - 3, 25) if flip else (3, 25))
+        patch = out[int(y0):int(y1), int(x0):int(x1)]
+        assert (patch[12:18, 8:12, 1] == 200).all()              # the inside is the object's
+        gradient = patch[15, 2:18, 0].astype(int)
+        assert (np.diff(gradient) < 0).all() if flip else (np.diff(gradient) > 0).all()
+        assert patch[0, 0, 1] < 120                              # the edge is blended into the canvas
+        rest = out.copy()
+        rest[int(y0):int(y1), int(x0):int(x1)] = 30
+        assert (rest == 30).all()                                # nothing else changed
+    same = [copy_paste(canvas, own, [_source()], aug, np.random.default_rng(5)) for _ in range(2)]
+    assert np.array_equal(same[0][0], same[1][0]) and np.array_equal(same[0][1].boxes, same[1][1].boxes)
+
+
+def test_copy_paste_skips_objects_without_a_box_or_room():
+    aug = Augment(scale_range=(1.0, 1.0), copy_paste_p=1.0, copy_paste_max=3)
+    img, lab = _source()
+    no_box = FrameLabels(lab.points, lab.ids, lab.boxes, np.zeros(1, np.float32))
+    canvas = np.zeros((64, 96, 3), np.uint8)
+    empty = FrameLabels(np.zeros((0, 2), np.float32), np.zeros(0, np.int64), np.zeros((0, 4), np.float32),
+                        np.zeros(0, np.float32))
+    out, got = copy_paste(canvas, empty, [(img, no_box)], aug, np.random.default_rng(0))
+    assert len(got) == 0 and (out == 0).all()
+    full = FrameLabels(np.array([[48.0, 32.0]], np.float32), np.array([1]), np.array([[0, 0, 96, 64]], np.float32),
+                       np.ones(1, np.float32))
+    out, got = copy_paste(canvas, full, [_source()], aug, np.random.default_rng(0))
+    assert len(got) == 1 and (out == 0).all()                    # the canvas has no free place
+    with pytest.raises(PstrackError, match="copy_paste_p"):
+        Augment(copy_paste_p=-0.1)
+    with pytest.raises(PstrackError, match="copy_paste_max"):
+        Augment(copy_paste_max=0)
+
+
+def test_frame_dataset_pastes_objects_only_when_asked(tmp_path):
+    from pstrack.data.sequence import find_sequences
+    from pstrack.data.synthetic import generate_dataset
+    from pstrack.train.datasets import build_frame_dataset
+
+    generate_dataset(tmp_path, num_seqs=1, num_frames=4, num_objects=2, width=96, height=64, seed=0)
+    seqs = find_sequences(tmp_path)
+    counts = {}
+    for p in (0.0, 1.0):
+        aug = Augment(hflip_p=0.0, scale_range=(1.0, 1.0), brightness=0, contrast=0, saturation=0, hue=0,
+                      copy_paste_p=p, copy_paste_max=2)
+        ds = build_frame_dataset(seqs, "box", (64, 96), augment=aug, progress=False)
+        counts[p] = [len(ds[i]["ids"]) for i in range(len(ds))]
+    assert sum(counts[1.0]) > sum(counts[0.0])
+    assert TrainConfig(copy_paste_p=0.5, copy_paste_max=2).augmentation().copy_paste_p == 0.5
 
 
 def test_cosine_schedule_warms_up_then_decays_to_zero():

@@ -7,7 +7,10 @@ horizontal flip, then colour jitter (brightness, contrast, saturation, hue). Poi
 go through the same map; objects whose point leaves the canvas are dropped, boxes are
 clipped to the visible frame area and a box clipped to less than one pixel of width or
 height keeps its point but gets box score 0. A mosaic (:func:`mosaic`, with probability
-``mosaic_p``) joins four such samples, a quadrant of each.
+``mosaic_p``) joins four such samples, a quadrant of each. Copy-paste (:func:`copy_paste`,
+with probability ``copy_paste_p``) then pastes up to ``copy_paste_max`` objects, cut out of
+other training frames at their label boxes, at random free places of the canvas: people
+appear where the training video never showed one.
 
 All coordinates are pixels; boxes are ``xyxy``; points ``(x, y)``. Continuous coordinates
 put pixel ``i`` on ``[i, i + 1)``.
@@ -38,6 +41,10 @@ class Augment:
         hue: shift drawn from ``[-v, v]`` of the hue circle (v <= 0.5).
         mosaic_p: probability that a frame sample is a mosaic of four augmented samples
             (:func:`mosaic`; frame samples only, clips never).
+        copy_paste_p: probability that a frame sample gets objects pasted in
+            (:func:`copy_paste`; frame samples only, clips never).
+        copy_paste_max: at most this many objects pasted into one sample (1 to this many,
+            uniformly).
     """
 
     hflip_p: float = 0.5
@@ -47,6 +54,8 @@ class Augment:
     saturation: float = 0.2
     hue: float = 0.02
     mosaic_p: float = 0.0
+    copy_paste_p: float = 0.0
+    copy_paste_max: int = 3
 
     def __post_init__(self):
         self.scale_range = tuple(float(v) for v in self.scale_range)
@@ -57,6 +66,10 @@ class Augment:
             raise PstrackError(f"hflip_p and mosaic_p must be in [0, 1], got {self.hflip_p}, {self.mosaic_p}")
         if not 0 <= self.hue <= 0.5 or min(self.brightness, self.contrast, self.saturation) < 0:
             raise PstrackError("colour jitter amounts must be >= 0 (hue <= 0.5)")
+        if not 0 <= self.copy_paste_p <= 1 or int(self.copy_paste_max) < 1:
+            raise PstrackError(f"copy_paste_p must be in [0, 1] and copy_paste_max >= 1, got "
+                               f"{self.copy_paste_p}, {self.copy_paste_max}")
+        self.copy_paste_max = int(self.copy_paste_max)
 
 
 
@@ -197,3 +210,81 @@ def mosaic(parts: list[tuple[np.ndarray, FrameLabels]], input_size,
                       np.concatenate([k.boxes for k in kept]).astype(np.float32).reshape(-1, 4),
                       np.concatenate([k.box_scores for k in kept]).astype(np.float32))
     return canvas, out
+
+
+MIN_PASTE_SIDE = 4.0      # pixels: smaller label boxes are not cut out for pasting
+PASTE_TRIES = 10          # random places tried per pasted object before giving it up
+PASTE_FEATHER = 0.1       # fraction of the pasted patch's smaller side blended into the canvas
+
+
+def _feather(h: int, w: int) -> np.ndarray:
+    """``(h, w, 1)`` float32 alpha: 1 inside, falling linearly to ~0 over the outer
+    ``PASTE_FEATHER`` of the smaller side (at least one pixel), so that a pasted patch has no
+    hard edge for the detector to learn."""
+    ramp = max(1.0, PASTE_FEATHER * min(h, w))
+    ys = np.minimum(np.arange(h) + 0.5, h - np.arange(h) - 0.5)
+    xs = np.minimum(np.arange(w) + 0.5, w - np.arange(w) - 0.5)
+    return np.clip(np.minimum(ys[:, None], xs[None, :]) / ramp, 0.0, 1.0)[..., None].astype(np.float32)
+
+
+def copy_paste(canvas: np.ndarray, labels: FrameLabels, sources: list[tuple[np.ndarray, FrameLabels]],
+               aug: Augment, rng: np.random.Generator) -> tuple[np.ndarray, FrameLabels]:
+    """Paste objects cut out of ``sources`` into an augmented canvas.
+
+    ``canvas`` is uint8 ``(H, W, 3)`` with ``labels`` in its pixels; each source is a resized
+    training frame (uint8) and its labels in its pixels (``FrameDataset``'s). For each of 1 to
+    ``aug.copy_paste_max`` objects: a source, and an object of it with a box (box score > 0,
+    both sides >= ``MIN_PASTE_SIDE`` px), are drawn; its box region is cut out, zoomed by a
+    factor drawn from ``aug.scale_range``, mirrored with ``aug.hflip_p``, and blended
+    (:func:`_feather`) at a place drawn uniformly where the patch lies inside the canvas and
+    covers no box and no point of the canvas' objects (``PASTE_TRIES`` tries, else the object
+    is skipped). The pasted object keeps its identity class and box score; its point moves
+    with the patch and its box becomes the patch. Returns a new canvas and the labels with
+    the pasted objects appended (xyxy pixels)."""
+    H, W = canvas.shape[:2]
+    out = canvas.copy()
+    pts, ids = [labels.points], [labels.ids]
+    boxes, scores = [labels.boxes], [labels.box_scores]
+    taken = labels.boxes[labels.box_scores > 0].astype(np.float32).reshape(-1, 4)
+    for _ in range(int(rng.integers(1, aug.copy_paste_max + 1))):
+        img, lab = sources[int(rng.integers(len(sources)))]
+        b = lab.boxes
+        ok = (lab.box_scores > 0) & (b[:, 2] - b[:, 0] >= MIN_PASTE_SIDE) & (b[:, 3] - b[:, 1] >= MIN_PASTE_SIDE)
+        if not ok.any():
+            continue
+        o = int(rng.choice(np.flatnonzero(ok)))
+        x0, y0 = int(np.floor(max(b[o, 0], 0))), int(np.floor(max(b[o, 1], 0)))
+        x1, y1 = int(np.ceil(min(b[o, 2], img.shape[1]))), int(np.ceil(min(b[o, 3], img.shape[0])))
+        f = float(rng.uniform(*aug.scale_range))
+        pw, ph = round((x1 - x0) * f), round((y1 - y0) * f)
+        flip = rng.random() < aug.hflip_p
+        if x1 - x0 < 1 or y1 - y0 < 1 or pw < MIN_PASTE_SIDE or ph < MIN_PASTE_SIDE or pw > W or ph > H:
+            continue
+        for _ in range(PASTE_TRIES):
+            px, py = int(rng.integers(0, W - pw + 1)), int(rng.integers(0, H - ph + 1))
+            box = np.array([px, py, px + pw, py + ph], np.float32)
+            covers_box = ((np.minimum(taken[:, 2], box[2]) > np.maximum(taken[:, 0], box[0]))
+                          & (np.minimum(taken[:, 3], box[3]) > np.maximum(taken[:, 1], box[1]))).any()
+            p = np.concatenate(pts)
+            covers_point = ((p[:, 0] >= box[0]) & (p[:, 0] < box[2]) & (p[:, 1] >= box[1]) & (p[:, 1] < box[3])).any()
+            if not covers_box and not covers_point:
+                break
+        else:
+            continue
+        patch = cv2.resize(img[y0:y1, x0:x1], (pw, ph), interpolation=cv2.INTER_LINEAR)
+        point = (lab.points[o] - np.array([x0, y0], np.float32)) * np.float32(pw / (x1 - x0))
+        if flip:
+            patch = patch[:, ::-1]
+            point[0] = pw - point[0]
+        alpha = _feather(ph, pw)
+        region = out[py:py + ph, px:px + pw].astype(np.float32)
+        out[py:py + ph, px:px + pw] = np.clip(alpha * patch + (1 - alpha) * region + 0.5, 0, 255).astype(np.uint8)
+        pts.append((point + np.array([px, py], np.float32)).reshape(1, 2))
+        ids.append(lab.ids[o:o + 1])
+        boxes.append(box.reshape(1, 4))
+        scores.append(lab.box_scores[o:o + 1])
+        taken = np.concatenate([taken, box.reshape(1, 4)])
+    return out, FrameLabels(np.concatenate(pts).astype(np.float32).reshape(-1, 2),
+                            np.concatenate(ids).astype(np.int64),
+                            np.concatenate(boxes).astype(np.float32).reshape(-1, 4),
+                            np.concatenate(scores).astype(np.float32))

@@ -39,7 +39,8 @@ class TrainConfig:
     ``cache_frames`` (keep resized frames in memory, default; off: read each from disk when drawn).
     Input: ``input_size`` ``(H, W)`` pixels (letterbox; :mod:`pstrack.model.transform`).
     Augmentation: ``augment`` on/off, ``hflip_p``, ``scale_range``, ``brightness``,
-    ``contrast``, ``saturation``, ``hue``, ``mosaic_p`` (:class:`~pstrack.train.augment.Augment`).
+    ``contrast``, ``saturation``, ``hue``, ``mosaic_p``, ``copy_paste_p``, ``copy_paste_max``
+    (:class:`~pstrack.train.augment.Augment`).
     Optimisation: ``epochs``, ``batch_size`` (per process), ``lr``, ``backbone_lr_mult``,
     ``weight_decay``, ``warmup`` and ``lr_drops`` (fractions of all steps), ``lr_gamma``,
     ``schedule`` (``'step'``: the drops; ``'cosine'``: cosine decay to 0 after the warm-up,
@@ -75,6 +76,8 @@ class TrainConfig:
     saturation: float = 0.2
     hue: float = 0.02
     mosaic_p: float = 0.0
+    copy_paste_p: float = 0.0
+    copy_paste_max: int = 3
     epochs: int = 10
     batch_size: int = 4
     lr: float = 1e-3
@@ -136,7 +139,7 @@ class TrainConfig:
         if not self.augment:
             return None
         return Augment(self.hflip_p, self.scale_range, self.brightness, self.contrast,
-                       self.saturation, self.hue, self.mosaic_p)
+                       self.saturation, self.hue, self.mosaic_p, self.copy_paste_p, self.copy_paste_max)
 
     def detector_config(self, num_ids: int | None = None):
         """The :class:`~pstrack.model.detector.DetectorConfig` of ``model`` (unknown keys are

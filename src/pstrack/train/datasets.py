@@ -33,7 +33,7 @@ from pstrack.model.transform import (
     letterbox_params,
     resize_frame,
 )
-from pstrack.train.augment import Augment, augment_sample, mosaic
+from pstrack.train.augment import Augment, augment_sample, copy_paste, mosaic
 
 
 # -- the dataset ---------------------------------------------------------------------------
@@ -107,6 +107,10 @@ class FrameDataset(torch.utils.data.Dataset):
             parts = [(canvas, lab)] + [augment_sample(self.images[j], self.labels[j], self.input_size,
                                                       self.pads[j], self.augment, rng) for j in others]
             canvas, lab = mosaic(parts, self.input_size, rng)
+        if self.augment is not None and self.augment.copy_paste_p > 0 and rng.random() < self.augment.copy_paste_p:
+            others = rng.integers(0, len(self.items), size=self.augment.copy_paste_max)
+            canvas, lab = copy_paste(canvas, lab, [(self.images[j], self.labels[j]) for j in others],
+                                     self.augment, rng)
         seq, frame = self.items[i]
         return {
             "image": torch.from_numpy(np.ascontiguousarray(canvas.transpose(2, 0, 1))),   # numpy: cheaper
