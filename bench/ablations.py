@@ -55,6 +55,7 @@ WIDTH_SCALE = 1.0        # ... and their pseudo boxes made before TFP's width_sc
 PRECISION = "fp32"       # ... and detected in float32 (precision auto, bf16 on CPUs with bf16 units, since)
 CHOICE = "argmax"        # ... and BYTE's thresholds taken as validation's argmax (association_choice smoothed since)
 SMOOTH = 0.0             # ... and their boxes not smoothed over time (pstrack.track.smoothing)
+COPY_PASTE = 0.0         # ... and their detectors trained without copy-paste (RECIPE has it since)
 TRAIN_FRAMES, EVAL_FRAMES = "1-397", "398-795"
 METRICS = ("HOTA", "DetA", "AssA", "MOTA", "IDF1")
 
@@ -120,8 +121,8 @@ def protocol(args) -> dict:
         frames = SMOKE_FRAMES
     else:
         data = str(Path(args.data))
-        train = {**RECIPE, "epochs": args.epochs, "input_size": parse_size(args.input_size),
-                 "batch_size": args.batch_size}
+        train = {**RECIPE, "copy_paste_p": COPY_PASTE, "epochs": args.epochs,
+                 "input_size": parse_size(args.input_size), "batch_size": args.batch_size}
         model = {}
         frames = (TRAIN_FRAMES, EVAL_FRAMES)
     train["threads"] = args.threads

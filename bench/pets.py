@@ -52,8 +52,12 @@ KEYS = ("HOTA", "DetA", "AssA", "MOTA", "IDF1")
 # budget of 16 epochs, validated every 4, replaced 8 epochs validated every 3 because its best
 # validation HOTA, averaged over seeds 0-2 and both modes, was higher (0.667 vs 0.664), a rule
 # written down before seeds 1 and 2 ran; the scored frames had no say (they were worse for box).
+# Copy-paste (p 0.5) joined in the eleventh session under a validation rule written before
+# its runs (non-inferior validation HOTA over the 6 runs, 66.08 vs 66.10, and a higher
+# validation recall, 90.5 vs 89.0; docs/results.md, "Copy-paste").
 RECIPE = {"epochs": 16, "batch_size": 8, "input_size": [288, 384], "backbone_lr_mult": 1.0,
-          "schedule": "cosine", "ema": 0.99, "mosaic_p": 0.5, "scale_range": [0.5, 2.0]}
+          "schedule": "cosine", "ema": 0.99, "mosaic_p": 0.5, "scale_range": [0.5, 2.0],
+          "copy_paste_p": 0.5}
 VAL_EVERY = 4            # epochs between validations (checkpoint choice)
 
 

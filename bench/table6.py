@@ -111,7 +111,8 @@ class Table6:
         self.split = resolve_split(self.cfg.get("train_frames"), self.cfg.get("eval_frames"),
                                    self.cfg.get("val_frames"), n)
         self.seed = int(self.cfg.get("seed", 0))
-        train = {**RECIPE, **(self.cfg.get("train") or {})}
+        # a work folder made before RECIPE had copy-paste names none: its detectors had none
+        train = {**RECIPE, "copy_paste_p": 0.0, **(self.cfg.get("train") or {})}
         if epochs is not None:
             train["epochs"] = epochs
         train["threads"] = threads

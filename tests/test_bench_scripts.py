@@ -122,6 +122,19 @@ def test_ablations_resume_merge_and_refuse(ablations, ablation_run, capsys):
     assert model.stat().st_mtime_ns == before
 
 
+def test_ablations_keep_their_documented_recipe_without_copy_paste(ablations):
+    import argparse
+
+    pets = load_bench("pets")
+    assert pets.RECIPE["copy_paste_p"] == 0.5                    # the headline recipe has it ...
+    args = argparse.Namespace(smoke=False, data="PETS", epochs=8, input_size="288x384", batch_size=8,
+                              threads=1, seed=0, refit=False)
+    train = ablations.protocol(args)["train"]
+    assert train["copy_paste_p"] == 0.0                          # ... the documented ablation rows not
+    assert {k: v for k, v in train.items() if k not in ("copy_paste_p", "epochs", "threads")} == \
+        {k: v for k, v in pets.RECIPE.items() if k not in ("copy_paste_p", "epochs")}
+
+
 def test_ablation_value_lists_parse_sorted_and_refuse_bad_lists(ablations):
     assert ablations.parse_numbers("16, 0,8") == [0.0, 8.0, 16.0]
     for bad in ("", "a,b", "-4"):
