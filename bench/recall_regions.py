@@ -77,10 +77,11 @@ def found_by_group(dets: dict[int, dict], gt, threshold: float, width: int, heig
         counts["all"][0] += int(hit.sum())
         counts["all"][1] += len(g)
         for labels in gt_groups(g, width, height).values():
-            for lab, h in zip(labels, hit):
+            for lab in np.unique(labels):
+                inside = labels == lab
                 c = counts.setdefault(str(lab), [0, 0])
-                c[0] += int(h)
-                c[1] += 1
+                c[0] += int(hit[inside].sum())
+                c[1] += int(inside.sum())
     return counts
 
 

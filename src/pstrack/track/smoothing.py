@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from pstrack.motion.tracks import rows_by_track
+
 # the standard deviation of the smoothing used by the pipeline, ``pstrack track`` and
 # ``bench/pets.py`` unless told otherwise (seconds; 0: none). Chosen on PETS09-S2L1's
 # validation frames 318-397 by the three seeds of the recipe, both label modes, among 0, 0.1,
@@ -59,12 +61,10 @@ def smooth_track_boxes(frame: np.ndarray, ids: np.ndarray, xyxy: np.ndarray,
     out = boxes.copy()
     if sigma == 0.0:
         return out.astype(np.float32)
-    order = np.argsort(ids, kind="stable")
-    starts = np.flatnonzero(np.r_[True, ids[order][1:] != ids[order][:-1]]) if len(ids) else []
-    for rows in np.split(order, starts[1:]) if len(ids) else []:     # one track's rows at a time
+    for tid, rows in rows_by_track(ids, frame).items():
         f = frame[rows]
         if len(np.unique(f)) != len(f):
-            raise ValueError(f"track {int(ids[rows[0]])} has two boxes in one frame")
+            raise ValueError(f"track {tid} has two boxes in one frame")
         d = (f[None, :] - f[:, None]).astype(np.float64)       # d[i, j]: frame j minus frame i
         w = np.exp(-0.5 * (d / sigma) ** 2) * (np.abs(d) <= 3.0 * sigma)
         y = boxes[rows]

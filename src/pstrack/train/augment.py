@@ -18,6 +18,7 @@ put pixel ``i`` on ``[i, i + 1)``.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -227,7 +228,7 @@ def _feather(h: int, w: int) -> np.ndarray:
     return np.clip(np.minimum(ys[:, None], xs[None, :]) / ramp, 0.0, 1.0)[..., None].astype(np.float32)
 
 
-def copy_paste(canvas: np.ndarray, labels: FrameLabels, sources: list[tuple[np.ndarray, FrameLabels]],
+def copy_paste(canvas: np.ndarray, labels: FrameLabels, sources: Sequence[tuple[np.ndarray, FrameLabels]],
                aug: Augment, rng: np.random.Generator) -> tuple[np.ndarray, FrameLabels]:
     """Paste objects cut out of ``sources`` into an augmented canvas.
 
@@ -260,12 +261,12 @@ def copy_paste(canvas: np.ndarray, labels: FrameLabels, sources: list[tuple[np.n
         flip = rng.random() < aug.hflip_p
         if x1 - x0 < 1 or y1 - y0 < 1 or pw < MIN_PASTE_SIDE or ph < MIN_PASTE_SIDE or pw > W or ph > H:
             continue
+        p = np.concatenate(pts)
         for _ in range(PASTE_TRIES):
             px, py = int(rng.integers(0, W - pw + 1)), int(rng.integers(0, H - ph + 1))
             box = np.array([px, py, px + pw, py + ph], np.float32)
             covers_box = ((np.minimum(taken[:, 2], box[2]) > np.maximum(taken[:, 0], box[0]))
                           & (np.minimum(taken[:, 3], box[3]) > np.maximum(taken[:, 1], box[1]))).any()
-            p = np.concatenate(pts)
             covers_point = ((p[:, 0] >= box[0]) & (p[:, 0] < box[2]) & (p[:, 1] >= box[1]) & (p[:, 1] < box[3])).any()
             if not covers_box and not covers_point:
                 break

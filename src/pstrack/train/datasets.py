@@ -57,6 +57,21 @@ class LazyFrames:
         return resize_frame(seq.frame(k), size)
 
 
+class _Samples:
+    """``(resized frame, labels)`` of the samples at ``index``, read when asked for: with
+    :class:`LazyFrames` only the frames copy-paste draws are decoded."""
+
+    def __init__(self, images, labels, index):
+        self.images, self.labels, self.index = images, labels, index
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def __getitem__(self, k: int) -> tuple[np.ndarray, FrameLabels]:
+        j = self.index[k]
+        return self.images[j], self.labels[j]
+
+
 def _uncached(seq):
     """A view of ``seq`` that keeps no full-size decoded frames (they are cached resized here)."""
     return dataclasses.replace(seq, _cache=FrameCache(0))
@@ -109,8 +124,7 @@ class FrameDataset(torch.utils.data.Dataset):
             canvas, lab = mosaic(parts, self.input_size, rng)
         if self.augment is not None and self.augment.copy_paste_p > 0 and rng.random() < self.augment.copy_paste_p:
             others = rng.integers(0, len(self.items), size=self.augment.copy_paste_max)
-            canvas, lab = copy_paste(canvas, lab, [(self.images[j], self.labels[j]) for j in others],
-                                     self.augment, rng)
+            canvas, lab = copy_paste(canvas, lab, _Samples(self.images, self.labels, others), self.augment, rng)
         seq, frame = self.items[i]
         return {
             "image": torch.from_numpy(np.ascontiguousarray(canvas.transpose(2, 0, 1))),   # numpy: cheaper
