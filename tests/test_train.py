@@ -243,9 +243,30 @@ def test_schedule_groups_and_precision():
     groups = param_groups(model, 1e-3, 0.1, 5e-4)
     by = {(g["lr"], g["weight_decay"]): sum(p.numel() for p in g["params"]) for g in groups}
     assert by == {(1e-4, 5e-4): 108, (1e-4, 0.0): 4, (1e-3, 5e-4): 8, (1e-3, 0.0): 2}
-    assert amp_dtype("auto", "cpu") == torch.bfloat16 and amp_dtype("off", "cpu") is None
+    assert amp_dtype("off", "cpu") is None
     with pytest.raises(PstrackError, match="fp16"):
         amp_dtype("fp16", "cpu")
+
+
+@pytest.mark.parametrize("has_units", [True, False])
+def test_training_amp_auto_is_bf16_only_on_a_cpu_with_bf16_units(monkeypatch, has_units):
+    import warnings
+
+    from pstrack import devices
+    from pstrack.errors import PstrackWarning
+
+    monkeypatch.setattr(devices, "cpu_has_bf16_units", lambda: has_units)
+    expected_auto = torch.bfloat16 if has_units else None
+    assert amp_dtype("auto", "cpu") is expected_auto
+    assert amp_dtype("off", "cpu") is None
+    devices._warn_emulated_bf16.cache_clear()
+    with warnings.catch_warnings(record=True) as said:
+        warnings.simplefilter("always")
+        assert [amp_dtype("bf16", "cpu") for _ in range(2)] == [torch.bfloat16, torch.bfloat16]
+    emulated = [w for w in said if issubclass(w.category, PstrackWarning) and "without bf16 units" in str(w.message)]
+    assert len(emulated) == (0 if has_units else 1)
+    with pytest.raises(PstrackError, match="amp must be one of"):
+        amp_dtype("float8", "cpu")
 
 
 def test_ddp_two_processes_on_cpu(dataset, tmp_path):

@@ -20,18 +20,34 @@ def resolve_device(device: str) -> str:
 
 
 def amp_dtype(amp: str, device: str) -> torch.dtype | None:
-    """The autocast dtype for ``amp`` on ``device`` (``None``: fp32)."""
+    """The training autocast dtype for ``amp`` on ``device`` (``None``: float32).
+
+    ``off``: float32. ``fp16``: CUDA only. ``bf16``: bf16 autocast; on a CPU without bf16
+    units it is emulated there (several times slower than float32) and said so once.
+    ``auto``: on CUDA bf16 where the GPU supports it, else fp16 (with a gradient scaler); on a
+    CPU bf16 only where it has bf16 units (:func:`cpu_has_bf16_units`), float32 elsewhere:
+    the rule inference follows too (:func:`inference_bf16`)."""
+    if amp not in TRAINING_PRECISIONS:
+        raise PstrackError(f"amp must be one of {', '.join(TRAINING_PRECISIONS)}, got {amp!r}")
     if amp == "off":
         return None
+    on_cuda = str(device).startswith("cuda")
     if amp == "fp16":
-        if not device.startswith("cuda"):
+        if not on_cuda:
             raise PstrackError("amp 'fp16' needs a CUDA device (use bf16 on CPU)")
         return torch.float16
-    if amp == "bf16" or not device.startswith("cuda"):
+    if on_cuda:
+        if amp == "bf16":
+            return torch.bfloat16
+        return torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
+    if amp == "bf16":
+        if not cpu_has_bf16_units():
+            _warn_emulated_bf16()
         return torch.bfloat16
-    return torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
+    return torch.bfloat16 if cpu_has_bf16_units() else None
 
 
+TRAINING_PRECISIONS = ("auto", "bf16", "fp16", "off")
 INFERENCE_PRECISIONS = ("auto", "bf16", "fp32")
 
 
@@ -65,5 +81,5 @@ def inference_bf16(precision: str, device: str) -> bool:
 @functools.cache
 def _warn_emulated_bf16() -> None:
     """Say once per process that forced bf16 is emulated on this CPU."""
-    warn("precision bf16 on a CPU without bf16 units: bf16 is emulated there and slower than "
-         "float32 (auto would choose float32)")
+    warn("bf16 on a CPU without bf16 units: bf16 is emulated there and several times slower "
+         "than float32 (auto would choose float32)")

@@ -66,7 +66,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="network input HxW in pixels, multiples of 32 (default %dx%d)" % d.input_size)
     parser.add_argument("--device", choices=("auto", "cpu", "cuda"), help="default auto")
     parser.add_argument("--amp", choices=("auto", "bf16", "fp16", "off"),
-                        help="mixed precision (default auto: bf16, or fp16 on GPUs without bf16)")
+                        help="mixed precision (default auto: on a GPU bf16, or fp16 where it has no bf16; on a CPU bf16 only where it has bf16 units, else float32)")
     parser.add_argument("--workers", type=int, help="data-loader worker processes (default 0)")
     parser.add_argument("--threads", type=int, help="torch CPU threads (default: torch's choice)")
     parser.add_argument("--seed", type=int, help=f"random seed (default {d.seed})")

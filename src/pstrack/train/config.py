@@ -12,12 +12,12 @@ from pstrack.errors import PstrackError
 from pstrack.labels.modes import LABEL_MODES
 from pstrack.model.armot import ArmotConfig, armot_config_from_dict
 from pstrack.model.detector import DetectorConfig, detector_config_from_dict
+from pstrack.devices import TRAINING_PRECISIONS as AMP_MODES
 from pstrack.model.motip import MotipConfig, motip_config_from_dict
 from pstrack.model.transform import check_input_size
 from pstrack.runs import ARCHS
 from pstrack.train.augment import Augment
 
-AMP_MODES = ("auto", "bf16", "fp16", "off")
 SCHEDULES = ("step", "cosine")
 
 

@@ -36,8 +36,10 @@ gradient clipping at norm 0.1. The schedule is per step: a linear warm-up over t
 Deformable-DETR over 10 long epochs; the dense CNN detector here trains from random
 initialisation (no weights can be downloaded) over few, short epochs.
 
-Precision: ``amp='auto'`` is bf16 autocast on CPU (about 2x faster than fp32 there) and on
-CUDA devices that support it, else fp16 with a gradient scaler; ``'off'`` is fp32.
+Precision: ``amp='auto'`` is bf16 autocast on a CPU with bf16 units (AVX512-BF16 or AMX)
+and on CUDA devices that support it, fp16 with a gradient scaler on other GPUs, and float32
+on a CPU without bf16 units, where bf16 is emulated and about 10x slower; ``'off'`` is
+float32 (:func:`pstrack.devices.amp_dtype`).
 
 Determinism: sample ``i`` of epoch ``e`` is augmented from ``(seed, e, i)``, the shuffle of
 epoch ``e`` from ``(seed, e)``, the model is initialised from ``seed``: the same config on
