@@ -4,7 +4,12 @@ Usage::
 
     .venv/bin/python bench/train_speed.py [--input-size 288x384] [--batch-size 4]
         [--blocks 5] [--steps 4] [--device auto] [--amp auto] [--threads 0]
-        [--pewa-compile auto|1|0]
+        [--pewa-compile auto|1|0] [--compare pewa|precision]
+
+``--compare precision`` times float32 against bf16 autocast training instead (both with
+PEWA), side by side in the same alternating blocks, and says which of the two ``amp: auto``
+picks on this machine (bf16 only on a CPU with bf16 units or a GPU; without the units bf16 is
+emulated and several times slower).
 
 Builds a small synthetic dataset (box labels, augmentation on: the trainer's real data
 path), two detectors from the same initial weights, one with PEWA and one without, and
@@ -42,7 +47,7 @@ def _size(text: str) -> tuple[int, int]:
 def main(argv=None) -> int:
     from pstrack.data.sequence import find_sequences
     from pstrack.data.synthetic import generate_dataset
-    from pstrack.devices import amp_dtype, resolve_device
+    from pstrack.devices import amp_dtype, cpu_has_bf16_units, resolve_device
     from pstrack.model.detector import DetectorConfig, PointDetector
     from pstrack.model.transform import prepare_image
     from pstrack.train.augment import Augment
@@ -60,6 +65,8 @@ def main(argv=None) -> int:
     ap.add_argument("--amp", default="auto", choices=("auto", "bf16", "fp16", "off"))
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     ap.add_argument("--backbone", default="resnet18")
+    ap.add_argument("--compare", default="pewa", choices=("pewa", "precision"),
+                    help="pewa: PEWA on vs off at --amp (default); precision: float32 vs bf16, PEWA on")
     ap.add_argument("--pewa-compile", default=None, choices=("auto", "1", "0"),
                     help="PSTRACK_PEWA_COMPILE for this run (default: the environment's, else auto)")
     args = ap.parse_args(argv)
@@ -71,6 +78,10 @@ def main(argv=None) -> int:
     device = resolve_device(args.device)
     dtype = amp_dtype(args.amp, device)
     H, W = args.input_size
+    if args.compare == "precision":
+        auto = amp_dtype("auto", device)
+        print(f"amp auto picks {'bf16' if auto == torch.bfloat16 else auto or 'float32'} on this machine "
+              f"(CPU bf16 units: {cpu_has_bf16_units()})")
     print(f"device {device}, autocast {dtype}, torch threads {torch.get_num_threads()}, "
           f"input {H}x{W}, batch {args.batch_size}, backbone {args.backbone}, "
           f"PSTRACK_PEWA_COMPILE={os.environ.get('PSTRACK_PEWA_COMPILE', 'auto')}")
@@ -88,14 +99,19 @@ def main(argv=None) -> int:
         return iter(torch.utils.data.DataLoader(ds, batch_size=args.batch_size, shuffle=True, generator=g,
                                                 collate_fn=collate_frames, drop_last=True))
 
+    if args.compare == "precision":
+        plan = (("float32", True, None), ("bf16", True, torch.bfloat16))
+    else:
+        plan = (("PEWA on", True, dtype), ("PEWA off", False, dtype))
     variants = {}
-    for name, pewa in (("PEWA on", True), ("PEWA off", False)):
+    for name, pewa, variant_dtype in plan:
         torch.manual_seed(0)
         model = PointDetector(DetectorConfig(backbone=args.backbone, num_ids=ds.num_ids, use_pewa=pewa)).to(device)
         model.train()
         opt = torch.optim.AdamW(param_groups(model, 1e-3, 0.1, 5e-4), lr=1e-3)
         scaler = torch.amp.GradScaler("cuda", enabled=dtype == torch.float16)
         variants[name] = {"model": model, "opt": opt, "scaler": scaler, "epoch": 0, "it": loader_for(0),
+                          "dtype": variant_dtype,
                           "train": [], "cpu": [], "infer": []}
 
     def next_batch(v):
@@ -113,7 +129,7 @@ def main(argv=None) -> int:
         t, c = time.perf_counter(), time.process_time()
         for _ in range(n):
             images, targets, _ = next_batch(v)
-            train_step(v["model"], v["opt"], v["scaler"], images, targets, device, dtype, 0.1)
+            train_step(v["model"], v["opt"], v["scaler"], images, targets, device, v["dtype"], 0.1)
         if device.startswith("cuda"):
             torch.cuda.synchronize()
         return n * args.batch_size / (time.perf_counter() - t), n * args.batch_size / (time.process_time() - c)
@@ -123,12 +139,15 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         run_steps(variants[name], args.warmup)
         print(f"warm-up {name}: {args.warmup} steps in {time.perf_counter() - t0:.1f} s"
-              + (" (includes compiling PEWA)" if name == "PEWA on" else ""))
+              + (" (includes compiling PEWA)" if name == names[0] else ""))
     for r in range(args.blocks):
         for name in (names if r % 2 == 0 else names[::-1]):
             wall, cpu = run_steps(variants[name], args.steps)
             variants[name]["train"].append(wall)
             variants[name]["cpu"].append(cpu)
+
+    if args.compare == "precision":
+        return _report_precision(variants, names)
 
     @torch.no_grad()
     def infer(v) -> float:
@@ -180,6 +199,21 @@ def main(argv=None) -> int:
           f"ratio {imed['PEWA on'] / imed['PEWA off']:.3f}")
     params = {n: sum(p.numel() for p in variants[n]["model"].parameters()) for n in names}
     print(f"parameters: PEWA on {params['PEWA on'] / 1e6:.2f} M, PEWA off {params['PEWA off'] / 1e6:.2f} M")
+    print(f"load average at the end: {_load()}")
+    return 0
+
+
+def _report_precision(variants: dict, names: list[str]) -> int:
+    """Print float32 against bf16 training throughput (images/s, wall and CPU time)."""
+    a, b = names
+    print("\ntraining images/s per block (after warm-up; wall clock, then process CPU time):")
+    for key in ("train", "cpu"):
+        for name in names:
+            print(f"  {key:5s} {name:8s} " + "  ".join(f"{x:6.2f}" for x in variants[name][key]))
+    med = {n: statistics.median(variants[n]["train"]) for n in names}
+    paired = statistics.median(x / y for x, y in zip(variants[b]["train"], variants[a]["train"]))
+    print(f"median: {a} {med[a]:.2f} images/s, {b} {med[b]:.2f} images/s; "
+          f"{b}/{a} per round {paired:.2f}x")
     print(f"load average at the end: {_load()}")
     return 0
 

@@ -178,6 +178,17 @@ def test_same_seed_same_losses(dataset, tmp_path):
     assert a != c
 
 
+def test_two_fresh_processes_train_bit_identical_weights(dataset, straight_run, tmp_path):
+    """What makes two runs of ``pstrack demo`` print the same tables: the same config trained
+    in a new process gives the same weights, bit for bit."""
+    again = Path(train_fresh(_cfg(dataset, tmp_path / "again")))
+    a = torch.load(again / "model.pt", weights_only=True)
+    b = torch.load(straight_run / "model.pt", weights_only=True)
+    assert a.keys() == b.keys()
+    assert [k for k in a if not torch.equal(a[k], b[k])] == []
+    assert (again / "losses.csv").read_text() == (straight_run / "losses.csv").read_text()
+
+
 def test_interrupted_run_resumes_exactly(dataset, straight_run, tmp_path, monkeypatch):
     _no_gt(monkeypatch)
     out = tmp_path / "resumed"
