@@ -69,6 +69,37 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def reference_markdown() -> str:
+    """The command-line reference (docs/cli.md) as Markdown: every subcommand with its flags,
+    grouped as its ``--help`` groups them, each with its help text. Built from the parsers
+    themselves, so that a test can tell when docs/cli.md is stale."""
+    lines = ["# Command-line reference", "",
+             "Generated from the parsers by `python docs/make_cli.py`; `pstrack COMMAND --help` "
+             "prints the same.", ""]
+    lines += [f"- [`pstrack {name}`](#pstrack-{name}): {help_text}" for name, (_, help_text) in COMMANDS.items()]
+    for name, (module, help_text) in COMMANDS.items():
+        p = argparse.ArgumentParser(prog=f"pstrack {name}", description=help_text)
+        importlib.import_module(module).add_arguments(p)
+        lines += ["", f"## pstrack {name}", "", help_text[:1].upper() + help_text[1:] + "."]
+        for group in p._action_groups:
+            actions = [a for a in group._group_actions
+                       if a.help is not argparse.SUPPRESS and not isinstance(a, argparse._HelpAction)]
+            if not actions:
+                continue
+            title = {"positional arguments": "arguments", "options": "options"}.get(group.title, group.title)
+            lines += ["", f"**{title}**", "", "| flag | meaning |", "|---|---|"]
+            for action in actions:
+                flags = ", ".join(action.option_strings) or action.dest
+                if action.option_strings and action.nargs != 0:
+                    flags += f" {action.metavar or action.dest.upper()}"
+                text = (action.help or "") % {**vars(action), "prog": p.prog}
+                if action.choices and "{" not in flags:
+                    text += f" (one of: {', '.join(map(str, action.choices))})"
+                cell = text.replace("|", "\\|")
+                lines.append(f"| `{flags}` | {cell} |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``pstrack`` command; returns the exit status."""
     from pstrack.errors import PstrackError
