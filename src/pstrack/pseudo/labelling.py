@@ -33,7 +33,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
+from pstrack.progress import progress_bar
 
 from pstrack.config import config_to_dict, save_config
 from pstrack.data.sequence import find_sequences, open_sequence
@@ -347,7 +347,7 @@ def _label(cfg: PseudoConfig, todo: list, done: dict, progress: bool, n_points: 
         passes = (2 + int(cfg.resegment)) if (cfg.mode == "offline" and cfg.prior) else 1
         total = n_points * passes
         seg = make_segmenter(cfg) if todo else None
-        with tqdm(total=total, unit="obj", disable=not progress, desc="pseudo") as bar:
+        with progress_bar(total=total, unit="obj", disable=not progress, desc="pseudo") as bar:
             for s in todo:
                 bar.set_postfix_str(s.name)
                 done[s.name] = process_sequence(cfg, s, seg, bar.update)
@@ -356,7 +356,7 @@ def _label(cfg: PseudoConfig, todo: list, done: dict, progress: bool, n_points: 
     pool = mp.get_context("spawn").Pool(min(cfg.workers, len(todo)), initializer=_init_worker,
                                         initargs=(os.getpid(),), maxtasksperchild=1)
     try:
-        with tqdm(total=len(todo), unit="seq", disable=not progress, desc="pseudo") as bar:
+        with progress_bar(total=len(todo), unit="seq", disable=not progress, desc="pseudo") as bar:
             jobs = [(cfg_dict, str(s.path)) for s in todo]
             for name in pool.imap_unordered(_star_worker, jobs):
                 done[name] = pseudo_path(out, name)

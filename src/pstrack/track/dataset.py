@@ -13,7 +13,7 @@ from __future__ import annotations
 import inspect
 from pathlib import Path
 
-from tqdm import tqdm
+from pstrack.progress import progress_bar
 
 from pstrack.data.sequence import find_sequences
 from pstrack.devices import amp_dtype, inference_bf16, resolve_device
@@ -202,7 +202,7 @@ def track_dataset(run_dir: str | Path, data: str | Path, out: str | Path, device
     out = Path(out)
     results = {}
     seqs = list(sequences) if sequences is not None else find_sequences(data, split=split)
-    for seq in tqdm(seqs, desc="track", unit="seq", disable=not progress or len(seqs) < 2):
+    for seq in progress_bar(seqs, desc="track", unit="seq", disable=not progress or len(seqs) < 2):
         tracker = run_association(model, cfg, seq.fps, association_params, use_embeddings, motip_thresholds,
                                   associator)
         res = track_sequence(detector, tracker, seq, frames, batch_size=1 if motip else batch_size,

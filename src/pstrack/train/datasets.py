@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import torch
-from tqdm import tqdm
+from pstrack.progress import progress_bar
 
 from pstrack.data.ranges import parse_frame_range
 from pstrack.data.sequence import FrameCache
@@ -167,8 +167,8 @@ def build_frame_dataset(sequences, mode: str, input_size=DEFAULT_INPUT_SIZE, poi
                            + (f", frames {frame_range[0]}-{frame_range[1]}" if frame_range else "") + ")")
     if not cache_frames:
         images = LazyFrames()
-    bar = tqdm(total=total, desc="caching frames" if cache_frames else "indexing frames", unit="frame",
-               disable=not progress, leave=False)
+    bar = progress_bar(total=total, desc="caching frames" if cache_frames else "indexing frames", unit="frame",
+                       disable=not progress, leave=False)
     empty = FrameLabels(np.zeros((0, 2), np.float32), np.zeros(0, np.int64),
                         np.zeros((0, 4), np.float32), np.zeros(0, np.float32))
     for s, frames in plan:

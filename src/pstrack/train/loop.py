@@ -65,7 +65,7 @@ from typing import Callable
 
 import numpy as np
 import torch
-from tqdm import tqdm
+from pstrack.progress import progress_bar
 
 from pstrack.config import config_to_dict, save_config
 from pstrack.data.sequence import find_sequences
@@ -328,8 +328,8 @@ def train(cfg: TrainConfig, resume: bool = False,
             train_model.train()
             sums = torch.zeros(len(LOSS_KEYS), dtype=torch.float64)
             t0 = time.perf_counter()
-            bar = tqdm(loader, desc=f"epoch {epoch + 1}/{cfg.epochs}", unit="batch",
-                       disable=not (cfg.progress and info.is_main), leave=False)
+            bar = progress_bar(loader, desc=f"epoch {epoch + 1}/{cfg.epochs}", unit="batch",
+                               disable=not (cfg.progress and info.is_main), leave=False)
             for images, targets, _meta in bar:
                 values = train_step(train_model, optimizer, scaler, images, targets, device, dtype,
                                     cfg.grad_clip, where=f"epoch {epoch + 1}, step {len(history) + 1}")
