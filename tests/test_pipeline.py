@@ -65,29 +65,42 @@ def test_rerun_skips_finished_steps(finished):
     assert again["scores"] == json.loads(json.dumps(results["scores"]))
 
 
-def test_boxes_made_under_other_pseudo_defaults_stop_the_rerun(finished, tmp_path):
-    """A work folder whose pseudo boxes were made when a default was another (an upgrade
-    changed it) stops at the pseudo step and names the setting; --overwrite redoes the
-    pseudo boxes and keeps the box training (the steps after pseudo follow the digest of its
-    record, as for any setting)."""
+def _stops_then_overwrites(finished, tmp_path, step: str, edit, match: str) -> list[str]:
+    """Copy the finished work folder, ``edit`` the record of ``step``'s marker, check that a
+    rerun stops with ``match``; return the lines of a rerun with overwrite."""
     import shutil
 
     from pstrack.errors import PstrackError
-    from pstrack.pseudo.labelling import PseudoConfig
 
     work = tmp_path / "work"
     shutil.copytree(finished[0], work)
-    marker = work / "steps" / "pseudo.json"
+    marker = work / "steps" / f"{step}.json"
     info = json.loads(marker.read_text())
-    now = PseudoConfig().width_scale
-    info["record"]["settings"]["pseudo_defaults"]["width_scale"] = now + 0.1    # the older default
+    edit(info["record"])
     marker.write_text(json.dumps(info))
-    with pytest.raises(PstrackError, match=rf"step pseudo .*pseudo_defaults.width_scale: {now + 0.1} -> {now}"):
+    with pytest.raises(PstrackError, match=match):
         run_pipeline(_cfg(work), log=lambda *a: None)
     said = []
     n = torch.get_num_threads()
     run_pipeline(_cfg(work), log=said.append, overwrite=True)
     torch.set_num_threads(n)
+    return said
+
+
+def test_boxes_made_under_other_pseudo_defaults_stop_the_rerun(finished, tmp_path):
+    """A work folder whose pseudo boxes were made when a default was another (an upgrade
+    changed it) stops at the pseudo step and names the setting; --overwrite redoes the
+    pseudo boxes and keeps the box training (the steps after pseudo follow the digest of its
+    record, as for any setting)."""
+    from pstrack.pseudo.labelling import PseudoConfig
+
+    now = PseudoConfig().width_scale
+
+    def older_default(record):
+        record["settings"]["pseudo_defaults"]["width_scale"] = now + 0.1
+
+    said = _stops_then_overwrites(finished, tmp_path, "pseudo", older_default,
+                                  rf"step pseudo .*pseudo_defaults.width_scale: {now + 0.1} -> {now}")
     assert "[pseudo] ..." in said
     assert any(s.startswith("[train_box] done before, skipped") for s in said)
 
@@ -110,3 +123,12 @@ def test_bad_mode_is_refused():
 
     with pytest.raises(PstrackError, match="modes"):
         PipelineConfig(modes=["boxes"])
+
+
+def test_a_marker_of_another_record_schema_stops_the_rerun_in_one_line(finished, tmp_path):
+    """Records carry a schema number; a marker written under another one (an older pstrack,
+    whose records left settings out when they were off) matches nothing: the rerun stops
+    naming the step and the schema, and --overwrite redoes it."""
+    said = _stops_then_overwrites(finished, tmp_path, "track_box", lambda record: record.pop("schema", None),
+                                  r"step track_box was recorded by another pstrack \(record schema 1, this one writes 2")
+    assert "[track_box] ..." in said and any(s.startswith("[train_box] done before, skipped") for s in said)

@@ -82,7 +82,7 @@ def test_sweep_picks_thresholds_that_keep_the_weak_true_detections():
 def run_spied(cfg, gt_reads: list | None = None):
     """Run the pipeline of ``cfg`` with every frame read recorded as ``(step, frame)``;
     returns ``(results, reads)``. ``gt_reads``: also record the step of each gt read there."""
-    import pstrack.pipeline as pipeline_module
+    from pstrack.data import groundtruth
     from pstrack.data.sequence import Sequence
     from pstrack.pipeline import Pipeline
 
@@ -103,14 +103,13 @@ def run_spied(cfg, gt_reads: list | None = None):
     mp.setattr(Sequence, "frame", frame)
     mp.setattr(Pipeline, "step", step)
     if gt_reads is not None:
-        real_read_gt = pipeline_module.read_gt
+        real_read_gt = groundtruth.read_gt
 
         def read_gt(seq, *a, **k):
             gt_reads.append(current["step"])
             return real_read_gt(seq, *a, **k)
 
-        mp.setattr(pipeline_module, "read_gt", read_gt)
-        mp.setattr("pstrack.data.groundtruth.read_gt", read_gt)   # what the other modules call
+        mp.setattr(groundtruth, "read_gt", read_gt)   # what the pipeline and the other modules call
     try:
         results = Pipeline(cfg, log=lambda *a: None).run()
     finally:

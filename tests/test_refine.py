@@ -153,7 +153,7 @@ def test_pipeline_rounds_refine_train_again_and_track_with_the_last_run(tmp_path
                          train_sequences=["synth-001"], eval_sequences=["synth-002"], train=tiny,
                          modes=["points"], rounds=1, refine={"batch_size": 4}, render=False, progress=False)
     tracked = []
-    import pstrack.pipeline as pipeline_module
+    import pstrack.pipeline.steps as pipeline_module
 
     real = pipeline_module.track_dataset
     monkeypatch.setattr(pipeline_module, "track_dataset", lambda run, *a, **k: tracked.append(run) or real(run, *a, **k))

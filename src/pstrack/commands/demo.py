@@ -1,6 +1,7 @@
 """``pstrack demo``: the pipeline end to end, offline, in minutes on a CPU.
 
-On a freshly generated synthetic dataset (or ``--data ROOT``): points -> TFP pseudo
+On a freshly generated synthetic dataset (or ``--data ROOT``, with your clicks
+``--points CLICKS``): points -> TFP pseudo
 boxes -> train (points mode) -> track -> eval, and the same with box supervision; prints
 the table (HOTA, DetA, AssA, MOTA, IDF1 of both and their ratio) and writes an HTML
 report. Python: :func:`demo_config` + :func:`pstrack.pipeline.run_pipeline`.
@@ -11,12 +12,13 @@ from __future__ import annotations
 import argparse
 import time
 
+from pstrack.errors import PstrackError
 from pstrack.pipeline import PipelineConfig, results_table, run_pipeline
 
 
 def demo_config(work: str = "pstrack-demo", data: str | None = None, epochs: int | None = None,
                 seed: int = 0, train_frames: str | None = None, eval_frames: str | None = None,
-                threads: int = 1):
+                threads: int | None = None, points: str | None = None):
     """The demo's :class:`~pstrack.pipeline.PipelineConfig`: 4 synthetic sequences of 120
     frames; points of frames 1-80 of each to train on, frames 81-120 held out to score (each
     synthetic sequence has its own outfit colours, so the split is in time, as MOT17's
@@ -24,8 +26,14 @@ def demo_config(work: str = "pstrack-demo", data: str | None = None, epochs: int
     ``data`` the same on a real dataset (all its sequences, split by ``train_frames`` /
     ``eval_frames`` when given, else by the default half split of
     :mod:`pstrack.data.splits`; overlapping ranges are refused). The last 20 % of the
-    training frames validate (checkpoint and BYTE's thresholds), never the scored ones."""
-    train = {"epochs": epochs or 6, "input_size": [256, 320], "batch_size": 8, "threads": threads}
+    training frames validate (checkpoint and BYTE's thresholds), never the scored ones.
+    ``points``: your clicks of ``data`` (a points folder) instead of points synthesised from
+    gt; on data without gt the run trains on the clicked frames, tracks every frame and
+    scores nothing (box mode, which needs gt boxes, is skipped). ``threads``: torch CPU
+    threads (``None``: torch's default, all cores)."""
+    train = {"epochs": epochs or 6, "input_size": [256, 320], "batch_size": 8}
+    if threads is not None:
+        train["threads"] = threads
     if data is None:
         # the synthetic figures' gt boxes are their drawn extents, which the masks follow:
         # TFP's width calibration (width_scale 0.85, made for annotators' boxes of real
@@ -35,7 +43,7 @@ def demo_config(work: str = "pstrack-demo", data: str | None = None, epochs: int
                               synth={"num_seqs": 4, "num_frames": 120, "num_objects": 6, "seed": seed},
                               train_frames=train_frames or "1-80", eval_frames=eval_frames or "81-120",
                               train=train)
-    return PipelineConfig(work=work, data=data, seed=seed, train=train,
+    return PipelineConfig(work=work, data=data, seed=seed, train=train, points_dir=points,
                           train_frames=train_frames, eval_frames=eval_frames)
 
 
@@ -50,14 +58,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "must not overlap the training frames")
     p.add_argument("--epochs", type=int, default=None, help="training epochs per label mode")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--threads", type=int, default=1,
-                   help="torch CPU threads (default 1: steady on a small shared machine; 0 = torch's choice)")
+    p.add_argument("--points", default=None,
+                   help="with --data: your clicks (a points folder from pstrack annotate / import) instead "
+                        "of points synthesised from gt; the data may have no gt (then nothing is scored)")
+    p.add_argument("--threads", type=int, default=None,
+                   help="torch CPU threads (default: torch's choice, all cores; --threads 1 for a steady benchmark)")
 
 
 def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
+    if args.points and not args.data:
+        raise PstrackError("--points needs --data: the footage the clicks were made on")
     cfg = demo_config(args.work, args.data, args.epochs, args.seed, args.train_frames, args.eval_frames,
-                      args.threads)
+                      args.threads, args.points)
     print("pstrack demo: points -> TFP pseudo boxes -> train (points) -> track -> eval, "
           "and the same trained on boxes, in", cfg.work)
     results = run_pipeline(cfg, overwrite=args.overwrite)

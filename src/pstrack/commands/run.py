@@ -1,5 +1,7 @@
 """``pstrack run --config YAML``: the whole pipeline from one config file, every step
-resumable (rerun the same command after an interruption).
+resumable (rerun the same command after an interruption). On your own clicked footage
+without gt (``data`` + ``points_dir``) it trains on the clicked frames, tracks every frame
+of every sequence and exports the tracks (``export: [cvat-video, mot]``); nothing is scored.
 
 Python: :func:`pstrack.pipeline.run_pipeline`.
 """
@@ -18,7 +20,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "differs is otherwise an error); matching steps are kept")
     p.add_argument("--config", required=True,
                    help="YAML file with PipelineConfig keys (work, data, train_frames, eval_frames, "
-                        "pseudo, train, modes, ...; see pstrack.pipeline.PipelineConfig)")
+                        "points_dir, pseudo, train, modes, export, ...; see pstrack.pipeline.PipelineConfig)")
     p.add_argument("--work", default=None, help="output folder (overrides the config's 'work')")
 
 

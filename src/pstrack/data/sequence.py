@@ -415,15 +415,18 @@ def find_sequences(root: str | Path, split: str | None = None,
         if not dirs:
             dirs = sorted(q for p in sorted(base.iterdir()) if p.is_dir() and p.name != "seqmaps"
                           for q in p.iterdir() if _is_sequence_dir(q))
-        if not dirs:
-            videos = sorted(p for p in base.iterdir() if p.is_file() and p.suffix.lower() in VIDEO_EXTS)
-            if videos:
-                return [open_sequence(v) for v in videos]
-            images = ImageFolderSource(base)
-            if images.files:
+        videos = [] if dirs else sorted(p for p in base.iterdir() if p.is_file() and p.suffix.lower() in VIDEO_EXTS)
+        if videos:                    # a folder of video files: one sequence each (the seqmap applies)
+            seqs = [open_sequence(v) for v in videos]
+        elif not dirs:
+            if ImageFolderSource(base).files:
                 return [open_sequence(base)]
-            raise PstrackError("empty dataset root: no sequence (seqinfo.ini, video or images) found", root)
-        seqs = [opener(d) for d in dirs]
+            # a folder of image folders: one sequence each (the seqmap applies)
+            seqs = [open_sequence(p) for p in sorted(base.iterdir()) if p.is_dir() and ImageFolderSource(p).files]
+            if not seqs:
+                raise PstrackError("empty dataset root: no sequence (seqinfo.ini, video or images) found", root)
+        else:
+            seqs = [opener(d) for d in dirs]
     if seqmap is not None:
         sm = Path(seqmap)
         if not sm.is_file():
