@@ -113,7 +113,8 @@ def test_a_run_without_gt_tracks_every_frame_and_never_opens_a_gt_file(tmp_path,
         assert c["boxes"] == len(rows) and c["tracks"] == len({r.split(",")[1] for r in rows})
         assert (work / "export_points" / "cvat-video" / f"{name}.xml").is_file()
         assert (work / "export_points" / "mot" / name / "gt" / "gt.txt").is_file()
-    assert "not scored: no gt" in out.out and "| points | synth-002 |" in out.out
+    assert "Not scored (no gt): tracks and boxes per sequence" in out.out
+    assert f"| points | synth-002 | {scores['counts']['synth-002']['tracks']} |" in out.out
     page = (work / "report.html").read_text()
     assert "Not scored (no gt)" in page and "synth-002" in page and "pseudo_picture" in page
 

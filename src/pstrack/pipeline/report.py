@@ -35,8 +35,9 @@ def results_table(results: dict) -> str:
     if unscored:
         if lines:
             lines.append("")
-        lines += ["| supervision | sequence | tracks | boxes | (not scored: no gt) |", "|---|---|---|---|---|"]
-        lines += [line + " |" for line in _counts_lines({"scores": unscored})]
+        lines += ["Not scored (no gt): tracks and boxes per sequence", "",
+                  "| supervision | sequence | tracks | boxes |", "|---|---|---|---|"]
+        lines += _counts_lines({"scores": unscored})
     return "\n".join(lines)
 
 
