@@ -40,9 +40,12 @@ class Clock:
         return self.t
 
 
+LOCAL = "http://127.0.0.1:8000"
+
+
 def open_client(data, points, **kw):
     session = Session(data, points, **kw)
-    return session, TestClient(create_app(session))
+    return session, TestClient(create_app(session), base_url=LOCAL)
 
 
 def post(c, path, client="tab-a", **body):
@@ -94,14 +97,14 @@ def test_add_move_delete_undo(data, tmp_path):
 def test_bad_requests_name_the_problem(data, tmp_path):
     session, c = open_client(data, tmp_path / "pts", preview=False)
     try:
-        cases = [({"frame": 1, "id": 1, "x": 999, "y": 5}, "outside the 320x256 image"),
-                 ({"frame": 99, "id": 1, "x": 5, "y": 5}, "frame 99 has no image"),
-                 ({"frame": 1, "id": 0, "x": 5, "y": 5}, "integers >= 1"),
-                 ({"frame": 1.5, "id": 1, "x": 5, "y": 5}, "frame must be an integer"),
-                 ({"frame": 1, "id": 1, "x": 5}, "lacks y")]
-        for body, msg in cases:
+        cases = [({"frame": 1, "id": 1, "x": 999, "y": 5}, 400, "outside the 320x256 image"),
+                 ({"frame": 99, "id": 1, "x": 5, "y": 5}, 400, "frame 99 has no image"),
+                 ({"frame": 1, "id": 0, "x": 5, "y": 5}, 422, "id: Input should be greater than or equal to 1"),
+                 ({"frame": 1.5, "id": 1, "x": 5, "y": 5}, 422, "frame: Input should be a valid integer"),
+                 ({"frame": 1, "id": 1, "x": 5}, 422, "y: Field required")]
+        for body, status, msg in cases:
             r = post(c, "point", **body)
-            assert r.status_code == 400 and msg in r.json()["detail"], (body, r.json())
+            assert r.status_code == status and msg in r.json()["detail"], (body, r.json())
         assert c.get("/api/seqs/nope/frame/1").status_code == 400
         assert not points_path(tmp_path / "pts", SEQ).exists() or rows(tmp_path / "pts") == []
     finally:
@@ -473,32 +476,41 @@ def test_a_killed_server_loses_nothing_it_acknowledged(data, tmp_path):
             proc.kill()
             raise AssertionError("pstrack annotate printed no address within 60 s")
         line = proc.stdout.readline()
-        assert f"http://127.0.0.1:{port}/" in line, line
-        return proc, f"http://127.0.0.1:{port}/api/seqs/{SEQ}"
+        assert f"http://127.0.0.1:{port}/?token=" in line, line
+        token = line.split("?token=", 1)[1].split()[0]
+        return proc, f"http://127.0.0.1:{port}/api/seqs/{SEQ}", token
 
-    def call(url, body=None):
-        req = urllib.request.Request(url, None if body is None else json.dumps(body).encode(),
-                                     {"Content-Type": "application/json"})
+    def call(url, body=None, token=None):
+        headers = {"Content-Type": "application/json"}
+        if token:
+            headers["X-Pstrack-Token"] = token
+        req = urllib.request.Request(url, None if body is None else json.dumps(body).encode(), headers)
         for _ in range(50):                                 # uvicorn binds just after the line
             try:
                 with urllib.request.urlopen(req, timeout=10) as r:
                     return json.loads(r.read())
+            except urllib.error.HTTPError:                  # an answer, not a server still starting
+                raise
             except urllib.error.URLError:
                 time.sleep(0.1)
         raise AssertionError(f"no answer from {url}")
 
-    proc, base = start()
+    proc, base, token = start()
     try:
-        call(f"{base}/point", {"frame": 1, "id": 1, "x": 10.5, "y": 20})
-        call(f"{base}/point", {"frame": 3, "id": 1, "x": 30.5, "y": 20})
-        call(f"{base}/hidden", {"frame": 4, "id": 1})
-        before = [call(f"{base}/frame/{k}") for k in (1, 2, 3, 4)]
+        call(f"{base}/point", {"frame": 1, "id": 1, "x": 10.5, "y": 20}, token)
+        call(f"{base}/point", {"frame": 3, "id": 1, "x": 30.5, "y": 20}, token)
+        call(f"{base}/hidden", {"frame": 4, "id": 1}, token)
+        before = [call(f"{base}/frame/{k}", token=token) for k in (1, 2, 3, 4)]
+        with pytest.raises(urllib.error.HTTPError) as refused:      # the token is required
+            call(f"{base}/point", {"frame": 2, "id": 1, "x": 10.5, "y": 20})
+        assert refused.value.code == 403
     finally:
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=10)
-    proc, base = start()
+    proc, base, token2 = start()
+    assert token2 != token                                        # a fresh token per start
     try:
-        after = [call(f"{base}/frame/{k}") for k in (1, 2, 3, 4)]
+        after = [call(f"{base}/frame/{k}", token=token2) for k in (1, 2, 3, 4)]
     finally:
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=15)
@@ -506,3 +518,101 @@ def test_a_killed_server_loses_nothing_it_acknowledged(data, tmp_path):
         assert (a["points"], a["hidden"]) == (b["points"], b["hidden"])
     assert after[1]["points"][0]["kind"] == "fill" and after[3]["hidden"] == [1]
     assert f"{SEQ}: 2 clicks" in out                         # the counters printed on Ctrl-C
+
+
+# -- who may call the server, and with what (issue 34) ----------------------------------------
+
+def test_a_host_the_server_was_not_started_for_is_refused(data, tmp_path):
+    """DNS rebinding: a page of evil.example whose name now resolves to 127.0.0.1 sends
+    ``Host: evil.example``; it can neither read the labels nor change them."""
+    session = Session(data, tmp_path / "pts", preview=False)
+    try:
+        app = create_app(session, hosts=("127.0.0.1",), port=8000)
+        for base in ("http://evil.example:8000", "http://127.0.0.1:9999", "http://127.0.0.1.evil.example:8000"):
+            c = TestClient(app, base_url=base)
+            assert c.get("/api/sequences").status_code == 403, base
+            r = c.post(f"/api/seqs/{SEQ}/point", json={"frame": 1, "id": 1, "x": 5, "y": 5})
+            assert r.status_code == 403 and "Host" in r.json()["detail"], base
+        assert not points_path(tmp_path / "pts", SEQ).exists()
+        for base in ("http://127.0.0.1:8000", "http://localhost:8000", "http://[::1]:8000"):
+            assert TestClient(app, base_url=base).get("/api/sequences").status_code == 200, base
+        c = TestClient(app, base_url=LOCAL)
+        r = c.post(f"/api/seqs/{SEQ}/point", json={"frame": 1, "id": 1, "x": 5, "y": 5},
+                   headers={"Origin": "http://evil.example"})
+        assert r.status_code == 403 and "evil.example" in r.json()["detail"]
+        assert not points_path(tmp_path / "pts", SEQ).exists()
+        r = c.post(f"/api/seqs/{SEQ}/point", json={"frame": 1, "id": 1, "x": 5, "y": 5},
+                   headers={"Origin": LOCAL})
+        assert r.status_code == 200 and rows(tmp_path / "pts") == [(1, 1, 5.0, 5.0, 1.0)]
+    finally:
+        session.close()
+
+
+def test_with_a_token_every_request_carries_it(data, tmp_path):
+    session = Session(data, tmp_path / "pts", preview=False)
+    try:
+        c = TestClient(create_app(session, port=8000, token="s3cret-token"), base_url=LOCAL)
+        assert c.get("/").status_code == 403
+        assert c.get("/api/sequences").status_code == 403
+        assert c.get("/api/sequences?token=wrong").status_code == 403
+        assert c.post(f"/api/seqs/{SEQ}/point", json={"frame": 1, "id": 1, "x": 5, "y": 5}).status_code == 403
+        assert not points_path(tmp_path / "pts", SEQ).exists()
+        assert c.get("/?token=s3cret-token").status_code == 200        # the printed address: sets the cookie
+        assert c.get("/static/annotate.js").status_code == 200
+        assert post(c, "point", frame=1, id=1, x=5, y=5).status_code == 200
+        bare = TestClient(c.app, base_url=LOCAL)
+        assert bare.get("/api/sequences", headers={"X-Pstrack-Token": "s3cret-token"}).status_code == 200
+        assert rows(tmp_path / "pts") == [(1, 1, 5.0, 5.0, 1.0)]
+    finally:
+        session.close()
+
+
+BAD_BODIES = [
+    ("point", '{"frame": 1, "id": 1, "x": true, "y": 5}', "x"),
+    ("point", '{"frame": 1, "id": 1e23, "x": 5, "y": 5}', "id"),
+    ("point", '{"frame": 1, "id": 9007199254740993, "x": 5, "y": 5}', "id"),
+    ("point", '{"frame": "1e400", "id": 1, "x": 5, "y": 5}', "frame"),
+    ("point", '{"frame": 1e400, "id": 1, "x": 5, "y": 5}', "frame"),
+    ("point", '{"frame": NaN, "id": 1, "x": 5, "y": 5}', "frame"),
+    ("point", '{"frame": 1, "id": 1, "x": NaN, "y": 5}', "x"),
+    ("point", '{"frame": 1, "id": 1, "x": 5, "y": Infinity}', "y"),
+    ("point", '{"frame": 1.5, "id": 1, "x": 5, "y": 5}', "frame"),
+    ("point", '{"frame": 1, "id": "2", "x": 5, "y": 5}', "id"),
+    ("point", '{"frame": 1, "id": 1, "x": 5}', "y"),
+    ("point", '{"frame": 1, "id": 1, "x": 5, "y": 5, "z": 1}', "z"),
+    ("point", '[1, 1, 5, 5]', "body"),
+    ("hidden", '{"frame": 1, "id": 1, "hidden": 1}', "hidden"),
+    ("delete", '{"frame": true, "id": 1}', "frame"),
+    ("accept", '{"frame": 1e23}', "frame"),
+    ("flag", '{"frame": 1, "id": 1, "box": [1, 2, NaN, 4]}', "box"),
+    ("flag", '{"frame": 1, "id": 1, "box": [1, 2, 3, 4], "score": 7}', "score"),
+    ("flag", '{"frame": 1, "id": 1, "flagged": "yes"}', "flagged"),
+]
+
+
+@pytest.mark.parametrize("route,body,field", BAD_BODIES)
+def test_request_bodies_are_typed_and_bounded(data, tmp_path, route, body, field):
+    """A wrong type or a value out of the readers' range is 422 with a one-line message
+    naming the field, never a 500 nor a stored wrong value."""
+    session, c = open_client(data, tmp_path / "pts", preview=False)
+    try:
+        r = c.post(f"/api/seqs/{SEQ}/{route}", content=body, headers={"Content-Type": "application/json"})
+        assert r.status_code == 422, (body, r.status_code, r.text)
+        detail = r.json()["detail"]
+        assert isinstance(detail, str) and "\n" not in detail and field in detail, detail
+        assert not points_path(tmp_path / "pts", SEQ).exists()
+        assert session.stores[SEQ].flags == {} and session.stores[SEQ].hidden == set()
+        assert post(c, "point", frame=1, id=1, x=5, y=5).status_code == 200    # the store still works
+    finally:
+        session.close()
+
+
+@pytest.mark.parametrize("path", ["frame/1e400", "frame/nan", "image/-1", "preview/1.5", "frame/1?trail=1e9",
+                                  "changes?since=abc"])
+def test_path_and_query_numbers_are_checked(data, tmp_path, path):
+    session, c = open_client(data, tmp_path / "pts", preview=False)
+    try:
+        r = c.get(f"/api/seqs/{SEQ}/{path}")
+        assert r.status_code == 422 and isinstance(r.json()["detail"], str), (path, r.status_code, r.text)
+    finally:
+        session.close()

@@ -38,7 +38,8 @@ def _free_port() -> int:
 
 
 class Server:
-    """uvicorn serving a Session on 127.0.0.1 in a thread; stopped (bounded) on exit."""
+    """uvicorn serving a Session on 127.0.0.1 in a thread, with a token as ``pstrack annotate``
+    has (the page's own requests carry it by the cookie); stopped (bounded) on exit."""
 
     def __init__(self, session):
         import uvicorn
@@ -46,7 +47,8 @@ class Server:
         from pstrack.annotate.app import create_app
 
         self.port = _free_port()
-        self.server = uvicorn.Server(uvicorn.Config(create_app(session), host="127.0.0.1", port=self.port,
+        app = create_app(session, hosts=("127.0.0.1",), port=self.port, token="browser-test-token")
+        self.server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=self.port,
                                                     log_level="warning", lifespan="off"))
         self.thread = threading.Thread(target=self.server.run, daemon=True)
 
@@ -57,7 +59,7 @@ class Server:
             if time.monotonic() > deadline or not self.thread.is_alive():
                 raise RuntimeError("uvicorn did not start within 15 s")
             time.sleep(0.05)
-        return f"http://127.0.0.1:{self.port}/"
+        return f"http://127.0.0.1:{self.port}/?token=browser-test-token"   # as pstrack annotate prints it
 
     def __exit__(self, *exc):
         self.server.should_exit = True

@@ -15,13 +15,14 @@ a sequence name, frames 1-based, coordinates pixels):
   ``/flag`` ``{frame, id, flagged, box, score, note}``, ``/undo`` ``{}``; each body may carry
   ``client`` (the tab's id, for its own undo history).
 
-Bad input answers 400 with ``{"detail": message}``; a refused undo 409. (No ``from __future__ import annotations`` here: FastAPI reads the
-routes' ``Annotated[..., Body()]`` parameters, whose names exist only inside :func:`create_app`.)
+A body or parameter of the wrong type or out of range (:mod:`pstrack.annotate.bodies`)
+answers 422, a frame without image, a point outside it or an unknown sequence 400, each with
+``{"detail": one line}``; a refused undo 409; a request from elsewhere 403
+(:mod:`pstrack.annotate.guard`). (No ``from __future__ import annotations`` here: FastAPI
+reads the routes' annotations.)
 """
 
 from pathlib import Path
-from typing import Annotated
-
 from pstrack.errors import PstrackError
 
 STATIC = Path(__file__).resolve().parent / "static"
@@ -87,17 +88,29 @@ class Session:
         return self.stores[name]
 
 
-def create_app(session: Session):
-    """The FastAPI app serving ``session`` (see the module docstring)."""
+def create_app(session: Session, hosts=(), port: int | None = None, token: str | None = None):
+    """The FastAPI app serving ``session`` (see the module docstring).
+
+    Who may call it (:mod:`pstrack.annotate.guard`): a request whose ``Host`` header is not
+    ``127.0.0.1``, ``localhost``, ``[::1]`` or one of ``hosts`` (with ``port``, when given)
+    gets 403, as does one whose ``Origin`` is another site; with a ``token`` every request
+    must carry it (``?token=`` once, then the cookie the page gets). Request bodies are
+    typed (:mod:`pstrack.annotate.bodies`): a wrong type or a value out of range is 422 with
+    a one-line ``detail``."""
     _require_extra()
-    from fastapi import Body, FastAPI, HTTPException, Request
+    from fastapi import FastAPI, HTTPException, Request
+    from fastapi.exceptions import RequestValidationError
     from fastapi.responses import FileResponse, JSONResponse, Response
     from fastapi.staticfiles import StaticFiles
 
+    from pstrack.annotate import bodies
+    from pstrack.annotate.guard import Guard
     from pstrack.annotate.store import ConflictError
 
     app = FastAPI(title="pstrack annotate", docs_url=None, redoc_url=None, openapi_url=None)
     app.state.session = session
+    guard = Guard(hosts, port, token)
+    app.middleware("http")(guard)
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
 
     @app.exception_handler(ConflictError)
@@ -108,20 +121,9 @@ def create_app(session: Session):
     async def _bad(request: Request, exc: PstrackError):
         return JSONResponse({"detail": str(exc)}, status_code=400)
 
-    def need(body: dict, *keys):
-        missing = [k for k in keys if k not in body]
-        if missing:
-            raise PstrackError(f"request body lacks {', '.join(missing)}")
-        return [body[k] for k in keys]
-
-    def as_int(v, what: str) -> int:
-        try:
-            f = float(v)
-        except (TypeError, ValueError):
-            raise PstrackError(f"{what} must be an integer (got {v!r})") from None
-        if f != int(f):
-            raise PstrackError(f"{what} must be an integer (got {v!r})")
-        return int(f)
+    @app.exception_handler(RequestValidationError)
+    async def _invalid(request: Request, exc: RequestValidationError):
+        return JSONResponse({"detail": bodies.describe(exc.errors())}, status_code=422)
 
     @app.get("/")
     def index():
@@ -140,7 +142,7 @@ def create_app(session: Session):
         return {"sequences": out}
 
     @app.get("/api/seqs/{name}/image/{k}")
-    def image(name: str, k: int):
+    def image(name: str, k: bodies.Frame):
         import cv2
 
         store = session.store(name)
@@ -152,11 +154,11 @@ def create_app(session: Session):
         return Response(buf.tobytes(), media_type="image/jpeg", headers={"Cache-Control": "max-age=3600"})
 
     @app.get("/api/seqs/{name}/frame/{k}")
-    def frame(name: str, k: int, trail: int = 5):
-        return session.store(name).frame_state(k, max(0, min(trail, 50)))
+    def frame(name: str, k: bodies.Frame, trail: bodies.Trail = 5):
+        return session.store(name).frame_state(k, trail)
 
     @app.get("/api/seqs/{name}/preview/{k}")
-    def preview(name: str, k: int):
+    def preview(name: str, k: bodies.Frame):
         store = session.store(name)
         store.check_frame(k)
         if name not in session.previews:
@@ -168,7 +170,7 @@ def create_app(session: Session):
         return out
 
     @app.get("/api/seqs/{name}/changes")
-    def changes(name: str, since: int = 0):
+    def changes(name: str, since: bodies.Rev = 0):
         store = session.store(name)
         return {"rev": store.rev, "frames": store.changed_since(since)}
 
@@ -177,40 +179,32 @@ def create_app(session: Session):
         return session.store(name).stats()
 
     @app.post("/api/seqs/{name}/point")
-    def point(name: str, body: Annotated[dict, Body()]):
-        f, i, x, y = need(body, "frame", "id", "x", "y")
-        return session.store(name).set_point(as_int(f, "frame"), as_int(i, "id"), x, y, str(body.get("client", "")))
+    def point(name: str, body: bodies.PointBody):
+        return session.store(name).set_point(body.frame, body.id, body.x, body.y, body.client)
 
     @app.post("/api/seqs/{name}/delete")
-    def delete(name: str, body: Annotated[dict, Body()]):
-        f, i = need(body, "frame", "id")
-        return session.store(name).delete_point(as_int(f, "frame"), as_int(i, "id"), str(body.get("client", "")))
+    def delete(name: str, body: bodies.TrackBody):
+        return session.store(name).delete_point(body.frame, body.id, body.client)
 
     @app.post("/api/seqs/{name}/hidden")
-    def hidden(name: str, body: Annotated[dict, Body()]):
-        f, i = need(body, "frame", "id")
-        return session.store(name).set_hidden(as_int(f, "frame"), as_int(i, "id"), bool(body.get("hidden", True)),
-                                              str(body.get("client", "")))
+    def hidden(name: str, body: bodies.HiddenBody):
+        return session.store(name).set_hidden(body.frame, body.id, body.hidden, body.client)
 
     @app.post("/api/seqs/{name}/preplace")
-    def preplace(name: str, body: Annotated[dict, Body()]):
-        (f,) = need(body, "frame")
-        return session.store(name).preplace(as_int(f, "frame"), str(body.get("client", "")))
+    def preplace(name: str, body: bodies.FrameBody):
+        return session.store(name).preplace(body.frame, body.client)
 
     @app.post("/api/seqs/{name}/accept")
-    def accept(name: str, body: Annotated[dict, Body()]):
-        (f,) = need(body, "frame")
-        return session.store(name).accept(as_int(f, "frame"), str(body.get("client", "")))
+    def accept(name: str, body: bodies.FrameBody):
+        return session.store(name).accept(body.frame, body.client)
 
     @app.post("/api/seqs/{name}/flag")
-    def flag(name: str, body: Annotated[dict, Body()]):
-        f, i = need(body, "frame", "id")
-        return session.store(name).set_flag(as_int(f, "frame"), as_int(i, "id"), bool(body.get("flagged", True)),
-                                            body.get("box"), body.get("score"), str(body.get("note", "")),
-                                            str(body.get("client", "")))
+    def flag(name: str, body: bodies.FlagBody):
+        return session.store(name).set_flag(body.frame, body.id, body.flagged, body.box, body.score,
+                                            body.note, body.client)
 
     @app.post("/api/seqs/{name}/undo")
-    def undo(name: str, body: Annotated[dict | None, Body()] = None):
-        return session.store(name).undo(str((body or {}).get("client", "")))
+    def undo(name: str, body: bodies.UndoBody | None = None):
+        return session.store(name).undo(body.client if body is not None else "")
 
     return app

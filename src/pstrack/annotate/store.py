@@ -50,8 +50,9 @@ from pathlib import Path
 
 import numpy as np
 
+from pstrack.data.motio import MAX_EXACT_INT
 from pstrack.errors import PstrackError, warn
-from pstrack.fsutil import atomic_write_text
+from pstrack.fsutil import atomic_write_text, check_name
 from pstrack.labels.points import (
     PointTable,
     annotation_cost,
@@ -88,11 +89,11 @@ def state_dir(points_dir: str | Path) -> Path:
 
 
 def state_path(points_dir: str | Path, name: str) -> Path:
-    return state_dir(points_dir) / f"{name}.json"
+    return state_dir(points_dir) / f"{check_name(name, 'sequence name')}.json"
 
 
 def flags_path(points_dir: str | Path, name: str) -> Path:
-    return state_dir(points_dir) / f"{name}.flags.txt"
+    return state_dir(points_dir) / f"{check_name(name, 'sequence name')}.flags.txt"
 
 
 def _sha(text: str) -> str:
@@ -396,17 +397,21 @@ class SequenceStore:
     # ------------------------------------------------------------------------------
     # internals
     def check_frame(self, k: int) -> None:
-        """Raise :class:`PstrackError` unless frame ``k`` has an image."""
+        """Raise :class:`PstrackError` unless frame ``k`` (an integer) has an image."""
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)):
+            raise PstrackError(f"frames are integers (got {k!r})")
         if int(k) not in self._frame_set:
             raise PstrackError(f"frame {k} has no image (frames {self.frames[0]}-{self.frames[-1]})"
                                if self.frames else "the sequence has no frames", frame=int(k))
 
     @staticmethod
     def _check_id(tid: int) -> None:
-        if int(tid) != tid or tid < 1:
-            raise PstrackError(f"track ids are integers >= 1 (got {tid})")
+        if isinstance(tid, bool) or not isinstance(tid, (int, np.integer)) or not 1 <= tid <= MAX_EXACT_INT:
+            raise PstrackError(f"track ids are integers in 1..{MAX_EXACT_INT} (got {tid!r})")
 
     def _check_xy(self, x: float, y: float) -> tuple[float, float]:
+        if any(isinstance(v, bool) or not isinstance(v, (int, float, np.number)) for v in (x, y)):
+            raise PstrackError(f"point coordinates are numbers of pixels (got {x!r}, {y!r})")
         x, y = float(x), float(y)
         if not (math.isfinite(x) and math.isfinite(y)) or not (0 <= x <= self.width and 0 <= y <= self.height):
             raise PstrackError(f"point ({x:g}, {y:g}) lies outside the {self.width}x{self.height} image")

@@ -1,7 +1,8 @@
 """``pstrack annotate``: label sequences with clicks in a local web page (issue 19).
 
-Serves the page on ``http://127.0.0.1:PORT/`` (loopback only unless ``--host`` says
-otherwise) and writes ``<points>/<sequence>.txt`` (``frame,id,x,y[,conf]``, the points
+Serves the page on ``http://127.0.0.1:PORT/?token=...`` (loopback only unless ``--host`` says
+otherwise; a random token per start, see :mod:`pstrack.annotate.guard` for what is served to
+whom) and writes ``<points>/<sequence>.txt`` (``frame,id,x,y[,conf]``, the points
 format every pstrack command reads) on every change; see :mod:`pstrack.annotate.store`
 for the files and the rules of several tabs. Needs ``pip install 'pstrack[annotate]'``.
 
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import ipaddress
+import secrets
 import socket
 
 from pstrack.errors import PstrackError, warn
@@ -31,6 +33,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--port", type=int, default=8000, help="port (default 8000)")
     p.add_argument("--host", default="127.0.0.1",
                    help="address to listen on (default 127.0.0.1: this machine only)")
+    p.add_argument("--allow-host", action="append", default=[], metavar="NAME",
+                   help="a further host name the page may be opened by (e.g. this machine's name when "
+                        "--host is not loopback); repeatable. Requests naming any other Host are refused")
+    p.add_argument("--no-token", dest="token", action="store_false",
+                   help="serve without the random token the printed address carries (any program on "
+                        "this machine may then change the labels)")
     p.add_argument("--window", type=int, default=10,
                    help="frames on each side of the current one that the TFP preview sees (default 10; 20 agrees better with pstrack pseudo at about twice the compute)")
     p.add_argument("--no-preview", dest="preview", action="store_false", help="no live pseudo boxes")
@@ -59,9 +67,15 @@ def _is_loopback(host: str) -> bool:
 
 
 def serve(data, points, every: int = 1, method: str = "linear", split: str | None = None,
-          host: str = "127.0.0.1", port: int = 8000, window: int = 10, preview: bool = True) -> dict:
+          host: str = "127.0.0.1", port: int = 8000, window: int = 10, preview: bool = True,
+          allow_hosts=(), token: bool | str = True) -> dict:
     """Serve the annotation page until interrupted; returns each sequence's counters
-    (:meth:`~pstrack.annotate.store.SequenceStore.stats`)."""
+    (:meth:`~pstrack.annotate.store.SequenceStore.stats`).
+
+    Only requests naming this server (``Host`` ``127.0.0.1``, ``localhost``, ``[::1]``,
+    ``host`` or one of ``allow_hosts``, with ``port``) are served (:mod:`pstrack.annotate.guard`);
+    ``token``: ``True`` makes a random one (the printed address carries it), a string is
+    that token, ``False`` none."""
     from pstrack.annotate.app import Session, _require_extra, create_app
 
     _require_extra()
@@ -77,9 +91,12 @@ def serve(data, points, every: int = 1, method: str = "linear", split: str | Non
         if session.previews:          # the first sequence's motion cue now, the others' on first use
             next(iter(session.previews.values())).warm()
         shown = f"[{host}]" if ":" in host else host
-        print(f"pstrack annotate: http://{shown}:{port}/  ({len(session.seqs)} sequence(s); points -> "
+        secret = secrets.token_urlsafe(16) if token is True else (token or None)
+        query = f"?token={secret}" if secret else ""
+        print(f"pstrack annotate: http://{shown}:{port}/{query}  ({len(session.seqs)} sequence(s); points -> "
               f"{session.points_dir}; Ctrl-C stops)", flush=True)
-        uvicorn.run(create_app(session), host=host, port=port, log_level="warning")
+        app = create_app(session, hosts=(host, *allow_hosts), port=port, token=secret)
+        uvicorn.run(app, host=host, port=port, log_level="warning")
     finally:
         session.close()
     return {name: s.stats() for name, s in session.stores.items()}
@@ -87,7 +104,7 @@ def serve(data, points, every: int = 1, method: str = "linear", split: str | Non
 
 def run(args: argparse.Namespace) -> int:
     stats = serve(args.data, args.points, args.every, args.method, args.split, args.host, args.port,
-                  args.window, args.preview)
+                  args.window, args.preview, args.allow_host, args.token)
     for name, s in stats.items():
         c = s["cost"]
         print(f"{name}: {s['clicks']} clicks, {s['points']} points, {s['objects']} objects, "

@@ -17,6 +17,7 @@ from __future__ import annotations
 import configparser
 import functools
 import itertools
+import math
 import os
 from collections import OrderedDict
 from dataclasses import dataclass, field
@@ -26,6 +27,7 @@ import cv2
 import numpy as np
 
 from pstrack.errors import PstrackError, warn
+from pstrack.fsutil import check_name
 
 VIDEO_EXTS = (".mp4", ".avi", ".mkv", ".mov", ".webm", ".m4v", ".mpg", ".mpeg")
 IMAGE_EXTS = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
@@ -218,6 +220,7 @@ class Sequence:
     _cache: FrameCache = field(default=None, repr=False)
 
     def __post_init__(self):
+        check_name(self.name, "sequence name", self.path)   # it names the files written for it
         if self._cache is None:
             self._cache = shared_frame_cache()
         self._frames = set(self.source.frame_numbers())
@@ -297,7 +300,8 @@ def read_seqinfo(path: Path) -> dict[str, str]:
     parser = configparser.ConfigParser(interpolation=None)
     parser.optionxform = str
     try:
-        parser.read_string(path.read_text())
+        text = path.read_text()
+        parser.read_string(text)
     except (configparser.Error, UnicodeDecodeError) as exc:
         raise PstrackError(f"malformed seqinfo.ini: {exc}".splitlines()[0], path) from None
     if "Sequence" not in parser:
@@ -308,14 +312,31 @@ def read_seqinfo(path: Path) -> dict[str, str]:
             raise PstrackError(f"seqinfo.ini is missing the key '{key}'", path)
     for key in ("seqLength", "imWidth", "imHeight"):
         try:
-            int(info[key])
+            value = int(info[key])
         except ValueError:
-            raise PstrackError(f"seqinfo.ini key '{key}' is not an integer: {info[key]!r}", path) from None
+            raise PstrackError(f"seqinfo.ini key '{key}' is not an integer: {info[key]!r}", path,
+                               _key_line(text, key)) from None
+        if value < (0 if key == "seqLength" else 1) or value > 2 ** 31:
+            raise PstrackError(f"seqinfo.ini key '{key}' is out of range: {info[key]!r}", path,
+                               _key_line(text, key))
     try:
-        float(info["frameRate"])
+        rate = float(info["frameRate"])
     except ValueError:
-        raise PstrackError(f"seqinfo.ini key 'frameRate' is not a number: {info['frameRate']!r}", path) from None
+        raise PstrackError(f"seqinfo.ini key 'frameRate' is not a number: {info['frameRate']!r}", path,
+                           _key_line(text, "frameRate")) from None
+    if not (math.isfinite(rate) and rate > 0):
+        raise PstrackError(f"seqinfo.ini key 'frameRate' must be a positive number: {info['frameRate']!r}",
+                           path, _key_line(text, "frameRate"))
+    check_name(info["name"], "seqinfo.ini key 'name':", path, _key_line(text, "name"))
     return info
+
+
+def _key_line(text: str, key: str) -> int | None:
+    """1-based line of ``key = ...`` in an ini text (None if not found)."""
+    for lineno, raw in enumerate(text.splitlines(), start=1):
+        if raw.split("=", 1)[0].split(":", 1)[0].strip() == key:
+            return lineno
+    return None
 
 
 def _video_in(folder: Path) -> Path | None:

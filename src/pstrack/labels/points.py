@@ -18,7 +18,7 @@ import numpy as np
 
 from pstrack.data.motio import MotTable, read_rows
 from pstrack.errors import PstrackError
-from pstrack.fsutil import atomic_write_text
+from pstrack.fsutil import atomic_write_text, check_name
 from pstrack.motion.tracks import rows_by_track
 
 # The paper's annotation-time figures (seconds per label).
@@ -150,7 +150,7 @@ def synthesize_points(gt: MotTable, width: int, height: int, noise_sigma: float 
 
 def points_path(points_dir: str | Path, sequence_name: str) -> Path:
     """Where the points of ``sequence_name`` live in a points folder."""
-    return Path(points_dir) / f"{sequence_name}.txt"
+    return Path(points_dir) / f"{check_name(sequence_name, 'sequence name')}.txt"
 
 
 def load_sequence_points(points_dir: str | Path, seq) -> PointTable:

@@ -17,7 +17,7 @@ import numpy as np
 from pstrack.boxes import xywh_to_xyxy
 from pstrack.data.motio import read_rows
 from pstrack.errors import PstrackError
-from pstrack.fsutil import atomic_write_text
+from pstrack.fsutil import atomic_write_text, check_name
 
 COLUMNS = ("frame", "id", "x", "y", "w", "h", "score", "s_seg", "iou_prior")
 
@@ -126,4 +126,4 @@ def read_pseudo(path: str | Path) -> PseudoTable:
 
 def pseudo_path(pseudo_dir: str | Path, sequence_name: str) -> Path:
     """Where the pseudo boxes of ``sequence_name`` live in a pseudo-box folder."""
-    return Path(pseudo_dir) / f"{sequence_name}.txt"
+    return Path(pseudo_dir) / f"{check_name(sequence_name, 'sequence name')}.txt"
