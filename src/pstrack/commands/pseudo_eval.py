@@ -16,7 +16,7 @@ from pathlib import Path
 
 from pstrack.data.groundtruth import read_gt
 from pstrack.data.sequence import find_sequences
-from pstrack.errors import PstrackError
+from pstrack.errors import PstrackError, warn
 from pstrack.eval.pseudo_quality import pseudo_quality, summarise
 from pstrack.fsutil import atomic_write_text
 from pstrack.labels.pseudo_boxes import pseudo_path, read_pseudo
@@ -43,19 +43,41 @@ def pseudo_eval(gt_root: str | Path, pseudo_dir: str | Path, out: str | Path | N
     :func:`pstrack.eval.pseudo_quality.pseudo_quality` (without the per-row arrays); written as
     JSON to ``out`` when given.
     """
-    per = {}
+    per, skipped = {}, []
     for seq in find_sequences(gt_root):
         path = pseudo_path(pseudo_dir, seq.name)
         if not path.is_file() or seq.gt_path is None:
+            skipped.append(seq.name)
             continue
-        per[seq.name] = pseudo_quality(read_pseudo(path), read_gt(seq))
+        pseudo = read_pseudo(path)
+        seq.check_labelled_boxes(pseudo.frame, pseudo.xywh, pseudo.line, path, "pseudo-box")
+        per[seq.name] = pseudo_quality(pseudo, read_gt(seq))
+        _check_ids_match(per[seq.name], len(pseudo), path, seq)
     if not per:
         raise PstrackError("no sequence has both a gt file and a pseudo-box file", pseudo_dir)
+    if skipped:
+        warn(f"{len(skipped)} sequence(s) of {gt_root} left out (no pseudo-box file in {pseudo_dir} "
+             f"or no gt): {', '.join(skipped)}")
     result = {"sequences": {k: {f: v[f] for f in _FIELDS} for k, v in per.items()},
               "overall": {f: summarise(per)[f] for f in _FIELDS}}
     if out is not None:
         atomic_write_text(out, json.dumps(result, indent=2) + "\n")
     return result
+
+
+def _check_ids_match(quality: dict, n_pseudo: int, path: Path, seq) -> None:
+    """Pseudo boxes are matched to gt boxes by (frame, id): ids that are not the gt's (clicks
+    imported from a tool that numbers tracks its own way) would score as failures. None
+    matching is an error, under half a warning."""
+    if not n_pseudo:
+        return
+    matched = quality["n_matched"]
+    msg = (f"{matched} of {n_pseudo} pseudo boxes share a frame and track id with a gt box of "
+           f"'{seq.name}': pseudo-eval matches by id, so the points' ids must be the gt's")
+    if matched == 0:
+        raise PstrackError(msg, path)
+    if matched < n_pseudo / 2:
+        warn(f"{path}: {msg}")
 
 
 def format_report(result: dict) -> str:

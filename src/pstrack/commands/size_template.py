@@ -43,7 +43,9 @@ def size_template(data: str | Path, pseudo: str | Path, out: str | Path, frames:
     for seq in find_sequences(data):
         path = pseudo_path(pseudo, seq.name)
         if path.is_file():
-            pairs.append((seq.frame, read_pseudo(path)))
+            table = read_pseudo(path)
+            seq.check_labelled_boxes(table.frame, table.xywh, table.line, path, "pseudo-box")
+            pairs.append((seq.frame, table))
     if not pairs:
         raise PstrackError("no sequence of the dataset has a pseudo-box file here", pseudo)
     samples, aspects = pseudo_samples(pairs, frames)

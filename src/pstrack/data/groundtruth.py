@@ -29,7 +29,7 @@ def read_gt(seq, evaluated_only: bool = True) -> MotTable:
         table = read_jrdb_labels(seq.gt_path)
     else:
         table = read_mot(seq.gt_path, what="gt")
-    seq.check_labelled_frames(table.frame, table.line, seq.gt_path, "gt")
+    seq.check_labelled_boxes(table.frame, table.xywh, table.line, seq.gt_path, "gt", refuse=False)
     if evaluated_only:
         table = table.select(table.score != 0)
     return table

@@ -27,7 +27,8 @@ def read_rows(path: str | Path, min_cols: int, what: str = "MOT") -> tuple[np.nd
     Returns ``(rows, line_numbers)``: ``rows`` is float64 ``(N, C)`` with C the widest
     row (short rows are padded with NaN past ``min_cols``), ``line_numbers`` the 1-based
     line of each row. Blank lines are skipped. A row with fewer than ``min_cols`` values
-    or a value that is not a number raises :class:`PstrackError` naming file and line.
+    a value that is not a number or a NaN / infinite value written in any column raises
+    :class:`PstrackError` naming file and line.
     """
     path = Path(path)
     try:
@@ -54,9 +55,10 @@ def read_rows(path: str | Path, min_cols: int, what: str = "MOT") -> tuple[np.nd
         except ValueError:
             raise PstrackError(f"malformed {what} line: not a number in {raw.strip()!r}",
                                path, lineno) from None
-        if not np.all(np.isfinite(values[:min_cols])):
-            raise PstrackError(f"malformed {what} line: non-finite value in {raw.strip()!r}",
-                               path, lineno)
+        if not np.all(np.isfinite(values)):        # a written nan / inf, in any column
+            col = int(np.flatnonzero(~np.isfinite(values))[0])
+            raise PstrackError(f"malformed {what} line: non-finite value {parts[col]!r} in column {col + 1} "
+                               f"of {raw.strip()!r}", path, lineno)
         for col, name in ((0, "frame"), (1, "id")):
             v = values[col]
             if col == 1 and v != int(v):

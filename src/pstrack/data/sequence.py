@@ -295,6 +295,26 @@ class Sequence:
                                f"in {self.path}", path, int(lines[i]))
 
 
+    def check_labelled_boxes(self, frames: np.ndarray, xywh: np.ndarray, lines: np.ndarray, path: Path,
+                             what: str, refuse: bool = True) -> None:
+        """:meth:`check_labelled_frames`, then every box (top-left xywh pixels) must overlap
+        the ``width x height`` frame (touching its edge counts): the first box wholly outside
+        raises :class:`PstrackError` naming the line (with ``refuse=False`` a warning says how
+        many there are: ground truth may hold such boxes)."""
+        self.check_labelled_frames(frames, lines, path, what)
+        b = np.asarray(xywh, np.float64).reshape(-1, 4)
+        out = np.flatnonzero((b[:, 0] > self.width) | (b[:, 1] > self.height) |
+                             (b[:, 0] + b[:, 2] < 0) | (b[:, 1] + b[:, 3] < 0))
+        if not len(out):
+            return
+        i = out[0]
+        msg = (f"{what} row: box ({b[i, 0]:g}, {b[i, 1]:g}, {b[i, 2]:g}, {b[i, 3]:g}) lies wholly outside the "
+               f"{self.width}x{self.height} frame")
+        if refuse:
+            raise PstrackError(msg, path, int(lines[i]))
+        warn(f"{path}:{int(lines[i])}: {msg} ({len(out)} such rows)")
+
+
 def read_seqinfo(path: Path) -> dict[str, str]:
     """Read ``seqinfo.ini``; every key of :data:`SEQINFO_KEYS` must be present."""
     parser = configparser.ConfigParser(interpolation=None)

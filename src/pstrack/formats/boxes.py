@@ -121,13 +121,13 @@ def load_boxes(seqs, pseudo: str | Path | None = None, tracks: str | Path | None
             continue
         if pseudo is not None:
             t = read_pseudo(path)
-            seq.check_labelled_frames(t.frame, t.line, path, "pseudo-box")
+            seq.check_labelled_boxes(t.frame, t.xywh, t.line, path, "pseudo-box")
             ok = ~t.failed
             box = BoxSet(t.frame[ok], t.id[ok], t.xywh[ok].astype(np.float64), t.score[ok].astype(np.float64),
                          "S_joint", names.get(seq.name, {}), int((~ok).sum()))
         else:
             t = read_mot(path, "tracks")
-            seq.check_labelled_frames(t.frame, t.line, path, "tracks")
+            seq.check_labelled_boxes(t.frame, t.xywh, t.line, path, "tracks")
             box = BoxSet(t.frame, t.id, t.xywh.astype(np.float64), t.score.astype(np.float64), "score",
                          names.get(seq.name, {}))
         out[seq.name] = box

@@ -42,7 +42,7 @@ def point_labels(seq, points_dir: str | Path, pseudo_dir: str | Path,
         raise PstrackError(f"no pseudo-box file for sequence '{seq.name}' "
                            "(make one with the pseudo-labelling step)", pseudo_path)
     pb = read_pseudo(pseudo_path)
-    seq.check_labelled_frames(pb.frame, pb.line, pseudo_path, "pseudo-box")
+    seq.check_labelled_boxes(pb.frame, pb.xywh, pb.line, pseudo_path, "pseudo-box")
     pb_xyxy = pb.xyxy
     keep = in_range(pts.frame, frame_range)
     pts = pts.select(keep)
