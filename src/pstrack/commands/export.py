@@ -34,13 +34,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--write-video", action="store_true",
                    help="also write <out>/<seq>.mp4 (H.264, every frame at the sequence's frame rate), "
                         "the video to create the CVAT / Label Studio task from")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the earlier export in --out (its files are removed first); without it an "
+                        "--out that is not empty is refused")
     p.add_argument("--media-url", default="",
                    help="label-studio: prefix of the video URL in each task (e.g. /data/local-files/?d=videos/)")
 
 
 def run(args: argparse.Namespace) -> int:
     result = export_boxes(args.fmt, args.data, args.out, args.pseudo, args.tracks, args.classes, args.split,
-                          not args.no_images, args.write_video, args.media_url)
+                          not args.no_images, args.write_video, args.media_url, args.overwrite)
     for name, n in result["boxes"].items():
         dropped = result["dropped"][name]
         note = f" ({dropped} failed pseudo boxes left out)" if dropped else ""

@@ -31,11 +31,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--keyframes-only", action="store_true",
                    help="CVAT: keep only the frames a person clicked (keyframe=1), dropping CVAT's "
                         "interpolation, for 'pstrack propagate'")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace points files (and their classes) already in --out that hold other points "
+                        "(without it, such a file is refused, never replaced)")
 
 
 def run(args: argparse.Namespace) -> int:
     summary = import_points(args.fmt, args.files, args.data, args.out, args.sequence, args.split,
-                            args.frame_offset, args.keyframes_only)
+                            args.frame_offset, args.keyframes_only, args.overwrite)
     for name, s in summary.items():
         extra = f", {s['interpolated']} with conf < 1 (interpolated or occluded)" if s["interpolated"] else ""
         print(f"{name}: {s['points']} points, {s['tracks']} tracks, frames {s['frames'][0]}-{s['frames'][1]}, "

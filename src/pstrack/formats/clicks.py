@@ -11,11 +11,13 @@ frame, one click per object per frame) and gives the :class:`PointTable` that
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from pstrack.data.motio import MAX_EXACT_INT
 from pstrack.errors import PstrackError
 from pstrack.fsutil import atomic_write_text
 from pstrack.labels.points import PointTable
@@ -72,7 +74,12 @@ class ClickSet:
     @staticmethod
     def build(source: Path, sequence: str | None, rows: list[dict], labels: dict[int, str],
               size=None, size_line=None, size_where: str = "") -> ClickSet:
-        """From row dicts with keys frame, id, x, y, conf, line, where, source_frame."""
+        """From row dicts with keys frame, id, x, y, conf, line, where, source_frame. A frame
+        or id that is not an integer in the tables' range (ids ``0 .. 2**53``, frames
+        ``1 .. 2**53``), or a coordinate or confidence that is not a finite number, is a
+        :class:`PstrackError` naming the row."""
+        for r in rows:
+            _check_row(r, Path(source))
         n = len(rows)
         def get(k, dt):
             return np.array([r[k] for r in rows], dt).reshape(n)
@@ -82,6 +89,21 @@ class ClickSet:
                         get("conf", np.float64), get("line", np.int64), [r.get("where", "") for r in rows],
                         labels, size, size_line, size_where,
                         np.array([r.get("source_frame", r["frame"]) for r in rows], np.int64).reshape(n))
+
+
+def _check_row(r: dict, source: Path) -> None:
+    where = f"{r.get('where')}: " if r.get("where") else ""
+    line = int(r.get("line") or 0) or None
+    for key, low in (("frame", 1), ("id", 0)):
+        v = r[key]
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not low <= v <= MAX_EXACT_INT:
+            raise PstrackError(f"{where}{key} {v!r} is not an integer in {low}..{MAX_EXACT_INT}", source, line)
+    for key in ("x", "y", "conf"):
+        v = r[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.number)) or not math.isfinite(v):
+            raise PstrackError(f"{where}{key} {v!r} is not a finite number", source, line)
+    if not 0 <= r["conf"] <= 1:
+        raise PstrackError(f"{where}conf {r['conf']:g} is not in [0, 1]", source, line)
 
 
 def to_points(clicks: ClickSet, seq) -> PointTable:
@@ -115,13 +137,19 @@ def to_points(clicks: ClickSet, seq) -> PointTable:
     return PointTable.make(clicks.frame, clicks.id, clicks.xy, clicks.conf).sorted()
 
 
-def write_classes(points_dir: str | Path, classes: dict[str, dict[int, str]]) -> Path:
+def write_classes(points_dir: str | Path, classes: dict[str, dict[int, str]], replace: bool = False) -> Path:
     """Write ``<points_dir>/classes.json``: sequence -> {track id: class}, merged into
-    what the file already holds."""
+    what the file already holds: a track given another class than the file's is an error
+    unless ``replace`` (then each sequence given replaces its table)."""
     path = Path(points_dir) / CLASSES_FILE
     merged = read_classes(path) if path.is_file() else {}
     for seq, table in classes.items():
-        merged.setdefault(seq, {}).update({int(k): str(v) for k, v in table.items()})
+        old = {} if replace else merged.get(seq, {})
+        for k, v in table.items():
+            if int(k) in old and old[int(k)] != str(v):
+                raise PstrackError(f"sequence '{seq}' track {int(k)} is '{old[int(k)]}' here, '{v}' in the "
+                                   "import; pass --overwrite to replace", path)
+        merged[seq] = {**old, **{int(k): str(v) for k, v in table.items()}}
     text = json.dumps({s: {str(k): v for k, v in sorted(t.items())} for s, t in sorted(merged.items())}, indent=1)
     return atomic_write_text(path, text + "\n")
 

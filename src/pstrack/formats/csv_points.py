@@ -8,8 +8,10 @@ class) and ``sequence`` (the sequence name, for a file holding several).
 from __future__ import annotations
 
 import csv
+import math
 from pathlib import Path
 
+from pstrack.data.motio import MAX_EXACT_INT
 from pstrack.errors import PstrackError
 from pstrack.formats.clicks import DEFAULT_CLASS, ClickSet
 
@@ -50,14 +52,19 @@ def read_csv_points(path: str | Path) -> list[ClickSet]:
             conf = float(row[idx["conf"]]) if "conf" in idx and row[idx["conf"]].strip() else 1.0
         except ValueError:
             raise PstrackError(f"not a number in {','.join(row)!r}", path, lineno) from None
-        if frame < 1 or frame != int(frame) or tid != int(tid):
-            raise PstrackError("frame must be an integer >= 1 and id an integer", path, lineno)
+        if not all(math.isfinite(v) for v in (frame, tid, x, y, conf)):
+            raise PstrackError(f"non-finite value in {','.join(row)!r}", path, lineno)
+        if frame < 1 or frame != int(frame) or tid != int(tid) or max(frame, abs(tid)) > MAX_EXACT_INT:
+            raise PstrackError(f"frame must be an integer in 1..{MAX_EXACT_INT} and id an integer", path, lineno)
         if not 0 <= conf <= 1:
             raise PstrackError(f"conf {conf:g} is not in [0, 1]", path, lineno)
         seq = row[idx["sequence"]].strip() if "sequence" in idx else None
         g = groups.setdefault(seq or None, {"rows": [], "labels": {}})
         label = row[label_col].strip() if label_col is not None else ""
-        g["labels"].setdefault(int(tid), label or DEFAULT_CLASS)
+        previous = g["labels"].setdefault(int(tid), label or DEFAULT_CLASS)
+        if previous != (label or DEFAULT_CLASS):
+            raise PstrackError(f"track {int(tid)} is '{label or DEFAULT_CLASS}' here but '{previous}' on an "
+                               "earlier row: one track, one class", path, lineno)
         g["rows"].append({"frame": int(frame), "id": int(tid), "x": x, "y": y, "conf": conf,
                           "line": lineno, "where": ""})
     if not groups:

@@ -114,6 +114,9 @@ def read_cvat_points(path: str | Path, frame_offset: int = 0, keyframes_only: bo
     ignored: dict[str, int] = {}
     for track in tracks:
         tid = _attr(tree, track, "id", int)
+        if tid in labels:
+            raise tree.error(f"a second <track id=\"{tid}\">: two tracks with one id would be merged into "
+                             "one object (and one class)", track)
         labels[tid] = _attr(tree, track, "label")
         items = []                      # (frame, outside, occluded, keyframe, x, y, element)
         for el in track:

@@ -28,6 +28,7 @@ class ImportConfig:
     split: str | None = None
     frame_offset: int = 0
     keyframes_only: bool = False
+    overwrite: bool = False
 
 
 def _read(cfg: ImportConfig, path: Path):
@@ -67,20 +68,22 @@ def _match(clicks, by_name: dict, cfg: ImportConfig):
 
 
 def import_points(fmt: str, files, data, out, sequence: str | None = None, split: str | None = None,
-                  frame_offset: int = 0, keyframes_only: bool = False) -> dict:
+                  frame_offset: int = 0, keyframes_only: bool = False, overwrite: bool = False) -> dict:
     """Import clicks; write ``<out>/<seq>.txt``, ``classes.json`` and ``config.yaml``.
 
     Returns ``{sequence: {"points", "tracks", "frames": (first, last), "classes"}}``.
     Bad input (see :mod:`pstrack.formats`) raises :class:`PstrackError` naming the file
-    and line or element.
+    and line or element. A points file already in ``out`` that holds other points (an
+    earlier import, clicks made with ``pstrack annotate``) is not replaced unless
+    ``overwrite``; then its sequence's classes are replaced too, not merged.
     """
     from pstrack.config import save_config
     from pstrack.data.sequence import find_sequences
     from pstrack.formats.clicks import to_points, write_classes
-    from pstrack.labels.points import points_path, write_points
+    from pstrack.labels.points import format_points, points_path, write_points
 
     cfg = ImportConfig(fmt, [str(f) for f in files], str(data), str(out), sequence, split, frame_offset,
-                       keyframes_only)
+                       keyframes_only, overwrite)
     by_name = {s.name: s for s in find_sequences(data, split=split)}
     tables, classes, sources = {}, {}, {}
     for f in files:
@@ -93,6 +96,13 @@ def import_points(fmt: str, files, data, out, sequence: str | None = None, split
             classes[seq.name] = {t: clicks.labels.get(t, "object") for t in set(tables[seq.name].id.tolist())}
             sources[seq.name] = clicks.source
     out = Path(out)
+    if not overwrite:
+        for name, pts in sorted(tables.items()):
+            path = points_path(out, name)
+            if path.exists() and path.read_text() != format_points(pts):
+                raise PstrackError(f"already holds other points for sequence '{name}' (an earlier import or "
+                                   "annotation); pass --overwrite to replace them, or import into another --out",
+                                   path)
     summary = {}
     for name, pts in sorted(tables.items()):
         write_points(points_path(out, name), pts)
@@ -100,6 +110,6 @@ def import_points(fmt: str, files, data, out, sequence: str | None = None, split
                          "frames": (int(pts.frame.min()), int(pts.frame.max())),
                          "classes": sorted(set(classes[name].values())),
                          "interpolated": int((pts.conf < 1).sum())}
-    write_classes(out, classes)
+    write_classes(out, classes, replace=overwrite)
     save_config(cfg, out / "config.yaml")
     return summary

@@ -28,10 +28,12 @@ each segment's last frame, which ends the box's lifespan there.
 from __future__ import annotations
 
 import json
+import math
 import re
 from pathlib import Path, PurePosixPath
 from urllib.parse import parse_qs, unquote, urlparse
 
+from pstrack.data.motio import MAX_EXACT_INT
 from pstrack.errors import PstrackError
 from pstrack.formats.boxes import BoxSet, segments
 from pstrack.formats.clicks import DEFAULT_CLASS, ClickSet
@@ -73,6 +75,24 @@ def _image_path(ref: str) -> PurePosixPath:
     return PurePosixPath(unquote(d[0] if d else url.path))
 
 
+def _is_number(v) -> bool:
+    """A JSON number (``true`` / ``false`` are not), finite."""
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _integer(v, what: str, where: str, path: Path) -> int:
+    """``v`` as an int: a JSON integer, or a number or text that is one (``3``, ``3.0``,
+    ``"3"``); ``3.7``, ``true``, ``nan`` or a list are errors naming ``what``."""
+    if isinstance(v, str):
+        try:
+            v = float(v.strip())
+        except ValueError:
+            raise PstrackError(f"{where}: {what} {v!r} is not an integer", path) from None
+    if not _is_number(v) or v != int(v) or abs(v) > MAX_EXACT_INT:
+        raise PstrackError(f"{where}: {what} {v!r} is not an integer", path)
+    return int(v)
+
+
 def _frame_and_sequence(task: dict, where: str, path: Path) -> tuple[int, str | None]:
     data = task["data"]
     ref = _image_ref(data)
@@ -84,11 +104,10 @@ def _frame_and_sequence(task: dict, where: str, path: Path) -> tuple[int, str | 
             raise PstrackError(f"{where}: cannot tell the frame: give data.frame or name the images by "
                                "frame number (000001.jpg)", path)
         frame = int(runs[-1])
-    try:
-        frame = int(frame)
-    except (TypeError, ValueError):
-        raise PstrackError(f"{where}: data.frame {frame!r} is not an integer", path) from None
+    frame = _integer(frame, "data.frame", where, path)
     seq = data.get("sequence")
+    if seq is not None and not isinstance(seq, str):
+        raise PstrackError(f"{where}: data.sequence {seq!r} is not a text", path)
     if seq is None and img is not None and "img1" in img.parts[:-1]:
         i = len(img.parts) - 1 - img.parts[::-1].index("img1")
         seq = img.parts[i - 1] if i >= 1 else None
@@ -97,16 +116,24 @@ def _frame_and_sequence(task: dict, where: str, path: Path) -> tuple[int, str | 
 
 def _track_id(region: dict, extras: list[dict], where: str, path: Path) -> tuple[int, str]:
     labels = region["value"].get("keypointlabels") or region["value"].get("labels") or []
-    label = str(labels[0]).strip() if labels else ""
+    if not isinstance(labels, list) or not all(isinstance(s, str) for s in labels):
+        raise PstrackError(f"{where}: keypointlabels {labels!r} is not a list of label names", path)
+    if len(set(labels)) > 1:
+        raise PstrackError(f"{where}: keypoint has {len(labels)} labels {labels!r}; give one", path)
+    label = labels[0].strip() if labels else ""
     for ex in extras:
-        v = ex.get("value", {})
-        raw = v.get("number", (v.get("text") or [None])[0] if isinstance(v.get("text"), list) else v.get("text"))
+        v = ex.get("value", {}) if isinstance(ex, dict) else None
+        if not isinstance(v, dict):
+            raise PstrackError(f"{where}: a per-region result has no 'value' object", path)
+        text = v.get("text")
+        if isinstance(text, list):
+            if len(text) > 1:
+                raise PstrackError(f"{where}: per-region track id {text!r} holds {len(text)} texts", path)
+            text = text[0] if text else None
+        raw = v["number"] if "number" in v else text
         if raw is None:
             continue
-        try:
-            return int(float(str(raw).strip())), label or DEFAULT_CLASS
-        except ValueError:
-            raise PstrackError(f"{where}: per-region track id {raw!r} is not an integer", path) from None
+        return _integer(raw, "per-region track id", where, path), label or DEFAULT_CLASS
     m = _TRAILING_ID.match(label)
     if not m:
         raise PstrackError(f"{where}: keypoint has no track id: add a per-region Number named e.g. 'track', "
@@ -130,13 +157,18 @@ def read_label_studio_points(path: str | Path) -> list[ClickSet]:
         where = f"task {tid_name}"
         if not isinstance(task, dict) or not isinstance(task.get("data"), dict):
             raise PstrackError(f"{where}: a task needs a 'data' object", path)
-        anns = [a for a in task.get("annotations") or [] if not a.get("was_cancelled")]
+        anns = task.get("annotations") or []
+        if not isinstance(anns, list) or not all(isinstance(a, dict) for a in anns):
+            raise PstrackError(f"{where}: 'annotations' is not a list of objects", path)
+        anns = [a for a in anns if not a.get("was_cancelled")]
         if not anns:
             continue
         if len(anns) > 1:
             raise PstrackError(f"{where} has {len(anns)} annotations; keep one per task before exporting", path)
         frame, seq = _frame_and_sequence(task, where, path)
         results = anns[0].get("result") or []
+        if not isinstance(results, list) or not all(isinstance(r, dict) for r in results):
+            raise PstrackError(f"{where}: 'result' is not a list of objects", path)
         extras: dict[str, list[dict]] = {}
         for r in results:
             if r.get("type") not in ("keypointlabels", "keypoint"):
@@ -150,11 +182,16 @@ def read_label_studio_points(path: str | Path) -> list[ClickSet]:
             if not isinstance(value, dict):
                 raise PstrackError(f"{rw}: missing 'value'", path)
             for key in ("x", "y"):
-                if not isinstance(value.get(key), (int, float)):
+                if key not in value:
                     raise PstrackError(f"{rw}: value is missing '{key}' (percent of the image)", path)
+                if not _is_number(value[key]):
+                    raise PstrackError(f"{rw}: value '{key}' {value[key]!r} is not a finite number "
+                                       "(percent of the image)", path)
             for key in ("original_width", "original_height"):
-                if not isinstance(r.get(key), (int, float)) or r[key] <= 0:
+                if key not in r:
                     raise PstrackError(f"{rw}: missing '{key}' (the image size in pixels)", path)
+                if _integer(r[key], key, rw, path) <= 0:
+                    raise PstrackError(f"{rw}: '{key}' {r[key]!r} is not a positive image size in pixels", path)
             size = (int(r["original_width"]), int(r["original_height"]))
             if group["size"] is None:
                 group["size"], group["size_where"] = size, f"{rw} original_width/height"
