@@ -323,7 +323,38 @@ MALFORMED = [
     ("csv", "j.csv", lambda n: "frame,id,x\n1,1,3\n", ["j.csv:1:", "lacks the column(s) y"]),
     ("csv", "k.csv", lambda n: "frame,id,x,y\n1,1,3,4\n2,1,3\n", ["k.csv:3:", "row has 3 values"]),
     ("csv", "l.csv", lambda n: "frame,id,x,y\n1,1,3,4\n1,1,5,6\n", ["l.csv:3:", "second click"]),
+    # issue 34: labels never merged or coerced
+    ("cvat-video", "m.xml", lambda n: two_tracks_one_id(n), ["m.xml:", 'a second <track id="1">']),
+    ("cvat-video", "n.xml", lambda n: cvat_xml(n, {10 ** 30: [(0, 10.0, 10.0, 0, 0, 1)]}),
+     ["n.xml:", "id 1000000000000000000000000000000 is not an integer"]),
+    ("label-studio", "o.json", lambda n: ls_edit(n, lambda r: r["value"].update(x=True)),
+     ["o.json", "task 101 result 'r1_1'", "value 'x' True is not a finite number"]),
+    ("label-studio", "p.json", lambda n: ls_edit(n, lambda r: r["value"].update(number=3.7), kind="number"),
+     ["p.json", "per-region track id 3.7 is not an integer"]),
+    ("label-studio", "q.json", lambda n: ls_edit(n, lambda r: r["value"].update(keypointlabels="person")),
+     ["q.json", "keypointlabels 'person' is not a list"]),
+    ("label-studio", "r.json", lambda n: ls_edit(n, lambda r: r.update(original_width=True)),
+     ["r.json", "original_width True is not an integer"]),
+    ("label-studio", "s.json", lambda n: json.dumps(ls_tasks([(1, 1, 10.0, 10.0)], n)).replace(
+        '"annotations": [', '"annotations": [7, '), ["s.json", "'annotations' is not a list of objects"]),
+    ("csv", "t.csv", lambda n: "frame,id,x,y,label\n1,1,3,4,person\n2,1,5,6,car\n",
+     ["t.csv:3:", "track 1 is 'car' here but 'person'"]),
 ]
+
+
+def two_tracks_one_id(name):
+    """Two CVAT tracks both numbered 1 (another class on frames of their own)."""
+    xml = cvat_xml(name, {1: [(0, 10.0, 10.0, 0, 0, 1)], 2: [(1, 20.0, 20.0, 0, 0, 1)]})
+    return xml.replace('<track id="2" label="person"', '<track id="1" label="car"')
+
+
+def ls_edit(name, change, kind="keypointlabels"):
+    """A one-click Label Studio export with ``change(result)`` applied to its ``kind`` result."""
+    tasks = ls_tasks([(1, 1, 10.0, 10.0)], name)
+    for r in tasks[0]["annotations"][0]["result"]:
+        if r["type"] == kind:
+            change(r)
+    return json.dumps(tasks)
 
 
 @pytest.mark.parametrize("fmt,fname,content,words", MALFORMED, ids=[m[1] for m in MALFORMED])
