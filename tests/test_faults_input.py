@@ -256,3 +256,57 @@ def test_4_an_export_into_an_earlier_export_leaves_nothing_of_it(base, case, cap
     (stray / "notes.txt").write_text("mine\n")
     fails(capsys, ["export", "--tracks", case / "tracks", "--data", case / "data", "--to", "mot", "--out",
                    stray], "not empty", unchanged=[stray])
+
+
+# -- class 3: a command never writes into another command's outputs ----------------------
+
+def test_3_track_refuses_a_pseudo_folder_and_pseudo_a_tracks_folder(base, case, capsys):
+    fails(capsys, command(case, base, "track", case / "pseudo"), case / "pseudo", "pseudo-box folder",
+          "not a tracks folder", unchanged=[case / "pseudo"])
+    tracks = case / "new_tracks"
+    assert cli(command(case, base, "track", tracks)) == 0
+    fails(capsys, command(case, base, "pseudo", tracks), tracks, "tracks folder", "not a pseudo-box folder",
+          unchanged=[tracks])
+    fails(capsys, command(case, base, "train", tracks), "tracks folder", unchanged=[tracks])
+    fails(capsys, command(case, base, "points", base / "run"), "training run folder", unchanged=[base / "run"])
+    fails(capsys, command(case, base, "train", case / "pseudo"), "pseudo-box folder", unchanged=[case / "pseudo"])
+    assert cli(command(case, base, "track", tracks)) == 0            # its own kind: a rerun is fine
+
+
+def test_3_a_report_never_lands_on_an_input_file(base, case, capsys):
+    pseudo_file = case / "pseudo" / f"{SEQ}.txt"
+    for out, words in ((case / "tracks" / "eval.json", "inside the prediction folder"),
+                       (case / "data" / "eval.json", "inside the gt folder"),
+                       (case / "points" / f"{SEQ}.txt", "not a JSON report"),
+                       (pseudo_file, "pseudo-box folder")):
+        args = ["eval", "--gt", case / "data", "--pred", case / "tracks", "--out", out]
+        fails(capsys, args, out, words, unchanged=[case / "pseudo", case / "points", case / "tracks"])
+    notes = case / "notes.txt"
+    notes.write_text("my notes\n")
+    fails(capsys, ["eval", "--gt", case / "data", "--pred", case / "tracks", "--out", notes], "not a JSON report")
+    fails(capsys, ["pseudo-eval", "--gt", case / "data", "--pseudo", case / "pseudo", "--out", pseudo_file],
+          "inside the pseudo-box folder", unchanged=[case / "pseudo"])
+    assert notes.read_text() == "my notes\n"
+
+
+@pytest.mark.parametrize("cmd", ["track", "export-tracks", "import", "points", "propagate"])
+def test_3_writers_take_the_folder_lock(base, case, capsys, cmd):
+    import fcntl
+    import os
+
+    from pstrack.locks import LOCK_NAME
+
+    out = case / "locked"
+    out.mkdir()
+    fd = os.open(out / LOCK_NAME, os.O_RDWR | os.O_CREAT)
+    fcntl.flock(fd, fcntl.LOCK_EX)                    # another writer holds the folder
+    try:
+        if cmd == "import":
+            csv = case / "clicks.csv"
+            csv.write_text("frame,id,x,y\n1,1,10,10\n")
+            args = ["import", "--from", "csv", csv, "--data", case / "data", "--sequence", SEQ, "--out", out]
+        else:
+            args = command(case, base, cmd, out)
+        fails(capsys, args, out, "another pstrack process", unchanged=[out])
+    finally:
+        os.close(fd)

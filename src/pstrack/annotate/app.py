@@ -55,12 +55,15 @@ class Session:
                  max_gap: int | None = None, clock=None):
         from pstrack.annotate.store import FolderLock, SequenceStore
         from pstrack.data.sequence import find_sequences
+        from pstrack.folder_kind import check_folder_kind, mark_folder
         from pstrack.motion.fill import DEFAULT_TAU
 
         self.points_dir = Path(points_dir)
         self.every = int(every)
         self.seqs = {s.name: s for s in find_sequences(data, split=split)}
+        check_folder_kind(self.points_dir, "points", "--points")
         self._lock = FolderLock(self.points_dir)
+        mark_folder(self.points_dir, "points")
         self.stores: dict[str, SequenceStore] = {}
         self.previews = {}
         try:

@@ -16,6 +16,7 @@ from pstrack.errors import PstrackError
 from pstrack.eval.benchmarks import BENCHMARKS
 from pstrack.eval.metrics import evaluate, format_table
 from pstrack.eval.ospa import DEFAULT_CUTOFF, DEFAULT_ORDER
+from pstrack.folder_kind import check_report_file
 from pstrack.fsutil import atomic_write_text
 
 
@@ -54,6 +55,8 @@ def run_eval(cfg: EvalConfig) -> dict:
     if cfg.ospa_cutoff <= 0 or cfg.ospa_order < 1:
         raise PstrackError(f"OSPA needs cutoff > 0 and order >= 1 (got c={cfg.ospa_cutoff}, "
                            f"p={cfg.ospa_order})")
+    if cfg.out:
+        check_report_file(cfg.out, {"gt": cfg.gt, "prediction": cfg.pred})
     result = evaluate(cfg.gt, cfg.pred, split=cfg.split, seqmap=cfg.seqmap,
                       ospa_cutoff=cfg.ospa_cutoff, ospa_order=cfg.ospa_order,
                       benchmark=cfg.benchmark)

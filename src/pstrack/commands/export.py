@@ -18,6 +18,7 @@ import argparse
 
 from pstrack.formats import EXPORT_FORMATS
 from pstrack.formats.exporting import export_boxes
+from pstrack.locks import folder_lock, refuse_input_as_output
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -42,8 +43,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    result = export_boxes(args.fmt, args.data, args.out, args.pseudo, args.tracks, args.classes, args.split,
-                          not args.no_images, args.write_video, args.media_url, args.overwrite)
+    refuse_input_as_output(args.out, {"data": args.data, "pseudo-box": args.pseudo, "tracks": args.tracks})
+    with folder_lock(args.out, "export folder"):
+        result = export_boxes(args.fmt, args.data, args.out, args.pseudo, args.tracks, args.classes, args.split,
+                              not args.no_images, args.write_video, args.media_url, args.overwrite)
     for name, n in result["boxes"].items():
         dropped = result["dropped"][name]
         note = f" ({dropped} failed pseudo boxes left out)" if dropped else ""

@@ -11,10 +11,13 @@ Python: :func:`pstrack.formats.importing.import_points` ``(fmt, files, data, out
 from __future__ import annotations
 
 import argparse
+import contextlib
 from pathlib import Path
 
+from pstrack.folder_kind import writing_folder
 from pstrack.formats import IMPORT_FORMATS
 from pstrack.formats.importing import import_points
+from pstrack.locks import refuse_input_as_output
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -36,9 +39,27 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "(without it, such a file is refused, never replaced)")
 
 
+@contextlib.contextmanager
+def _no_annotation_server(points_dir):
+    """Hold the lock ``pstrack annotate`` holds on a points folder it serves (refused while
+    a server runs there: it would overwrite the import on its next change)."""
+    if not (Path(points_dir) / "annotate").is_dir():
+        yield
+        return
+    from pstrack.annotate.store import FolderLock
+
+    lock = FolderLock(points_dir)
+    try:
+        yield
+    finally:
+        lock.release()
+
+
 def run(args: argparse.Namespace) -> int:
-    summary = import_points(args.fmt, args.files, args.data, args.out, args.sequence, args.split,
-                            args.frame_offset, args.keyframes_only, args.overwrite)
+    refuse_input_as_output(args.out, {"data": args.data})
+    with writing_folder(args.out, "points"), _no_annotation_server(args.out):
+        summary = import_points(args.fmt, args.files, args.data, args.out, args.sequence, args.split,
+                                args.frame_offset, args.keyframes_only, args.overwrite)
     for name, s in summary.items():
         extra = f", {s['interpolated']} with conf < 1 (interpolated or occluded)" if s["interpolated"] else ""
         print(f"{name}: {s['points']} points, {s['tracks']} tracks, frames {s['frames'][0]}-{s['frames'][1]}, "

@@ -18,6 +18,7 @@ from pstrack.labels.points import (
     synthesize_points,
     write_points,
 )
+from pstrack.folder_kind import writing_folder
 from pstrack.locks import refuse_input_as_output
 
 
@@ -61,7 +62,8 @@ def make_points(data: str | Path, out: str | Path, noise_sigma: float = 0.0, see
 
 def run(args: argparse.Namespace) -> int:
     refuse_input_as_output(args.out, {"data": args.data})
-    result = make_points(args.data, args.out, args.noise_sigma, args.seed, args.split, args.every)
+    with writing_folder(args.out, "points"):
+        result = make_points(args.data, args.out, args.noise_sigma, args.seed, args.split, args.every)
     for name, n in result["sequences"].items():
         print(f"{name}: {n} points -> {points_path(args.out, name)}")
     c = result["cost"]

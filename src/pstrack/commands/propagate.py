@@ -12,9 +12,11 @@ Python: :func:`pstrack.labels.propagate.propagate_dataset` (keyword arguments),
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 
 from pstrack.config import resolve_config
+from pstrack.folder_kind import writing_folder
 from pstrack.labels.propagate import METHODS, PropagateConfig, run_propagate
 from pstrack.locks import refuse_input_as_output
 from pstrack.motion.fill import FlowParams
@@ -58,7 +60,8 @@ def run(args: argparse.Namespace) -> int:
     flow = {v: getattr(args, k) for k, v in _FLOW_FLAGS.items() if getattr(args, k) is not None}
     if flow:
         cfg.flow = dataclasses.replace(cfg.flow, **flow)
-    result = run_propagate(cfg)
+    with writing_folder(cfg.out, "points") if cfg.out else contextlib.nullcontext():
+        result = run_propagate(cfg)
     for name, r in result["sequences"].items():
         print(f"{name}: {r['keyframes']} keyframe points -> {r['points']} points "
               f"({cfg.method}, K={r['every']}, max gap {r['max_gap']}) -> {cfg.out}/{name}.txt")

@@ -9,12 +9,14 @@ boxes in ``TFP_DIR`` (:func:`pstrack.pseudo.fixed.fixed_size_boxes`).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import functools
 
 from pstrack.config import resolve_config
 from pstrack.data.shards import parse_shard, select_shard
 from pstrack.errors import PstrackError
+from pstrack.folder_kind import writing_folder
 from pstrack.pseudo.labelling import PseudoConfig, pseudo_label
 from pstrack.pseudo.segmenters import SEGMENTERS
 from pstrack.pseudo.shards import merge_shards, sequence_work, shard_folder
@@ -73,7 +75,8 @@ def run_fixed(args: argparse.Namespace) -> int:
     if not (args.points and args.out and args.size_from):
         raise PstrackError("pstrack pseudo --method fixed needs --points, --size-from (TFP boxes) and --out")
     refuse_input_as_output(args.out, {"points": args.points, "size-from": args.size_from})
-    made = fixed_size_boxes(args.points, args.size_from, args.out)
+    with writing_folder(args.out, "pseudo"):
+        made = fixed_size_boxes(args.points, args.size_from, args.out)
     for name, m in made.items():
         print(f"{name}: {m['boxes']} fixed boxes of {m['w']:.1f} x {m['h']:.1f} px -> {args.out}/{name}.txt")
     return 0
@@ -102,6 +105,7 @@ def run(args: argparse.Namespace) -> int:
             raise PstrackError("pstrack pseudo needs --out")
         select = functools.partial(select_shard, shard=shard, weight=functools.partial(sequence_work, cfg))
         cfg = dataclasses.replace(cfg, out=str(shard_folder(cfg.out, shard)))
-    written = pseudo_label(cfg, progress=not args.quiet, overwrite=args.overwrite, select=select)
+    with writing_folder(cfg.out, "pseudo", lock=False) if cfg.out else contextlib.nullcontext():
+        written = pseudo_label(cfg, progress=not args.quiet, overwrite=args.overwrite, select=select)
     print(f"pseudo boxes of {len(written)} sequence(s) in {cfg.out}")
     return 0

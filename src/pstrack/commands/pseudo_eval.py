@@ -18,6 +18,7 @@ from pstrack.data.groundtruth import read_gt
 from pstrack.data.sequence import find_sequences
 from pstrack.errors import PstrackError, warn
 from pstrack.eval.pseudo_quality import pseudo_quality, summarise
+from pstrack.folder_kind import check_report_file
 from pstrack.fsutil import atomic_write_text
 from pstrack.labels.pseudo_boxes import pseudo_path, read_pseudo
 
@@ -43,6 +44,8 @@ def pseudo_eval(gt_root: str | Path, pseudo_dir: str | Path, out: str | Path | N
     :func:`pstrack.eval.pseudo_quality.pseudo_quality` (without the per-row arrays); written as
     JSON to ``out`` when given.
     """
+    if out is not None:
+        check_report_file(out, {"gt": gt_root, "pseudo-box": pseudo_dir})
     per, skipped = {}, []
     for seq in find_sequences(gt_root):
         path = pseudo_path(pseudo_dir, seq.name)

@@ -8,8 +8,10 @@ Never reads a gt file.
 from __future__ import annotations
 
 import argparse
+import contextlib
 
 from pstrack.config import resolve_config
+from pstrack.folder_kind import writing_folder
 from pstrack.train.refine import RefineConfig, refine
 
 
@@ -31,6 +33,7 @@ def run(args: argparse.Namespace) -> int:
     overrides = {k: getattr(args, k, None) for k in
                  ("run", "data", "split", "points", "pseudo", "out", "device", "batch_size", "flip")}
     cfg = resolve_config(RefineConfig, args.config, overrides)
-    written = refine(cfg)
+    with writing_folder(cfg.out, "pseudo") if cfg.out else contextlib.nullcontext():
+        written = refine(cfg)
     print(f"refined pseudo boxes of {len(written)} sequence(s) in {cfg.out}")
     return 0

@@ -26,6 +26,7 @@ from pstrack.data.sequence import find_sequences
 from pstrack.data.shards import parse_shard, select_shard
 from pstrack.devices import INFERENCE_PRECISIONS, inference_bf16, resolve_device
 from pstrack.errors import PstrackError
+from pstrack.folder_kind import writing_folder
 from pstrack.locks import refuse_input_as_output
 from pstrack.model.decode import DEFAULT_NMS_IOU, check_nms_iou
 from pstrack.runs import read_run_config, run_arch
@@ -147,15 +148,16 @@ def run(args: argparse.Namespace) -> int:
     precision = args.precision                        # resolved once (a warning says it once)
     if arch == "dense":
         precision = "bf16" if inference_bf16(precision, resolve_device(args.device)) else "fp32"
-    results = track_dataset(args.model, args.data, args.out, args.device, args.split, frames,
-                            args.render, use_embeddings=args.embeddings, motip_thresholds=thresholds,
-                            sequences=seqs, precision=precision,
-                            association_params=parse_association(getattr(args, "association", [])) or None,
-                            associator=getattr(args, "associator", "byte"),
-                            weights=getattr(args, "weights", None), fill_gaps=getattr(args, "fill_gaps", DEFAULT_MAX_GAP),
-                            smooth_seconds=getattr(args, "smooth_seconds", DEFAULT_SMOOTH_SECONDS),
-                            flip_test=getattr(args, "flip_test", False),
-                            nms_iou=getattr(args, "nms_iou", DEFAULT_NMS_IOU))
+    with writing_folder(args.out, "tracks"):
+        results = track_dataset(
+            args.model, args.data, args.out, args.device, args.split, frames, args.render,
+            use_embeddings=args.embeddings, motip_thresholds=thresholds, sequences=seqs, precision=precision,
+            association_params=parse_association(getattr(args, "association", [])) or None,
+            associator=getattr(args, "associator", "byte"),
+            weights=getattr(args, "weights", None), fill_gaps=getattr(args, "fill_gaps", DEFAULT_MAX_GAP),
+            smooth_seconds=getattr(args, "smooth_seconds", DEFAULT_SMOOTH_SECONDS),
+            flip_test=getattr(args, "flip_test", False),
+            nms_iou=getattr(args, "nms_iou", DEFAULT_NMS_IOU))
     association = "ID decoder" if arch == "motip" else "association"
     arithmetic = {"bf16": " (bf16)", "fp32": " (float32)"}.get(precision, "") if arch == "dense" else ""
     for name, r in results.items():

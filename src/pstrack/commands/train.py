@@ -13,9 +13,11 @@ folder's files. Rerunning the same command after an interruption continues the r
 from __future__ import annotations
 
 import argparse
+import contextlib
 from pathlib import Path
 
 from pstrack.errors import PstrackError
+from pstrack.folder_kind import writing_folder
 from pstrack.runs import ARCHS
 from pstrack.train import TrainConfig, ddp, load_train_config, train
 
@@ -99,7 +101,8 @@ def run(args: argparse.Namespace) -> int:
                                                    "box_loss": args.box_loss, "use_pewa": args.use_pewa})
     if cfg.data is None:
         raise PstrackError("no training data: pass --data ROOT")
-    run_dir = train(cfg, resume=args.resume, overwrite=args.overwrite)
+    with writing_folder(cfg.out, "run", lock=False) if ddp.env_dist_info().is_main else contextlib.nullcontext():
+        run_dir = train(cfg, resume=args.resume, overwrite=args.overwrite)
 
     if ddp.env_dist_info().is_main:
         print(f"trained model: {run_dir / 'model.pt'} (config {run_dir / 'config.yaml'}, "

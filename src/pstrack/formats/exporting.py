@@ -18,6 +18,7 @@ from pathlib import Path
 
 from pstrack.errors import PstrackError
 from pstrack.formats import EXPORT_FORMATS
+from pstrack.locks import LOCK_NAME
 
 MANIFEST = ".pstrack-export.json"
 
@@ -26,7 +27,8 @@ def _listing(out: Path) -> set[str]:
     """Relative paths of the files and links under ``out``."""
     if not out.is_dir():
         return set()
-    return {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file() or p.is_symlink()}
+    return {p.relative_to(out).as_posix() for p in out.rglob("*")
+            if (p.is_file() or p.is_symlink()) and p.name != LOCK_NAME}
 
 
 def _clear_earlier_export(out: Path, overwrite: bool) -> set[str]:
@@ -34,7 +36,7 @@ def _clear_earlier_export(out: Path, overwrite: bool) -> set[str]:
     remove the files of the export it holds. Returns what stays in it."""
     if out.exists() and not out.is_dir():
         raise PstrackError("--out is a file, not a folder", out)
-    if not out.is_dir() or not any(out.iterdir()):
+    if not out.is_dir() or not [p for p in out.iterdir() if p.name != LOCK_NAME]:
         return set()
     manifest = out / MANIFEST
     if not manifest.is_file():
