@@ -94,13 +94,15 @@ def check_report_file(out: str | Path, inputs: dict[str, str | Path | None], fla
 
 
 @contextlib.contextmanager
-def writing_folder(folder: str | Path, kind: str, lock: bool = True):
-    """For the ``with`` block a command writes ``folder``: refuse a folder of another kind,
-    hold its lock (:func:`pstrack.locks.folder_lock`; ``lock=False`` where the library
+def writing_folder(folder: str | Path, kind: str, lock: bool = True, inputs: dict | None = None):
+    """For the ``with`` block a command writes ``folder``: refuse one of its ``inputs``
+    (``{name: path}``, :func:`pstrack.locks.refuse_input_as_output`) and a folder of another
+    kind, hold its lock (:func:`pstrack.locks.folder_lock`; ``lock=False`` where the library
     takes it itself), and mark it with ``kind`` once the block has succeeded."""
-    from pstrack.locks import folder_lock
+    from pstrack.locks import folder_lock, refuse_input_as_output
 
     folder = Path(folder)
+    refuse_input_as_output(folder, inputs or {})
     check_folder_kind(folder, kind)
     if lock:
         with folder_lock(folder, NAMES[kind]):

@@ -594,6 +594,9 @@ class SequenceStore:
             except (OSError, ValueError) as exc:
                 raise PstrackError(f"unreadable annotation state ({exc}); move it away to start "
                                    "again from the points file", self.state_file) from None
+            if not isinstance(state, dict):
+                raise PstrackError("malformed annotation state: not a JSON object; move it away to start "
+                                   "again from the points file", self.state_file)
             if state.get("version") != STATE_VERSION or state.get("sequence") != self.name:
                 raise PstrackError("annotation state of another version or sequence", self.state_file)
         text = self.points_file.read_text() if self.points_file.is_file() else None
@@ -602,15 +605,11 @@ class SequenceStore:
                 self._import(text, set())
                 self._save()
             return
-        self.rev = int(state["rev"])
-        h = state["hidden"]
-        self.hidden = {(int(h[n]), int(h[n + 1])) for n in range(0, len(h), 2)}
-        self.flags = {(int(f), int(i)): {"box": [float(v) for v in b], "score": float(sc), "note": str(n)}
-                      for f, i, b, sc, n in state["flags"]}
-        self.clicks = int(state["clicks"])
-        self.seconds = float(state["seconds"])
-        m = state["motion"]
-        motion = {(int(m[n]), int(m[n + 1])) for n in range(0, len(m), 2)}
+        try:
+            motion = self._read_state(state)
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:
+            raise PstrackError(f"malformed annotation state ({type(exc).__name__}: {exc}); move it away to "
+                               "start again from the points file", self.state_file) from None
         if text is None:
             self._save()
             return
@@ -625,6 +624,30 @@ class SequenceStore:
              "(conf 1: a click, conf < 1: a pre-placed point)")
         self._import(text, None)
         self._save()
+
+    def _read_state(self, state: dict) -> set:
+        """Counters, not-visible marks and flags of a state file; returns the pre-placed
+        ``(frame, id)``. A value of the wrong type raises ``TypeError`` / ``ValueError``."""
+        def whole(v) -> int:
+            if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= MAX_EXACT_INT:
+                raise ValueError(f"{v!r} is not an integer in 0..{MAX_EXACT_INT}")
+            return v
+
+        def pairs(key) -> set:
+            flat = state[key]
+            if not isinstance(flat, list) or len(flat) % 2:
+                raise ValueError(f"'{key}' is not a list of frame, id pairs")
+            return {(whole(flat[n]), whole(flat[n + 1])) for n in range(0, len(flat), 2)}
+
+        self.rev = whole(state["rev"])
+        self.hidden = pairs("hidden")
+        self.flags = {(whole(f), whole(i)): {"box": [float(v) for v in b], "score": float(sc), "note": str(n)}
+                      for f, i, b, sc, n in state["flags"]}
+        self.clicks = whole(state["clicks"])
+        self.seconds = float(state["seconds"])
+        if not math.isfinite(self.seconds) or self.seconds < 0:
+            raise ValueError(f"seconds {self.seconds!r} is not a time")
+        return pairs("motion")
 
     def _import(self, text: str, motion: set | None, fills_known: bool = False) -> None:
         """The anchors of a points file (checked like any points file): ``conf = 1`` rows are

@@ -69,13 +69,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run_fixed(args: argparse.Namespace) -> int:
     """``--method fixed``: fixed-size boxes on the points (no frame read)."""
-    from pstrack.locks import refuse_input_as_output
     from pstrack.pseudo.fixed import fixed_size_boxes
 
     if not (args.points and args.out and args.size_from):
         raise PstrackError("pstrack pseudo --method fixed needs --points, --size-from (TFP boxes) and --out")
-    refuse_input_as_output(args.out, {"points": args.points, "size-from": args.size_from})
-    with writing_folder(args.out, "pseudo"):
+    with writing_folder(args.out, "pseudo", inputs={"points": args.points, "size-from": args.size_from}):
         made = fixed_size_boxes(args.points, args.size_from, args.out)
     for name, m in made.items():
         print(f"{name}: {m['boxes']} fixed boxes of {m['w']:.1f} x {m['h']:.1f} px -> {args.out}/{name}.txt")
@@ -105,7 +103,8 @@ def run(args: argparse.Namespace) -> int:
             raise PstrackError("pstrack pseudo needs --out")
         select = functools.partial(select_shard, shard=shard, weight=functools.partial(sequence_work, cfg))
         cfg = dataclasses.replace(cfg, out=str(shard_folder(cfg.out, shard)))
-    with writing_folder(cfg.out, "pseudo", lock=False) if cfg.out else contextlib.nullcontext():
+    inputs = {"points": cfg.points, "data": cfg.data}
+    with writing_folder(cfg.out, "pseudo", lock=False, inputs=inputs) if cfg.out else contextlib.nullcontext():
         written = pseudo_label(cfg, progress=not args.quiet, overwrite=args.overwrite, select=select)
     print(f"pseudo boxes of {len(written)} sequence(s) in {cfg.out}")
     return 0

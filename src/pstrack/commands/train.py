@@ -101,7 +101,9 @@ def run(args: argparse.Namespace) -> int:
                                                    "box_loss": args.box_loss, "use_pewa": args.use_pewa})
     if cfg.data is None:
         raise PstrackError("no training data: pass --data ROOT")
-    with writing_folder(cfg.out, "run", lock=False) if ddp.env_dist_info().is_main else contextlib.nullcontext():
+    inputs = {"data": cfg.data, "points": cfg.points, "pseudo": cfg.pseudo}
+    with (writing_folder(cfg.out, "run", lock=False, inputs=inputs) if ddp.env_dist_info().is_main
+          else contextlib.nullcontext()):
         run_dir = train(cfg, resume=args.resume, overwrite=args.overwrite)
 
     if ddp.env_dist_info().is_main:

@@ -28,12 +28,13 @@ rules (:mod:`pstrack.eval.benchmarks`).
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from pstrack.data.motio import MotTable
+from pstrack.data.motio import MAX_EXACT_INT, MotTable
 from pstrack.errors import PstrackError
 
 OCCLUSION_LEVELS = ("Fully_visible", "Mostly_visible", "Severely_occluded", "Fully_occluded")
@@ -101,6 +102,9 @@ def read_jrdb_labels(path: str | Path) -> MotTable:
             if occ_name not in OCCLUSION_LEVELS:
                 raise PstrackError(f"JRDB box in {key} has occlusion {occ_name!r} (known: "
                                    f"{', '.join(OCCLUSION_LEVELS)})", path, frame=frame)
+            if not all(math.isfinite(v) for v in (x, y, w, h)) or abs(tid) > MAX_EXACT_INT:
+                raise PstrackError(f"JRDB box in {key} has a non-finite coordinate or an id out of range",
+                                   path, frame=frame)
             if w < 0 or h < 0:
                 raise PstrackError(f"JRDB box in {key} has a negative width or height", path, frame=frame)
             occ = OCCLUSION_LEVELS.index(occ_name)

@@ -159,7 +159,10 @@ def read_classes(path: str | Path) -> dict[str, dict[int, str]]:
     path = Path(path)
     try:
         raw = json.loads(path.read_text())
-        return {str(s): {int(k): str(v) for k, v in t.items()} for s, t in raw.items()}
+        if not all(isinstance(s, str) and isinstance(t, dict) and all(isinstance(v, str) for v in t.values())
+                   for s, t in raw.items()):
+            raise TypeError
+        return {s: {int(k): v for k, v in t.items()} for s, t in raw.items()}
     except FileNotFoundError:
         raise PstrackError("classes file not found", path) from None
     except json.JSONDecodeError as exc:

@@ -80,10 +80,10 @@ def _is_number(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
-def _integer(v, what: str, where: str, path: Path) -> int:
-    """``v`` as an int: a JSON integer, or a number or text that is one (``3``, ``3.0``,
-    ``"3"``); ``3.7``, ``true``, ``nan`` or a list are errors naming ``what``."""
-    if isinstance(v, str):
+def _integer(v, what: str, where: str, path: Path, text: bool = False) -> int:
+    """``v`` as an int: a JSON number that is one (``3``, ``3.0``), with ``text`` also a text
+    holding one (``"3"``); ``3.7``, ``true``, ``nan`` or a list are errors naming ``what``."""
+    if isinstance(v, str) and text:
         try:
             v = float(v.strip())
         except ValueError:
@@ -104,7 +104,7 @@ def _frame_and_sequence(task: dict, where: str, path: Path) -> tuple[int, str | 
             raise PstrackError(f"{where}: cannot tell the frame: give data.frame or name the images by "
                                "frame number (000001.jpg)", path)
         frame = int(runs[-1])
-    frame = _integer(frame, "data.frame", where, path)
+    frame = _integer(frame, "data.frame", where, path, text=True)
     seq = data.get("sequence")
     if seq is not None and not isinstance(seq, str):
         raise PstrackError(f"{where}: data.sequence {seq!r} is not a text", path)
@@ -130,10 +130,10 @@ def _track_id(region: dict, extras: list[dict], where: str, path: Path) -> tuple
             if len(text) > 1:
                 raise PstrackError(f"{where}: per-region track id {text!r} holds {len(text)} texts", path)
             text = text[0] if text else None
-        raw = v["number"] if "number" in v else text
-        if raw is None:
-            continue
-        return _integer(raw, "per-region track id", where, path), label or DEFAULT_CLASS
+        if "number" in v:
+            return _integer(v["number"], "per-region track id", where, path), label or DEFAULT_CLASS
+        if text is not None:
+            return _integer(text, "per-region track id", where, path, text=True), label or DEFAULT_CLASS
     m = _TRAILING_ID.match(label)
     if not m:
         raise PstrackError(f"{where}: keypoint has no track id: add a per-region Number named e.g. 'track', "
