@@ -67,9 +67,16 @@ def mark_folder(folder: str | Path, kind: str) -> None:
         atomic_write_text(folder / MARK, json.dumps({"kind": kind, "written_by": "pstrack"}) + "\n")
 
 
-def check_report_file(out: str | Path, inputs: dict[str, str | Path | None], flag: str = "--out") -> None:
-    """A JSON report file ``out`` must not lie inside an input folder (``{name: path}``) or a
-    points, pseudo-box or tracks folder, nor replace a file that is not a JSON report."""
+def _is_json(path: Path) -> None:
+    json.loads(path.read_text())
+
+
+def check_report_file(out: str | Path, inputs: dict[str, str | Path | None], flag: str = "--out",
+                      what: str = "JSON report", is_one=_is_json) -> None:
+    """A report file ``out`` (one file a command writes: a JSON report, a size template)
+    must not lie inside an input folder (``{name: path}``) or a points, pseudo-box or tracks
+    folder, nor replace a file that is not such a report (``is_one(path)`` raises on one
+    that is not)."""
     out = Path(out)
     where = out.resolve().parent
     for name, path in inputs.items():
@@ -84,12 +91,12 @@ def check_report_file(out: str | Path, inputs: dict[str, str | Path | None], fla
         raise PstrackError(f"the report would be written inside a {NAMES[kind]} ({where}): choose "
                            f"another {flag}", out)
     if out.is_dir():
-        raise PstrackError(f"{flag} is a folder; give a file name for the JSON report", out)
+        raise PstrackError(f"{flag} is a folder; give a file name for the {what}", out)
     if out.exists():
         try:
-            json.loads(out.read_text())
-        except (OSError, ValueError, UnicodeDecodeError):
-            raise PstrackError(f"{flag} exists and is not a JSON report: it would be overwritten; "
+            is_one(out)
+        except Exception:       # noqa: BLE001 -- whatever fails to read it, it is not one
+            raise PstrackError(f"{flag} exists and is not a {what}: it would be overwritten; "
                                "choose another file", out) from None
 
 

@@ -14,8 +14,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+import numpy as np
+
 from pstrack.data.sequence import find_sequences
 from pstrack.errors import PstrackError
+from pstrack.folder_kind import check_report_file
 from pstrack.labels.pseudo_boxes import pseudo_path, read_pseudo
 
 
@@ -39,6 +42,8 @@ def size_template(data: str | Path, pseudo: str | Path, out: str | Path, frames:
 
     if frames < 1:
         raise PstrackError(f"--frames must be at least 1, not {frames}")
+    check_report_file(out, {"data": data, "pseudo-box": pseudo}, what="size template (.npz)",
+                      is_one=lambda p: np.load(p, allow_pickle=False).close())
     pairs = []
     for seq in find_sequences(data):
         path = pseudo_path(pseudo, seq.name)

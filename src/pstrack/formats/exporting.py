@@ -17,10 +17,10 @@ import json
 from pathlib import Path
 
 from pstrack.errors import PstrackError
+from pstrack.folder_kind import EXPORT_LIST as MANIFEST
+from pstrack.folder_kind import check_folder_kind
 from pstrack.formats import EXPORT_FORMATS
 from pstrack.locks import LOCK_NAME
-
-MANIFEST = ".pstrack-export.json"
 
 
 def _listing(out: Path) -> set[str]:
@@ -38,6 +38,7 @@ def _clear_earlier_export(out: Path, overwrite: bool) -> set[str]:
         raise PstrackError("--out is a file, not a folder", out)
     if not out.is_dir() or not [p for p in out.iterdir() if p.name != LOCK_NAME]:
         return set()
+    check_folder_kind(out, "export")          # never into points, pseudo boxes, tracks or a run
     manifest = out / MANIFEST
     if not manifest.is_file():
         if not overwrite:
