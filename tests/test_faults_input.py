@@ -269,7 +269,7 @@ def test_3_track_refuses_a_pseudo_folder_and_pseudo_a_tracks_folder(base, case, 
           unchanged=[tracks])
     fails(capsys, command(case, base, "train", tracks), "tracks folder", unchanged=[tracks])
     fails(capsys, command(case, base, "points", base / "run"), "training run folder", unchanged=[base / "run"])
-    fails(capsys, command(case, base, "train", case / "pseudo"), "pseudo-box folder", unchanged=[case / "pseudo"])
+    fails(capsys, command(case, base, "train", base / "pseudo"), "pseudo-box folder", unchanged=[base / "pseudo"])
     assert cli(command(case, base, "track", tracks)) == 0            # its own kind: a rerun is fine
 
 

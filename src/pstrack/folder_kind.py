@@ -1,8 +1,8 @@
 """What an output folder holds, so that one command never writes into another's outputs.
 
-Every command that writes a folder of per-sequence files marks it with its kind in
-:data:`MARK` (``points``, ``pseudo``, ``run``, ``tracks``) and refuses a folder of another
-kind (:func:`check_folder_kind`): ``pstrack track --out PSEUDO_FOLDER`` would replace pseudo
+Every command that writes a folder of per-sequence files refuses a folder of another kind
+(``points``, ``pseudo``, ``run``, ``tracks``) and marks its own in :data:`MARK` where what it
+holds does not say it (:func:`check_folder_kind`): ``pstrack track --out PSEUDO_FOLDER`` would replace pseudo
 boxes by tracks that ``pstrack train`` then learns from. Folders written before the mark
 existed are known by what they hold (a run's ``model.pt``, a pseudo folder's
 ``fingerprints/``, a points folder's ``annotate/`` or ``classes.json``, an export's list).
@@ -101,11 +101,13 @@ def check_report_file(out: str | Path, inputs: dict[str, str | Path | None], fla
 
 
 @contextlib.contextmanager
-def writing_folder(folder: str | Path, kind: str, lock: bool = True, inputs: dict | None = None):
+def writing_folder(folder: str | Path, kind: str, lock: bool = True, inputs: dict | None = None,
+                   mark: bool = True):
     """For the ``with`` block a command writes ``folder``: refuse one of its ``inputs``
     (``{name: path}``, :func:`pstrack.locks.refuse_input_as_output`) and a folder of another
     kind, hold its lock (:func:`pstrack.locks.folder_lock`; ``lock=False`` where the library
-    takes it itself), and mark it with ``kind`` once the block has succeeded."""
+    takes it itself), and mark it with ``kind`` once the block has succeeded (``mark=False``
+    for the kinds known by what they hold: pseudo-box folders, training runs)."""
     from pstrack.locks import folder_lock, refuse_input_as_output
 
     folder = Path(folder)
@@ -116,5 +118,5 @@ def writing_folder(folder: str | Path, kind: str, lock: bool = True, inputs: dic
             yield folder
     else:
         yield folder
-    if folder.is_dir():
+    if mark and folder.is_dir():
         mark_folder(folder, kind)

@@ -1,4 +1,5 @@
-"""File helpers: atomic writes so that an interrupted job never leaves half a file."""
+"""File helpers: atomic writes so that an interrupted job never leaves half a file, and the
+check that a name read from data can name a file (:func:`check_name`)."""
 
 from __future__ import annotations
 

@@ -104,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
         select = functools.partial(select_shard, shard=shard, weight=functools.partial(sequence_work, cfg))
         cfg = dataclasses.replace(cfg, out=str(shard_folder(cfg.out, shard)))
     inputs = {"points": cfg.points, "data": cfg.data}
-    with writing_folder(cfg.out, "pseudo", lock=False, inputs=inputs) if cfg.out else contextlib.nullcontext():
+    with writing_folder(cfg.out, "pseudo", lock=False, inputs=inputs, mark=False) if cfg.out else contextlib.nullcontext():
         written = pseudo_label(cfg, progress=not args.quiet, overwrite=args.overwrite, select=select)
     print(f"pseudo boxes of {len(written)} sequence(s) in {cfg.out}")
     return 0

@@ -102,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
     if cfg.data is None:
         raise PstrackError("no training data: pass --data ROOT")
     inputs = {"data": cfg.data, "points": cfg.points, "pseudo": cfg.pseudo}
-    with (writing_folder(cfg.out, "run", lock=False, inputs=inputs) if ddp.env_dist_info().is_main
+    with (writing_folder(cfg.out, "run", lock=False, inputs=inputs, mark=False) if ddp.env_dist_info().is_main
           else contextlib.nullcontext()):
         run_dir = train(cfg, resume=args.resume, overwrite=args.overwrite)
 
