@@ -55,7 +55,8 @@ def check_folder_kind(folder: str | Path, kind: str, flag: str = "--out") -> Non
     """Raise :class:`PstrackError` when ``folder`` holds outputs of another kind than ``kind``."""
     found = folder_kind(folder)
     if found is not None and found != kind:
-        raise PstrackError(f"this is a {NAMES[found]}, not a {NAMES[kind]}: writing here would mix the "
+        article = "an" if NAMES[kind][0] in "aeiou" else "a"
+        raise PstrackError(f"this is a {NAMES[found]}, not {article} {NAMES[kind]}: writing here would mix the "
                            f"two; choose another {flag}", folder)
 
 
