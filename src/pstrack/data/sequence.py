@@ -17,6 +17,7 @@ from __future__ import annotations
 import configparser
 import functools
 import itertools
+import math
 import os
 from collections import OrderedDict
 from dataclasses import dataclass, field
@@ -26,6 +27,7 @@ import cv2
 import numpy as np
 
 from pstrack.errors import PstrackError, warn
+from pstrack.fsutil import check_name
 
 VIDEO_EXTS = (".mp4", ".avi", ".mkv", ".mov", ".webm", ".m4v", ".mpg", ".mpeg")
 IMAGE_EXTS = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp")
@@ -218,6 +220,7 @@ class Sequence:
     _cache: FrameCache = field(default=None, repr=False)
 
     def __post_init__(self):
+        check_name(self.name, "sequence name", self.path)   # it names the files written for it
         if self._cache is None:
             self._cache = shared_frame_cache()
         self._frames = set(self.source.frame_numbers())
@@ -292,12 +295,33 @@ class Sequence:
                                f"in {self.path}", path, int(lines[i]))
 
 
+    def check_labelled_boxes(self, frames: np.ndarray, xywh: np.ndarray, lines: np.ndarray, path: Path,
+                             what: str, refuse: bool = True) -> None:
+        """:meth:`check_labelled_frames`, then every box (top-left xywh pixels) must overlap
+        the ``width x height`` frame (touching its edge counts): the first box wholly outside
+        raises :class:`PstrackError` naming the line (with ``refuse=False`` a warning says how
+        many there are: ground truth may hold such boxes)."""
+        self.check_labelled_frames(frames, lines, path, what)
+        b = np.asarray(xywh, np.float64).reshape(-1, 4)
+        out = np.flatnonzero((b[:, 0] > self.width) | (b[:, 1] > self.height) |
+                             (b[:, 0] + b[:, 2] < 0) | (b[:, 1] + b[:, 3] < 0))
+        if not len(out):
+            return
+        i = out[0]
+        msg = (f"{what} row: box ({b[i, 0]:g}, {b[i, 1]:g}, {b[i, 2]:g}, {b[i, 3]:g}) lies wholly outside the "
+               f"{self.width}x{self.height} frame")
+        if refuse:
+            raise PstrackError(msg, path, int(lines[i]))
+        warn(f"{path}:{int(lines[i])}: {msg} ({len(out)} such rows)")
+
+
 def read_seqinfo(path: Path) -> dict[str, str]:
     """Read ``seqinfo.ini``; every key of :data:`SEQINFO_KEYS` must be present."""
     parser = configparser.ConfigParser(interpolation=None)
     parser.optionxform = str
     try:
-        parser.read_string(path.read_text())
+        text = path.read_text()
+        parser.read_string(text)
     except (configparser.Error, UnicodeDecodeError) as exc:
         raise PstrackError(f"malformed seqinfo.ini: {exc}".splitlines()[0], path) from None
     if "Sequence" not in parser:
@@ -308,14 +332,31 @@ def read_seqinfo(path: Path) -> dict[str, str]:
             raise PstrackError(f"seqinfo.ini is missing the key '{key}'", path)
     for key in ("seqLength", "imWidth", "imHeight"):
         try:
-            int(info[key])
+            value = int(info[key])
         except ValueError:
-            raise PstrackError(f"seqinfo.ini key '{key}' is not an integer: {info[key]!r}", path) from None
+            raise PstrackError(f"seqinfo.ini key '{key}' is not an integer: {info[key]!r}", path,
+                               _key_line(text, key)) from None
+        if value < (0 if key == "seqLength" else 1) or value > 2 ** 31:
+            raise PstrackError(f"seqinfo.ini key '{key}' is out of range: {info[key]!r}", path,
+                               _key_line(text, key))
     try:
-        float(info["frameRate"])
+        rate = float(info["frameRate"])
     except ValueError:
-        raise PstrackError(f"seqinfo.ini key 'frameRate' is not a number: {info['frameRate']!r}", path) from None
+        raise PstrackError(f"seqinfo.ini key 'frameRate' is not a number: {info['frameRate']!r}", path,
+                           _key_line(text, "frameRate")) from None
+    if not (math.isfinite(rate) and rate > 0):
+        raise PstrackError(f"seqinfo.ini key 'frameRate' must be a positive number: {info['frameRate']!r}",
+                           path, _key_line(text, "frameRate"))
+    check_name(info["name"], "seqinfo.ini key 'name':", path, _key_line(text, "name"))
     return info
+
+
+def _key_line(text: str, key: str) -> int | None:
+    """1-based line of ``key = ...`` in an ini text (None if not found)."""
+    for lineno, raw in enumerate(text.splitlines(), start=1):
+        if raw.split("=", 1)[0].split(":", 1)[0].strip() == key:
+            return lineno
+    return None
 
 
 def _video_in(folder: Path) -> Path | None:
