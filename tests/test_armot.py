@@ -350,7 +350,7 @@ def test_cli_train_then_track_without_gt(tmp_path, capsys):
         assert isinstance(model, ARMOT) and not model.training and loaded["arch"] == "armot"
         saved = torch.load(run / "model.pt", weights_only=True)
         assert all(torch.equal(v, saved[k]) for k, v in model.state_dict().items())
-        args = ["track", "--model", str(run), "--data", str(data / "nogt"), "--device", "cpu"]
+        args = ["track", "--run", str(run), "--data", str(data / "nogt"), "--device", "cpu"]
         assert main(args + ["--out", str(tmp_path / "tracks")]) == 0
         seqs = find_sequences(data / "nogt")
         assert all((tmp_path / "tracks" / f"{s.name}.txt").is_file() for s in seqs)

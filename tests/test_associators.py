@@ -122,15 +122,15 @@ def test_cli_associator_reaches_the_tracker(monkeypatch, tmp_path):
 
     monkeypatch.setattr(cmd, "track_dataset", fake_track_dataset)
     monkeypatch.setattr(cmd, "read_run_config", lambda path: {"arch": "dense"})
-    assert main(["track", "--model", str(tmp_path / "run"), "--data", str(tmp_path / "d"),
+    assert main(["track", "--run", str(tmp_path / "run"), "--data", str(tmp_path / "d"),
                  "--out", str(tmp_path / "o"), "--associator", "ocsort",
                  "--association", "score_threshold=0.3", "min_iou=0.1", "min_hits=2"]) == 0
     t = got["tracker"]
     assert type(t).__name__ == "OcSortTracker"
     assert (t.score_threshold, t.min_iou, t.min_hits) == (0.3, 0.1, 2)
-    assert main(["track", "--model", str(tmp_path / "run"), "--data", str(tmp_path / "d"),
+    assert main(["track", "--run", str(tmp_path / "run"), "--data", str(tmp_path / "d"),
                  "--out", str(tmp_path / "o"), "--association", "min_iou"]) == 2
-    assert main(["track", "--model", str(tmp_path / "run"), "--data", str(tmp_path / "d"),
+    assert main(["track", "--run", str(tmp_path / "run"), "--data", str(tmp_path / "d"),
                  "--out", str(tmp_path / "o")]) == 0
     assert type(got["tracker"]).__name__ == "ByteTracker"
 

@@ -111,7 +111,7 @@ def test_labels_only_gt_folder_is_scored(tmp_path, capsys):
     assert seq.labels_only and seq.frame_numbers == [] and seq.length == 8
     with pytest.raises(PstrackError, match="no frames"):
         find_sequences(gt_root)                      # training still needs its frames
-    assert main(["eval", "--gt", str(gt_root), "--pred", str(pred), "--benchmark", "mot17"]) == 0
+    assert main(["eval", "--data", str(gt_root), "--tracks", str(pred), "--benchmark", "mot17"]) == 0
     out = capsys.readouterr().out
     assert "SEQ-01" in out and "1.0000" in out
     res = evaluate(gt_root, pred, benchmark="mot17")
@@ -179,7 +179,7 @@ def test_mot17_bad_classes_name_the_line(tmp_path):
         evaluate(gt_root, pred, benchmark="mot17")
     assert err.value.line == 2
     with pytest.raises(SystemExit):
-        main(["eval", "--gt", str(gt_root), "--pred", str(pred), "--benchmark", "kitti"])
+        main(["eval", "--data", str(gt_root), "--tracks", str(pred), "--benchmark", "kitti"])
 
 
 # -- JRDB --------------------------------------------------------------------------------

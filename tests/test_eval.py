@@ -88,7 +88,7 @@ def test_cli_on_tud_campus(tmp_path, capsys):
     preds.mkdir()
     shutil.copy(TUD / "reference" / "tracker.txt", preds / "TUD-Campus.txt")
     out = tmp_path / "res" / "eval.json"
-    assert main(["eval", "--gt", str(TUD), "--pred", str(preds), "--out", str(out)]) == 0
+    assert main(["eval", "--data", str(TUD), "--tracks", str(preds), "--json", str(out)]) == 0
     text = capsys.readouterr().out
     assert "TUD-Campus" in text and "COMBINED" in text and "0.3914" in text
     result = json.loads(out.read_text())
@@ -203,7 +203,7 @@ def test_cli_writes_json(dataset, tmp_path, capsys):
     out = tmp_path / "out.json"
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        assert main(["eval", "--gt", str(dataset), "--pred", str(preds), "--out", str(out)]) == 0
+        assert main(["eval", "--data", str(dataset), "--tracks", str(preds), "--json", str(out)]) == 0
     assert "COMBINED" in capsys.readouterr().out
     result = json.loads(out.read_text())
     assert set(result["sequences"]) == {"seq01", "seq02"}
@@ -221,24 +221,24 @@ def test_prediction_for_unknown_sequence(dataset, tmp_path, capsys):
     preds = tmp_path / "preds"
     write_pred(preds, "seq01", gt_text(dataset, "seq01"))
     bad = write_pred(preds, "seq99", "1,1,0,0,10,10,1,-1,-1,-1\n")
-    err = run_cli_error(capsys, "--gt", dataset, "--pred", preds)
+    err = run_cli_error(capsys, "--data", dataset, "--tracks", preds)
     assert str(bad) in err and "unknown sequence 'seq99'" in err
 
 
 def test_malformed_prediction_line(dataset, tmp_path, capsys):
     preds = tmp_path / "preds"
     bad = write_pred(preds, "seq01", "1,1,6,10,10,10,1,-1,-1,-1\n2,1,abc,10,10,10,1,-1,-1,-1\n")
-    err = run_cli_error(capsys, "--gt", dataset, "--pred", preds)
+    err = run_cli_error(capsys, "--data", dataset, "--tracks", preds)
     assert f"{bad}:2:" in err
 
 
 def test_prediction_outside_the_sequence(dataset, tmp_path, capsys):
     preds = tmp_path / "preds"
     bad = write_pred(preds, "seq01", "1,1,6,10,10,10\n2,1,7,10,10,10\n99,1,7,10,10,10\n")
-    err = run_cli_error(capsys, "--gt", dataset, "--pred", preds)
+    err = run_cli_error(capsys, "--data", dataset, "--tracks", preds)
     assert f"{bad}:3:" in err and "99" in err
 
 
 def test_missing_prediction_folder(dataset, tmp_path, capsys):
-    err = run_cli_error(capsys, "--gt", dataset, "--pred", tmp_path / "nowhere")
+    err = run_cli_error(capsys, "--data", dataset, "--tracks", tmp_path / "nowhere")
     assert "nowhere" in err

@@ -171,7 +171,7 @@ def test_1b_other_commands_refuse_an_input_folder_as_output(ds, trained, capsys,
     args = {"points": ["points", "--data", ds / "data", "--out", ds / "data"],
             "propagate": ["propagate", "--data", ds / "data", "--points", ds / "points_data",
                           "--out", ds / "points_data"],
-            "track": ["track", "--model", trained, "--data", ds / "data", "--out", ds / "data"]}[command]
+            "track": ["track", "--run", trained, "--data", ds / "data", "--out", ds / "data"]}[command]
     fails(capsys, args, "folder", "choose another --out", unchanged=[ds / "data", ds / "points_data"])
 
 
@@ -406,7 +406,7 @@ def test_os_errors_on_output_paths_are_one_line(ds, tmp_path, capsys):
     out = tmp_path / "out"
     (out / "config.yaml").mkdir(parents=True)                   # a folder where a file goes
     fails(capsys, pseudo_args(ds, out), "config.yaml", unchanged=[out])
-    fails(capsys, ["eval", "--gt", ds / "data", "--pred", ds / "pseudo", "--out", out], str(out))
+    fails(capsys, ["eval", "--data", ds / "data", "--tracks", ds / "pseudo", "--json", out], str(out))
     fails(capsys, train_args(ds, a_file), str(a_file))
 
 

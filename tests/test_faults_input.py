@@ -66,9 +66,9 @@ def command(case, base, name, out):
         "points": ["points", "--data", d, "--out", out],
         "pseudo": ["pseudo", "--data", d, "--points", p, "--out", out, "--quiet"],
         "propagate": ["propagate", "--data", d, "--points", p, "--out", out],
-        "track": ["track", "--model", base / "run", "--data", d, "--out", out],
-        "eval": ["eval", "--gt", d, "--pred", t, "--out", out / "eval.json"],
-        "pseudo-eval": ["pseudo-eval", "--gt", d, "--pseudo", ps, "--out", out / "pe.json"],
+        "track": ["track", "--run", base / "run", "--data", d, "--out", out],
+        "eval": ["eval", "--data", d, "--tracks", t, "--json", out / "eval.json"],
+        "pseudo-eval": ["pseudo-eval", "--data", d, "--pseudo", ps, "--json", out / "pe.json"],
         "export-pseudo": ["export", "--pseudo", ps, "--data", d, "--to", "mot", "--out", out],
         "export-tracks": ["export", "--tracks", t, "--data", d, "--to", "yolo", "--out", out, "--no-images"],
         "train": ["train", "--data", d, "--points", p, "--pseudo", ps, "--out", out, "--config",
@@ -279,12 +279,12 @@ def test_3_a_report_never_lands_on_an_input_file(base, case, capsys):
                        (case / "data" / "eval.json", "inside the gt folder"),
                        (case / "points" / f"{SEQ}.txt", "not a JSON report"),
                        (pseudo_file, "pseudo-box folder")):
-        args = ["eval", "--gt", case / "data", "--pred", case / "tracks", "--out", out]
+        args = ["eval", "--data", case / "data", "--tracks", case / "tracks", "--json", out]
         fails(capsys, args, out, words, unchanged=[case / "pseudo", case / "points", case / "tracks"])
     notes = case / "notes.txt"
     notes.write_text("my notes\n")
-    fails(capsys, ["eval", "--gt", case / "data", "--pred", case / "tracks", "--out", notes], "not a JSON report")
-    fails(capsys, ["pseudo-eval", "--gt", case / "data", "--pseudo", case / "pseudo", "--out", pseudo_file],
+    fails(capsys, ["eval", "--data", case / "data", "--tracks", case / "tracks", "--json", notes], "not a JSON report")
+    fails(capsys, ["pseudo-eval", "--data", case / "data", "--pseudo", case / "pseudo", "--json", pseudo_file],
           "inside the pseudo-box folder", unchanged=[case / "pseudo"])
     assert notes.read_text() == "my notes\n"
 

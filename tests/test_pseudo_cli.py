@@ -48,7 +48,7 @@ def test_pseudo_writes_files_and_config(dataset, tmp_path):
     assert all(len(line.split(",")) == 9 for line in (out / f"{names[0]}.txt").read_text().splitlines())
     assert np.all((t.score >= 0) & (t.score <= 1))
     # pseudo-eval prints and writes JSON
-    rc = main(["pseudo-eval", "--gt", str(dataset / "data"), "--pseudo", str(out), "--out", str(tmp_path / "q.json")])
+    rc = main(["pseudo-eval", "--data", str(dataset / "data"), "--pseudo", str(out), "--json", str(tmp_path / "q.json")])
     assert rc == 0
     q = json.loads((tmp_path / "q.json").read_text())
     assert set(q["sequences"]) == set(names)

@@ -123,7 +123,7 @@ def test_track_shards_are_disjoint_and_equal_the_whole_run(dataset, tmp_path):
     with torch.no_grad():
         model.heads.heatmap[-1].bias.fill_(6.0)
     torch.save(model.state_dict(), run / "model.pt")
-    base = ["track", "--model", str(run), "--data", str(dataset / "data"), "--device", "cpu"]
+    base = ["track", "--run", str(run), "--data", str(dataset / "data"), "--device", "cpu"]
     n = torch.get_num_threads()
     torch.set_num_threads(1)
     try:

@@ -152,7 +152,7 @@ def test_cli_fits_a_template_on_pseudo_boxes_and_pseudo_uses_it(tmp_path, capsys
     d, p = str(tmp_path / "data"), str(tmp_path / "points")
     assert main(["pseudo", "--data", d, "--points", p, "--out", str(tmp_path / "pseudo"), "--quiet"]) == 0
     assert main(["size-template", "--data", d, "--pseudo", str(tmp_path / "pseudo"),
-                 "--out", str(tmp_path / "t.npz"), "--frames", "4"]) == 0
+                 "--template", str(tmp_path / "t.npz"), "--max-frames", "4"]) == 0
     t = st.load_size_template(tmp_path / "t.npz")
     assert t.n_positives > 0 and 0.1 < t.aspect < 2
     capsys.readouterr()

@@ -124,7 +124,7 @@ def test_bad_settings_raise():
 
 def test_cli(tmp_path, capsys):
     out = tmp_path / "ds"
-    small = ["--frames", "3", "--objects", "2", "--width", "64", "--height", "48"]
+    small = ["--length", "3", "--objects", "2", "--width", "64", "--height", "48"]
     assert main(["synth", "--out", str(out), "--seqs", "2", *small]) == 0
     assert sorted(p.name for p in out.iterdir()) == ["config.yaml", "seqmaps", "synth-001", "synth-002"]
     assert main(["synth", "--out", str(out), *small]) == 2          # not empty, no --overwrite

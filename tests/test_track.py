@@ -113,7 +113,7 @@ def test_track_dataset_smooths_each_sequence_at_its_frame_rate(tmp_path, run_dir
 def test_track_command_writes_mot_and_video(tmp_path, run_dir, capsys):
     data = make_sequence(tmp_path / "data", frames=4, width=64, height=48)
     out = tmp_path / "tracks"
-    assert main(["track", "--model", str(run_dir), "--data", str(data), "--out", str(out), "--render",
+    assert main(["track", "--run", str(run_dir), "--data", str(data), "--out", str(out), "--render",
                  "--device", "cpu"]) == 0
     printed = capsys.readouterr().out
     assert "detector" in printed and "association" in printed and "fps" in printed
@@ -128,7 +128,7 @@ def test_track_command_writes_mot_and_video(tmp_path, run_dir, capsys):
 
 def test_track_a_bare_video(tmp_path, run_dir):
     folder = make_sequence(tmp_path / "v", frames=5, width=64, height=48, video=True)
-    assert main(["track", "--model", str(run_dir), "--data", str(folder / "seq01.avi"),
+    assert main(["track", "--run", str(run_dir), "--data", str(folder / "seq01.avi"),
                  "--out", str(tmp_path / "t"), "--device", "cpu"]) == 0
     assert (tmp_path / "t" / "seq01.txt").is_file()
 
@@ -138,7 +138,7 @@ def test_track_weights_flag_tracks_with_the_given_state_dict(tmp_path, run_dir, 
     silent = torch.load(run_dir / "model.pt")
     silent["heads.heatmap.2.bias"] = torch.full_like(silent["heads.heatmap.2.bias"], -20.0)
     torch.save(silent, run_dir / "val_best.pt")           # a chosen checkpoint that detects nothing
-    args = ["track", "--model", str(run_dir), "--data", str(data), "--device", "cpu"]
+    args = ["track", "--run", str(run_dir), "--data", str(data), "--device", "cpu"]
     assert main(args + ["--out", str(tmp_path / "a")]) == 0
     assert (tmp_path / "a" / "seq01.txt").read_text().strip()          # model.pt: tracks
     assert main(args + ["--out", str(tmp_path / "b"), "--weights", str(run_dir / "val_best.pt")]) == 0
@@ -149,7 +149,7 @@ def test_track_weights_flag_tracks_with_the_given_state_dict(tmp_path, run_dir, 
 
 def test_track_rejects_a_folder_that_is_no_run(tmp_path, capsys):
     data = make_sequence(tmp_path / "data", frames=2)
-    assert main(["track", "--model", str(tmp_path), "--data", str(data), "--out", str(tmp_path / "o")]) == 2
+    assert main(["track", "--run", str(tmp_path), "--data", str(data), "--out", str(tmp_path / "o")]) == 2
     assert "not a training run" in capsys.readouterr().err
 
 
@@ -343,7 +343,7 @@ def test_track_dataset_uses_the_default_byte_thresholds(tmp_path, run_dir, monke
 def test_track_command_bf16_writes_the_same_format(tmp_path, run_dir, capsys):
     data = make_sequence(tmp_path / "data", frames=4, width=64, height=48)
     out = tmp_path / "tracks"
-    assert main(["track", "--model", str(run_dir), "--data", str(data), "--out", str(out),
+    assert main(["track", "--run", str(run_dir), "--data", str(data), "--out", str(out),
                  "--precision", "bf16", "--device", "cpu"]) == 0
     rows = (out / "seq01.txt").read_text().splitlines()
     assert rows and all(r.endswith(",-1,-1,-1") and len(r.split(",")) == 10 for r in rows)
@@ -391,12 +391,12 @@ def test_bad_precisions_are_refused():
 def test_track_command_flip_test(tmp_path, run_dir, capsys):
     data = make_sequence(tmp_path / "data", frames=4, width=64, height=48)
     out = tmp_path / "tracks"
-    assert main(["track", "--model", str(run_dir), "--data", str(data), "--out", str(out), "--flip-test",
+    assert main(["track", "--run", str(run_dir), "--data", str(data), "--out", str(out), "--flip-test",
                  "--device", "cpu"]) == 0
     assert (out / "seq01.txt").is_file()
-    assert main(["track", "--model", str(run_dir), "--data", str(data), "--out", str(tmp_path / "nms"),
+    assert main(["track", "--run", str(run_dir), "--data", str(data), "--out", str(tmp_path / "nms"),
                  "--nms-iou", "0.5", "--device", "cpu"]) == 0
     assert (tmp_path / "nms" / "seq01.txt").is_file()
     with pytest.raises(SystemExit):
-        main(["track", "--model", str(run_dir), "--data", str(data), "--out", str(out), "--nms-iou", "1"])
+        main(["track", "--run", str(run_dir), "--data", str(data), "--out", str(out), "--nms-iou", "1"])
     assert "NMS IoU must be a number in [0, 1)" in capsys.readouterr().err

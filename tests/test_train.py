@@ -350,7 +350,7 @@ def test_motip_cli_train_then_track(motip_run, motip_data, tmp_path, capsys):
 
     capsys.readouterr()
     out = tmp_path / "tracks"
-    args = ["track", "--model", str(motip_run), "--data", str(motip_data / "nogt"), "--device", "cpu"]
+    args = ["track", "--run", str(motip_run), "--data", str(motip_data / "nogt"), "--device", "cpu"]
     assert main(args + ["--out", str(out)]) == 0
     assert "ID decoder" in capsys.readouterr().out
     seqs = find_sequences(motip_data / "nogt")

@@ -18,6 +18,7 @@ from pstrack.eval.metrics import evaluate, format_table
 from pstrack.eval.ospa import DEFAULT_CUTOFF, DEFAULT_ORDER
 from pstrack.folder_kind import check_report_file
 from pstrack.fsutil import atomic_write_text
+from pstrack.commands import add_renamed
 
 
 @dataclass
@@ -35,9 +36,10 @@ class EvalConfig:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--gt", help="dataset root or one sequence folder (gt from gt/gt.txt)")
-    p.add_argument("--pred", help="folder of <sequence name>.txt tracker output (MOT format)")
-    p.add_argument("--out", help="write the figures as JSON to this file")
+    add_renamed(p, "--data", "--gt", dest="gt", help="dataset root or one sequence folder (gt from gt/gt.txt)")
+    add_renamed(p, "--tracks", "--pred", dest="pred",
+                help="folder of <sequence name>.txt tracker output (MOT format)")
+    add_renamed(p, "--json", "--out", dest="out", help="write the figures as JSON to this file")
     p.add_argument("--split", help="dataset split to score (e.g. train)")
     p.add_argument("--seqmap", help="seqmap file (or the name of one in <gt>/seqmaps/)")
     p.add_argument("--ospa-cutoff", type=float, help=f"OSPA cutoff c (default {DEFAULT_CUTOFF})")
@@ -51,7 +53,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run_eval(cfg: EvalConfig) -> dict:
     """Evaluate as ``cfg`` says, print the table to stdout, write ``cfg.out`` (JSON)."""
     if not cfg.gt or not cfg.pred:
-        raise PstrackError("both --gt and --pred are needed")
+        raise PstrackError("both --data (the gt) and --tracks are needed")
     if cfg.ospa_cutoff <= 0 or cfg.ospa_order < 1:
         raise PstrackError(f"OSPA needs cutoff > 0 and order >= 1 (got c={cfg.ospa_cutoff}, "
                            f"p={cfg.ospa_order})")

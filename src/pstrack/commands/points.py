@@ -20,13 +20,14 @@ from pstrack.labels.points import (
 )
 from pstrack.folder_kind import writing_folder
 from pstrack.locks import refuse_input_as_output
+from pstrack.commands import add_renamed
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", required=True, help="dataset root or one sequence folder")
     p.add_argument("--out", required=True, help="folder to write <sequence>.txt point files to")
-    p.add_argument("--noise-sigma", type=float, default=0.0,
-                   help="std of Gaussian noise added per axis, pixels (default 0: exact centres)")
+    add_renamed(p, "--click-noise-px", "--noise-sigma", dest="noise_sigma", type=float, default=0.0,
+                help="std of Gaussian noise added to each click per axis, pixels (default 0: exact centres)")
     p.add_argument("--seed", type=int, default=0, help="seed of the noise (default 0)")
     p.add_argument("--split", default=None, help="dataset split to use (e.g. train)")
     p.add_argument("--every", type=int, default=1,

@@ -21,14 +21,15 @@ from pstrack.eval.pseudo_quality import pseudo_quality, summarise
 from pstrack.folder_kind import check_report_file
 from pstrack.fsutil import atomic_write_text
 from pstrack.labels.pseudo_boxes import pseudo_path, read_pseudo
+from pstrack.commands import add_renamed
 
 _FIELDS = ("n_gt", "n_matched", "n_failed", "mean_iou", "frac_iou50", "frac_iou70", "spearman")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--gt", required=True, help="dataset root with gt/gt.txt per sequence")
+    add_renamed(p, "--data", "--gt", dest="gt", required=True, help="dataset root with gt/gt.txt per sequence")
     p.add_argument("--pseudo", required=True, help="pseudo-box folder (<sequence>.txt)")
-    p.add_argument("--out", help="write the figures as JSON to this file")
+    add_renamed(p, "--json", "--out", dest="out", help="write the figures as JSON to this file")
 
 
 def run(args: argparse.Namespace) -> int:

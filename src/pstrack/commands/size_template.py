@@ -20,13 +20,15 @@ from pstrack.data.sequence import find_sequences
 from pstrack.errors import PstrackError
 from pstrack.folder_kind import check_report_file
 from pstrack.labels.pseudo_boxes import pseudo_path, read_pseudo
+from pstrack.commands import add_renamed
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", required=True, help="dataset root of the sequences the pseudo boxes label")
     p.add_argument("--pseudo", required=True, help="pseudo-box folder (<sequence>.txt)")
-    p.add_argument("--out", required=True, help="the template file to write (.npz)")
-    p.add_argument("--frames", type=int, default=160, help="frames (spread over the sequences) to learn from")
+    add_renamed(p, "--template", "--out", dest="out", required=True, help="the template file to write (.npz)")
+    add_renamed(p, "--max-frames", "--frames", dest="frames", type=int, default=160,
+                help="how many frames (spread over the sequences) to learn from (default 160)")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -12,6 +12,7 @@ import time
 
 from pstrack.config import resolve_config
 from pstrack.data.synthetic import SynthConfig, write_dataset
+from pstrack.commands import add_renamed
 
 # flag destination -> SynthConfig field
 _FLAGS = {"seqs": "num_seqs", "frames": "num_frames", "objects": "num_objects", "seed": "seed",
@@ -25,7 +26,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="dataset root to write (empty or absent)")
     parser.add_argument("--config", help="YAML file of SynthConfig keys (flags override it)")
     parser.add_argument("--seqs", type=int, help=f"number of sequences (default {d.num_seqs})")
-    parser.add_argument("--frames", type=int, help=f"frames per sequence (default {d.num_frames})")
+    add_renamed(parser, "--length", "--frames", dest="frames", type=int,
+                help=f"frames per sequence (default {d.num_frames})")
     parser.add_argument("--objects", type=int, help=f"figures per sequence (default {d.num_objects})")
     parser.add_argument("--seed", type=int, help=f"master seed (default {d.seed})")
     parser.add_argument("--width", type=int, help=f"frame width in pixels (default {d.width})")

@@ -33,10 +33,12 @@ from pstrack.runs import read_run_config, run_arch
 from pstrack.track.dataset import ASSOCIATORS, MOTIP_THRESHOLDS, track_dataset
 from pstrack.track.interpolate import DEFAULT_MAX_GAP
 from pstrack.track.smoothing import DEFAULT_SMOOTH_SECONDS, check_smooth_seconds
+from pstrack.commands import add_renamed
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--model", required=True, help="training run folder (holds model.pt, config.yaml)")
+    add_renamed(p, "--run", "--model", dest="model", required=True, metavar="RUN",
+                help="training run folder (holds model.pt, config.yaml)")
     p.add_argument("--weights", default=None,
                    help="a state dict of the run's model to track with instead of RUN/model.pt (the last "
                         "epoch), e.g. RUN/val_best.pt, the checkpoint a pipeline chose on validation frames")

@@ -20,6 +20,7 @@ from pstrack.errors import PstrackError
 from pstrack.folder_kind import writing_folder
 from pstrack.runs import ARCHS
 from pstrack.train import TrainConfig, ddp, load_train_config, train
+from pstrack.commands import add_renamed
 
 # flag destination -> TrainConfig field
 _FLAGS = {"arch": "arch", "data": "data", "split": "split", "seqmap": "seqmap", "labels": "labels",
@@ -69,7 +70,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device", choices=("auto", "cpu", "cuda"), help="default auto")
     parser.add_argument("--amp", choices=("auto", "bf16", "fp16", "off"),
                         help="mixed precision (default auto: on a GPU bf16, or fp16 where it has no bf16; on a CPU bf16 only where it has bf16 units, else float32)")
-    parser.add_argument("--workers", type=int, help="data-loader worker processes (default 0)")
+    add_renamed(parser, "--loader-workers", "--workers", dest="workers", type=int,
+                help="data-loader worker processes per training process (default 0)")
     parser.add_argument("--threads", type=int, help="torch CPU threads (default: torch's choice)")
     parser.add_argument("--seed", type=int, help=f"random seed (default {d.seed})")
     parser.add_argument("--no-augment", dest="augment", action="store_false", default=None,
