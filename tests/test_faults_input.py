@@ -73,7 +73,7 @@ def command(case, base, name, out):
         "export-tracks": ["export", "--tracks", t, "--data", d, "--to", "yolo", "--out", out, "--no-images"],
         "train": ["train", "--data", d, "--points", p, "--pseudo", ps, "--out", out, "--config",
                   base / "tiny.yaml", *TRAIN_TINY],
-        "size-template": ["size-template", "--data", d, "--pseudo", ps, "--out", out / "t.json"],
+        "size-template": ["size-template", "--data", d, "--pseudo", ps, "--template", out / "t.json"],
         "show-pseudo": ["show", "pseudo", "--data", d, "--pseudo", ps, "--points", p, "--out", out],
     }[name]
 

@@ -160,7 +160,7 @@ def test_cli_fits_a_template_on_pseudo_boxes_and_pseudo_uses_it(tmp_path, capsys
                  "--size-template", str(tmp_path / "t.npz")]) == 0
     assert "box sizes from the" in capsys.readouterr().out
     # a folder without pseudo boxes: one line naming it, exit 2
-    assert main(["size-template", "--data", d, "--pseudo", str(tmp_path / "none"), "--out",
+    assert main(["size-template", "--data", d, "--pseudo", str(tmp_path / "none"), "--template",
                  str(tmp_path / "u.npz")]) == 2
     assert "no sequence of the dataset has a pseudo-box file" in capsys.readouterr().err
 
