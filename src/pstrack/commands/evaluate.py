@@ -42,8 +42,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_renamed(p, "--json", "--out", dest="out", help="write the figures as JSON to this file")
     p.add_argument("--split", help="dataset split to score (e.g. train)")
     p.add_argument("--seqmap", help="seqmap file (or the name of one in <gt>/seqmaps/)")
-    p.add_argument("--ospa-cutoff", type=float, help=f"OSPA cutoff c (default {DEFAULT_CUTOFF})")
-    p.add_argument("--ospa-order", type=float, help=f"OSPA order p (default {DEFAULT_ORDER})")
+    adv = p.add_argument_group("advanced", "ablation switches and tuning knobs; the defaults are the paper's and the benchmarks'")
+    adv.add_argument("--ospa-cutoff", type=float, help=f"OSPA cutoff c (default {DEFAULT_CUTOFF})")
+    adv.add_argument("--ospa-order", type=float, help=f"OSPA order p (default {DEFAULT_ORDER})")
     p.add_argument("--benchmark", choices=BENCHMARKS,
                    help="score as this benchmark's own toolkit does (default generic: gt rows with "
                         "conf 0 dropped, nothing else)")

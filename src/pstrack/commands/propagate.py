@@ -37,15 +37,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="expected keyframe spacing K: only checked (keyframes are the frames present)")
     p.add_argument("--max-gap", dest="max_gap", type=int,
                    help="longest gap between two keyframes of a track that is filled, frames (default 3*K)")
-    p.add_argument("--tau", type=float,
+    adv = p.add_argument_group("advanced", "ablation switches and tuning knobs; the defaults are the paper's and the benchmarks'")
+    adv.add_argument("--tau", type=float,
                    help=f"confidence decay: conf = exp(-d / tau), d frames to the keyframe (default {d.tau:g})")
-    p.add_argument("--flow-radius", dest="flow_radius", type=float,
+    adv.add_argument("--flow-radius", dest="flow_radius", type=float,
                    help=f"flow: half side of the tracked grid around a point, pixels (default {f.radius:g})")
-    p.add_argument("--flow-grid", dest="flow_grid", type=int,
+    adv.add_argument("--flow-grid", dest="flow_grid", type=int,
                    help=f"flow: grid points per side (default {f.grid})")
-    p.add_argument("--flow-fb-max", dest="flow_fb_max", type=float,
+    adv.add_argument("--flow-fb-max", dest="flow_fb_max", type=float,
                    help=f"flow: largest forward-backward error of a tracked grid point, pixels (default {f.fb_max:g})")
-    p.add_argument("--flow-end-max", dest="flow_end_max", type=float,
+    adv.add_argument("--flow-end-max", dest="flow_end_max", type=float,
                    help=f"flow: a track missing the other keyframe's click by more is not used, pixels "
                         f"(default {f.end_max:g})")
     p.add_argument("--config", help="YAML file of PropagateConfig keys (flags override it)")

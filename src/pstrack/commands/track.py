@@ -55,22 +55,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--shard", default=None,
                    help="I/N (0 <= I < N) or auto (Slurm array / torchrun env): track only this "
                         "shard's sequences (whole sequences, balanced by length) into --out")
-    p.add_argument("--embeddings", action="store_true",
+    adv = p.add_argument_group("advanced", "ablation switches and tuning knobs; the defaults are the paper's and the benchmarks'")
+    adv.add_argument("--embeddings", action="store_true",
                    help="dense runs: fuse the detector's identity embeddings into association "
                         "(re-find lost tracks; BYTE only)")
     p.add_argument("--associator", default="byte", choices=list(ASSOCIATORS),
                    help="dense runs: byte (pstrack's BYTE, default), sort or ocsort (roboflow "
                         "`trackers`, optional extra: pip install -e '.[trackers]')")
-    p.add_argument("--association", nargs="+", default=[], metavar="KEY=VALUE",
+    adv.add_argument("--association", nargs="+", default=[], metavar="KEY=VALUE",
                    help="dense runs: the associator's parameters, e.g. high_score_threshold=0.3 "
                         "new_track_threshold=0.4 (byte) or score_threshold=0.3 min_iou=0.1 (sort, "
                         "ocsort); scores in [0, 1], IoU 0-1, buffers in frames at 30 fps")
-    p.add_argument("--fill-gaps", dest="fill_gaps", type=_frames_at_least_0, default=DEFAULT_MAX_GAP,
+    adv.add_argument("--fill-gaps", dest="fill_gaps", type=_frames_at_least_0, default=DEFAULT_MAX_GAP,
                    metavar="FRAMES",
                    help="fill gaps of at most FRAMES frames inside a track by linear interpolation between "
                         f"its boxes either side (an offline step over the finished tracks; default "
                         f"{DEFAULT_MAX_GAP}; 0 writes only what the associator output, frame by frame)")
-    p.add_argument("--smooth-seconds", dest="smooth_seconds", type=_smooth_seconds,
+    adv.add_argument("--smooth-seconds", dest="smooth_seconds", type=_smooth_seconds,
                    default=DEFAULT_SMOOTH_SECONDS, metavar="SECONDS",
                    help="then smooth each track's boxes over time: each box coordinate becomes the value of a "
                         "Gaussian-weighted local line fit through the track's boxes, standard deviation SECONDS "
@@ -79,7 +80,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--flip-test", dest="flip_test", action="store_true",
                    help="dense runs: fuse each frame's detector outputs with those of its mirror image "
                         "(twice the detector's time)")
-    p.add_argument("--nms-iou", dest="nms_iou", type=_nms_iou, default=DEFAULT_NMS_IOU, metavar="IOU",
+    adv.add_argument("--nms-iou", dest="nms_iou", type=_nms_iou, default=DEFAULT_NMS_IOU, metavar="IOU",
                    help="dense runs: drop a detection whose box overlaps a better-scoring one by more than "
                         f"this IoU (greedy box NMS after the heat-map peaks; default {DEFAULT_NMS_IOU:g}; "
                         "0: none)")

@@ -74,8 +74,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                 help="data-loader worker processes per training process (default 0)")
     parser.add_argument("--threads", type=int, help="torch CPU threads (default: torch's choice)")
     parser.add_argument("--seed", type=int, help=f"random seed (default {d.seed})")
-    parser.add_argument("--no-augment", dest="augment", action="store_false", default=None,
-                        help="train without augmentation")
     parser.add_argument("--no-cache-frames", dest="cache_frames", action="store_false", default=None,
                         help="read each training frame from disk when drawn instead of keeping all "
                              "resized frames in memory (large image-folder datasets)")
@@ -83,10 +81,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("model (DetectorConfig, or MotipConfig for --arch motip)")
     g.add_argument("--backbone", help="resnet18, resnet34 or resnet50 (default: resnet18 dense, resnet50 motip)")
     g.add_argument("--pretrained", help="'torchvision' or a state-dict file for the backbone")
-    g.add_argument("--box-loss", dest="box_loss", choices=("ugl", "ugl-laplace", "l1", "giou"),
+    adv = parser.add_argument_group("advanced", "ablation switches and tuning knobs; the defaults are the paper's and the benchmarks'")
+    adv.add_argument("--box-loss", dest="box_loss", choices=("ugl", "ugl-laplace", "l1", "giou"),
                    help="default ugl (the paper's Gaussian NLL); ugl-laplace: the same weighting, Laplace likelihood")
-    g.add_argument("--no-pewa", dest="use_pewa", action="store_false", default=None,
+    adv.add_argument("--no-pewa", dest="use_pewa", action="store_false", default=None,
                    help="train without PEWA")
+    adv.add_argument("--no-augment", dest="augment", action="store_false", default=None,
+                     help="train without augmentation")
 
 
 def run(args: argparse.Namespace) -> int:
