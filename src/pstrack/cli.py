@@ -97,7 +97,19 @@ def reference_markdown() -> str:
                     text += f" (one of: {', '.join(map(str, action.choices))})"
                 cell = text.replace("|", "\\|")
                 lines.append(f"| `{flags}` | {cell} |")
+    lines += ["", "## Environment variables", "", "| variable | meaning |", "|---|---|"]
+    lines += [f"| `{name}` | {meaning} |" for name, meaning in ENVIRONMENT.items()]
     return "\n".join(lines) + "\n"
+
+
+# the environment variables pstrack reads, for docs/cli.md
+ENVIRONMENT = {
+    "PSTRACK_FRAME_CACHE_MB": "memory for decoded frames shared by all open sequences of a process, "
+                              "in MB (default 2048)",
+    "PSTRACK_PEWA_COMPILE": "compile PEWA's wavelet arithmetic with torch.compile in training: `auto` "
+                            "(default: for feature maps large enough to pay for the compilation), `1` "
+                            "always, `0` never",
+}
 
 
 def main(argv: list[str] | None = None) -> int:
