@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("pstrack.commands.demo", "run the pipeline end to end on synthetic data"),
     "pseudo": ("pstrack.commands.pseudo", "points -> pseudo boxes with quality scores (TFP)"),
     "pseudo-eval": ("pstrack.commands.pseudo_eval", "score pseudo boxes against gt boxes"),
+    "fetch-model": ("pstrack.commands.fetch_model", "fetch a pretrained model file (blazepose: TFP's person segmenter)"),
     "size-template": ("pstrack.commands.size_template", "fit a person-size template on pseudo boxes (for pseudo --size-template)"),
     "show": ("pstrack.commands.show", "draw labels on frames (show pseudo: pseudo boxes, Fig. 4)"),
     "train": ("pstrack.commands.train", "train a point-supervised detector"),

@@ -56,7 +56,7 @@ logger = logging.getLogger("pstrack")
 
 # keys that do not change the output (a resumed run may differ in them); the input
 # folders are recorded by content, not by path
-_RUN_ONLY = ("workers", "device", "data", "points", "out")
+_RUN_ONLY = ("workers", "device", "data", "points", "out", "segmenter_threads")
 RECORDS = "fingerprints"
 
 
@@ -68,8 +68,14 @@ class PseudoConfig(TFPConfig):
         data: dataset root (any layout :func:`~pstrack.data.sequence.find_sequences` reads).
         points: points folder (``<seq>.txt`` per sequence).
         out: output folder.
-        segmenter: ``grabcut`` | ``sam`` | ``sam2`` | ``sam3``.
+        segmenter: ``grabcut`` | ``blazepose`` | ``auto`` | ``sam`` | ``sam2`` | ``sam3``;
+            ``auto``: per sequence, TFP with ``grabcut`` and with ``blazepose`` (where LiteRT and
+            its model file are present; else ``grabcut`` alone), keeping the one whose
+            second-pass masks agree better with their own motion prior (:func:`choose_table`).
         checkpoint: weights file for ``sam`` / ``sam2`` / ``sam3``.
+        segmenter_weights: the BlazePose model file (``None``: an installed mediapipe's or
+            the one ``pstrack fetch-model blazepose`` wrote, :mod:`pstrack.pseudo.model_files`).
+        segmenter_threads: CPU threads of the BlazePose backend.
         device: ``auto`` | ``cpu`` | ``cuda``.
         workers: processes (sequences are split across them).
         motion: GrabCut's motion cue from a median background: ``auto`` (when the camera
@@ -93,6 +99,8 @@ class PseudoConfig(TFPConfig):
     out: str = ""
     segmenter: str = "grabcut"
     checkpoint: str | None = None
+    segmenter_weights: str | None = None
+    segmenter_threads: int = 2
     device: str = "auto"
     workers: int = 1
     motion: str = "auto"
@@ -115,8 +123,10 @@ class PseudoConfig(TFPConfig):
         problems = []
         if self.motion not in ("auto", "on", "off"):
             problems.append(f"motion must be auto, on or off, not {self.motion!r}")
-        if self.segmenter not in SEGMENTERS:
-            problems.append(f"segmenter must be one of {', '.join(SEGMENTERS)}, not {self.segmenter!r}")
+        if self.segmenter not in SEGMENTERS + ("auto",):
+            problems.append(f"segmenter must be auto or one of {', '.join(SEGMENTERS)}, not {self.segmenter!r}")
+        if self.segmenter_threads < 1:
+            problems.append(f"segmenter_threads must be at least 1, not {self.segmenter_threads!r}")
         if self.workers < 1:
             problems.append(f"workers must be at least 1, not {self.workers!r}")
         for key in ("tau_dist", "max_negatives", "size_window", "max_gap", "min_box_area",
@@ -137,9 +147,25 @@ def tfp_config(cfg: PseudoConfig) -> TFPConfig:
     return TFPConfig(**{f.name: getattr(cfg, f.name) for f in dataclasses.fields(TFPConfig)})
 
 
-def make_segmenter(cfg: PseudoConfig):
-    """The segmenter a config names (see :func:`pstrack.pseudo.segmenters.build_segmenter`)."""
-    if cfg.segmenter == "grabcut":
+def candidate_segmenters(cfg: PseudoConfig) -> tuple[str, ...]:
+    """The segmenters TFP runs for each sequence: the one the config names, or for
+    ``auto`` ``grabcut`` and, where LiteRT and the BlazePose model file are present,
+    ``blazepose``."""
+    if cfg.segmenter != "auto":
+        return (cfg.segmenter,)
+    from pstrack.pseudo.model_files import blazepose_available
+
+    return ("grabcut", "blazepose") if blazepose_available(cfg.segmenter_weights) else ("grabcut",)
+
+
+def make_segmenter(cfg: PseudoConfig, name: str | None = None):
+    """The segmenter ``name`` (default: the config's; for ``auto`` the last of
+    :func:`candidate_segmenters`) with the config's settings (see
+    :func:`pstrack.pseudo.segmenters.build_segmenter`)."""
+    name = name or candidate_segmenters(cfg)[-1]
+    if name == "blazepose":
+        return build_segmenter("blazepose", cfg.segmenter_weights, threads=cfg.segmenter_threads)
+    if name == "grabcut":
         return build_segmenter("grabcut", iterations=cfg.grabcut_iterations,
                                motion_iterations=cfg.grabcut_motion_iterations,
                                max_side=cfg.grabcut_max_side, default_height=cfg.grabcut_default_height,
@@ -150,7 +176,7 @@ def make_segmenter(cfg: PseudoConfig):
         options["model_type"] = cfg.sam_model_type
     if cfg.segmenter == "sam2" and cfg.sam2_config:
         options["config"] = cfg.sam2_config
-    return build_segmenter(cfg.segmenter, cfg.checkpoint, cfg.device, **options)
+    return build_segmenter(name, cfg.checkpoint, cfg.device, **options)
 
 
 def _check(cfg: PseudoConfig) -> None:
@@ -167,6 +193,14 @@ def sequence_record(cfg: PseudoConfig, seq) -> dict:
     """What a sequence's pseudo boxes are made from: the settings that shape them and
     digests of the sequence's points file and frames (see :mod:`pstrack.fingerprint`)."""
     settings = {k: v for k, v in config_to_dict(cfg).items() if k not in _RUN_ONLY}
+    run = candidate_segmenters(cfg)
+    settings.pop("segmenter_weights", None)
+    if cfg.segmenter == "auto":
+        settings["segmenters_run"] = list(run)
+    if "blazepose" in run:
+        from pstrack.pseudo.model_files import require_blazepose
+
+        settings["segmenter_weights"] = file_digest(require_blazepose(cfg.segmenter_weights))
     if cfg.checkpoint:
         ck = Path(cfg.checkpoint)
         settings["checkpoint"] = [ck.name, ck.stat().st_size if ck.is_file() else None]
@@ -189,9 +223,62 @@ def record_path(out: str | Path, name: str) -> Path:
 
 def process_sequence(cfg: PseudoConfig, seq, segmenter=None, progress=None) -> Path:
     """Pseudo boxes of one :class:`~pstrack.data.sequence.Sequence`, written atomically to
-    ``<out>/<name>.txt``; returns that path."""
+    ``<out>/<name>.txt``; returns that path. ``segmenter``: a segmenter, or ``{name:
+    segmenter}`` of :func:`candidate_segmenters` (default: made from the config); with
+    several, TFP runs with each and :func:`choose_table` keeps one."""
     points = load_sequence_points(cfg.points, seq)
-    seg = segmenter if segmenter is not None else make_segmenter(cfg)
+    segs = segmenter if isinstance(segmenter, dict) else (
+        {cfg.segmenter: segmenter} if segmenter is not None
+        else {n: make_segmenter(cfg, n) for n in candidate_segmenters(cfg)})
+    runs = {name: run_tfp(cfg, seq, points, seg, progress) for name, seg in segs.items()}
+    name, why = choose_table({n: r[0] for n, r in runs.items()})
+    table, tfp, bg, on_motion = runs[name]
+    path = write_pseudo(pseudo_path(cfg.out, seq.name), table)
+    summary = tfp_summary(tfp, bg, on_motion)
+    summary.update(segmenter=name, segmenter_why=why)
+    logger.info(f"pseudo {seq.name}: " + summary_line(summary))
+    return path
+
+
+def segmenter_line(cfg: PseudoConfig) -> str:
+    """One line saying which segmenter(s) TFP uses and how to change that."""
+    run = candidate_segmenters(cfg)
+    if cfg.segmenter != "auto":
+        return f"pseudo: segmenter {run[0]}"
+    if len(run) == 1:
+        return ("pseudo: segmenter grabcut (the pretrained blazepose needs LiteRT and its model file: "
+                "pip install 'pstrack[pretrained]'; pstrack fetch-model blazepose)")
+    return ("pseudo: segmenters grabcut and blazepose, per sequence the one whose masks agree better "
+            "with their motion prior (--segmenter grabcut: the offline one only)")
+
+
+def choose_table(tables: dict) -> tuple[str, str]:
+    """Which of several TFP runs of one sequence to keep (no gt): the one whose second-pass
+    masks agree best with their own per-track smoothed prior, the mean ``iou_prior`` of its
+    rows (masks that follow the person from frame to frame agree with it; masks that jump
+    between a person, a part of one and a group do not); within 0.005, the later candidate.
+
+    Args:
+        tables: ``{segmenter name: PseudoTable}`` in candidate order.
+
+    Returns:
+        ``(name, why)``: the chosen name and a line giving each candidate's agreement.
+    """
+    names = list(tables)
+    if len(names) == 1:
+        return names[0], "the only candidate"
+    agree = {n: float(np.mean(t.iou_prior)) if len(t) else 0.0 for n, t in tables.items()}
+    best = names[0]
+    for n in names[1:]:
+        if agree[n] >= agree[best] - 0.005:
+            best = n
+    return best, "agreement with the motion prior " + ", ".join(f"{n} {a:.3f}" for n, a in agree.items())
+
+
+def run_tfp(cfg: PseudoConfig, seq, points, seg, progress=None):
+    """One TFP run of a sequence with segmenter ``seg`` (GrabCut gets the background of the
+    labelled frames when the config and the camera allow). Returns ``(table, tfp,
+    background or None, share of clicks on motion)``."""
     bg, on_motion = None, float("nan")
     if hasattr(seg, "set_background"):
         if cfg.motion != "off":
@@ -204,9 +291,7 @@ def process_sequence(cfg: PseudoConfig, seq, segmenter=None, progress=None) -> P
         seg.set_background(bg)
     tfp = TFP(seg, tfp_config(cfg), load_template(cfg))
     table = tfp.run(seq.frame, points, seq.width, seq.height, progress)
-    path = write_pseudo(pseudo_path(cfg.out, seq.name), table)
-    logger.info(f"pseudo {seq.name}: " + summary_line(tfp_summary(tfp, bg, on_motion)))
-    return path
+    return table, tfp, bg, on_motion
 
 
 def load_template(cfg: PseudoConfig):
@@ -242,7 +327,13 @@ def summary_line(summary: dict) -> str:
              f"{sp['slope']:.3f} row px, spread {sp['sigma']:.3f}, explains {sp['explained']:.2f}"
              + (f"; {sp['reason']}" if sp["reason"] else "") + ")")
     noise = summary["click_noise_px"]
-    return (f"clicks every {summary['click_spacing']} frame(s), noise "
+    seg = (f"segmenter {summary['segmenter']} ({summary['segmenter_why']}); "
+           if summary.get("segmenter") else "")
+    hm = summary.get("height_model")
+    if hm:
+        seg += (f"person height {hm['intercept']:.1f} + {hm['slope']:.3f} row px "
+                f"(from {hm['n']} clicks, spread {hm['sigma']:.3f}); ")
+    return seg + (f"clicks every {summary['click_spacing']} frame(s), noise "
             f"{'not estimated' if noise is None else f'{noise:.1f} px'}, smoothed: {summary['clicks_smoothed']}; "
             f"background: {summary['background']}"
             + (f" ({summary['clicks_on_motion']:.2f} of the clicks on motion)"
@@ -263,7 +354,9 @@ def tfp_summary(tfp: TFP, background=None, clicks_on_motion_share: float = float
             "scene_prior_used": bool(tfp.scene_used),
             "scene_prior": tfp.scene.to_dict() if tfp.scene is not None else None,
             "size_source": (getattr(tfp, "size_source_used", "mask")
-                            if getattr(tfp, "size_template", None) is not None else None)}
+                            if getattr(tfp, "size_template", None) is not None else None),
+            "height_model": (tfp.segmenter.height_model.to_dict()
+                             if getattr(tfp.segmenter, "height_model", None) is not None else None)}
 
 
 def _init_worker(parent: int) -> None:
@@ -305,6 +398,7 @@ def pseudo_label(cfg: PseudoConfig, progress: bool = True, overwrite: bool = Fal
     writes it, or when no sequence has points.
     """
     _check(cfg)
+    logger.info(segmenter_line(cfg))
     out = Path(cfg.out)
     refuse_input_as_output(out, {"points": cfg.points, "data": cfg.data})
     seqs = find_sequences(cfg.data)
@@ -345,8 +439,9 @@ def _label(cfg: PseudoConfig, todo: list, done: dict, progress: bool, n_points: 
     out = Path(cfg.out)
     if cfg.workers == 1 or len(todo) <= 1:
         passes = (2 + int(cfg.resegment)) if (cfg.mode == "offline" and cfg.prior) else 1
-        total = n_points * passes
-        seg = make_segmenter(cfg) if todo else None
+        names = candidate_segmenters(cfg)
+        total = n_points * passes * len(names)
+        seg = {n: make_segmenter(cfg, n) for n in names} if todo else None
         with tqdm(total=total, unit="obj", disable=not progress, desc="pseudo") as bar:
             for s in todo:
                 bar.set_postfix_str(s.name)

@@ -306,6 +306,10 @@ class TFP:
         self.scene, self.scene_used = None, False
         if len(pts) == 0:
             return PseudoTable.make([], [], np.zeros((0, 4)), [], [], [])
+        prepare = getattr(self.segmenter, "prepare", None)
+        if prepare is not None:
+            # a segmenter that learns from the sequence itself (e.g. its people's sizes)
+            prepare(frame, pts, width, height)
         if self.cfg.mode == "causal":
             return self._causal(frame, pts, progress)
         return self._offline(frame, self._denoise(pts), progress)
