@@ -276,3 +276,56 @@ def test_recall_regions_counts_each_gt_box_in_its_groups():
     assert counts["overlap 0"] == [1, 2] and counts["overlap >= 0.3"] == [1, 2]    # IoU 20/40 = 0.5
     rows = regions.table(counts, counts)
     assert rows[0] == "| all | 50.0 (4) | 50.0 (4) | 0.0 |"
+
+
+# ----------------------------------------------------------------------------------------
+# heldout
+# ----------------------------------------------------------------------------------------
+def test_heldout_pseudo_only_table_and_the_clicked_scored_split(tmp_path, capsys):
+    """``bench/heldout.py --pseudo-only`` on a tiny synthetic look: the table has its columns
+    and one row per sequence plus the mean row; clicks and pseudo boxes lie on the clicked
+    half only (frames 1-5 of 10), though the scored half has gt; a rerun resumes."""
+    from pstrack.data.groundtruth import read_gt
+    from pstrack.data.sequence import find_sequences
+    from pstrack.labels.points import read_points
+    from pstrack.labels.pseudo_boxes import read_pseudo
+
+    heldout = load_bench("heldout")
+    work = tmp_path / "work"
+    argv = ["--pseudo-only", "--seqs", "synth-plain", "--synth-frames", "10", "--seeds", "0,1",
+            "--noise", "2", "--work", str(work)]
+    assert run_bench(heldout, argv) == 0
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("|")]
+    assert lines[0] == "| " + " | ".join(heldout.COLUMNS) + " |"
+    assert len(lines) == 4                       # header, rule, synth-plain, mean
+    cells = [c.strip() for c in lines[2].strip("|").split("|")]
+    assert cells[:3] == ["synth-plain", "1-5 / 6-10", "0,1"]
+    assert 0.0 < float(cells[3].split()[0]) <= 1.0 and cells[5:] == ["-", "-", "-"]
+    assert lines[3].startswith("| mean over 1 |")
+
+    seq = find_sequences(work / "data" / "synth-plain-10")[0]
+    gt = read_gt(seq)
+    assert gt.frame.max() == 10
+    folders = sorted(work.glob("synth-plain/pseudo-*/noise2-seed*"))
+    assert [f.name for f in folders] == ["noise2-seed0", "noise2-seed1"]
+    for f in folders:
+        pts = read_points(f / "points" / f"{seq.name}.txt", seq.width, seq.height)
+        boxes = read_pseudo(f / "pseudo" / f"{seq.name}.txt")
+        assert set(pts.frame.tolist()) == set(gt.frame[gt.frame <= 5].tolist())
+        assert len(boxes) and boxes.frame.max() <= 5
+    a, b = (read_points(f / "points" / f"{seq.name}.txt", seq.width, seq.height) for f in folders)
+    assert not np.array_equal(a.xy, b.xy)        # each seed draws its own click noise
+
+    stamp = (folders[0] / "quality.json").stat().st_mtime_ns
+    assert run_bench(heldout, argv) == 0          # resumed: nothing made again
+    assert (folders[0] / "quality.json").stat().st_mtime_ns == stamp
+
+
+def test_heldout_set_and_seqs_refuse_unknown_names():
+    heldout = load_bench("heldout")
+    assert heldout.parse_sets(["pseudo.width_scale=0.9", "train.model.pewa_p=0.5"]) == {
+        "pseudo": {"width_scale": 0.9}, "train": {"model": {"pewa_p": 0.5}}, "pipeline": {}}
+    with pytest.raises(SystemExit, match="not a pseudo setting"):
+        heldout.parse_sets(["pseudo.no_such=1"])
+    with pytest.raises(SystemExit, match="unknown sequence"):
+        heldout.resolve_sequences("nowhere", Path("unused"), 10)

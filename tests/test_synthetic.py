@@ -115,6 +115,20 @@ def test_default_config_has_crossings_and_occlusions():
     assert np.any(sign[0] * sign[-1] < 0) or np.any(np.diff(sign, axis=0) != 0)
 
 
+def test_contrast_and_brightness_change_the_look_not_the_scene():
+    def frame(**look):
+        return make_scenes(SynthConfig(num_seqs=1, num_frames=5, num_objects=3, seed=5, **look))[0].render(3, sensor=False)
+
+    plain, flat, dim = frame(), frame(contrast=0.5), frame(brightness=0.4)
+    assert np.array_equal(frame(contrast=1.0, brightness=1.0).image, plain.image)
+    assert np.array_equal(flat.xywh, plain.xywh) and np.array_equal(dim.owner, plain.owner)
+    img = plain.image.astype(np.float64)
+    assert np.abs(flat.image - (128 + 0.5 * (img - 128))).max() <= 1.0      # the distance to mid-grey halved
+    assert np.abs(dim.image - 0.4 * img).max() <= 1.0                       # the whole frame dimmed
+    with pytest.raises(PstrackError, match="contrast and brightness"):
+        SynthConfig(brightness=0).validate()
+
+
 def test_bad_settings_raise():
     with pytest.raises(PstrackError, match="width and height"):
         SynthConfig(width=10).validate()

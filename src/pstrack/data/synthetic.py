@@ -91,6 +91,10 @@ class SynthConfig:
         prefix: sequence names are ``<prefix>-001``, ``<prefix>-002``, ...
         camera_pan: amplitude in pixels (at most 6) of a slow camera sway given to about
             60 % of the sequences; 0 (default) keeps every camera still, as in DanceTrack.
+        contrast: each rendered pixel's distance from mid-grey (128) is scaled by this
+            (1: as drawn; 0.5: a washed-out scene), before the lighting and the sensor noise.
+        brightness: then the whole frame is scaled by this gain (1: as drawn; 0.4: a dim
+            scene, whose sensor noise of ``noise_sigma`` grey levels weighs more).
     """
 
     num_seqs: int = 4
@@ -106,6 +110,8 @@ class SynthConfig:
     jpeg_quality: int = 90
     prefix: str = "synth"
     camera_pan: float = 0.0
+    contrast: float = 1.0
+    brightness: float = 1.0
 
     def validate(self) -> "SynthConfig":
         """Raise :class:`PstrackError` on a value that cannot make a dataset; return self."""
@@ -119,6 +125,7 @@ class SynthConfig:
             (self.noise_sigma >= 0, "noise_sigma must be >= 0"),
             (1 <= self.jpeg_quality <= 100, "jpeg_quality must be in 1..100"),
             (0 <= self.camera_pan <= _PAN_MARGIN, f"camera_pan must be in [0, {_PAN_MARGIN}] pixels"),
+            (self.contrast > 0 and self.brightness > 0, "contrast and brightness must be > 0"),
             (bool(self.prefix) and all(c.isalnum() or c in "-_" for c in self.prefix),
              "prefix must be non-empty letters, digits, '-' or '_'"),
         ]
@@ -486,7 +493,7 @@ class SyntheticScene:
         """Render frame ``k`` (1-based); see :class:`SynthFrame` for what comes back.
 
         With ``sensor=False`` the frame has no flicker and no noise: every seen figure
-        pixel has exactly its part's palette colour."""
+        pixel has exactly its part's palette colour (at ``contrast`` and ``brightness`` 1)."""
         cfg = self.cfg
         W, H, m = cfg.width, cfg.height, _PAN_MARGIN
         t = (k - 1) / cfg.fps
@@ -525,6 +532,10 @@ class SyntheticScene:
         rank = np.empty(n, np.int64)
         rank[order] = np.arange(n)
 
+        if cfg.contrast != 1.0:
+            img = (img - 128.0) * cfg.contrast + 128.0
+        if cfg.brightness != 1.0:
+            img *= cfg.brightness
         if sensor:
             amp, freq = self._flicker
             img *= 1.0 + amp * math.sin(2 * math.pi * freq * t)
@@ -634,7 +645,7 @@ def generate_dataset(out: str | Path, overwrite: bool = False, **fields) -> list
 
     ``fields`` are :class:`SynthConfig` fields (``num_seqs=4, num_frames=120,
     num_objects=6, seed=0, width=320, height=256, fps=25.0, min_size, max_size,
-    noise_sigma, jpeg_quality, prefix``); unset ones keep their defaults. Sizes are pixels.
+    noise_sigma, jpeg_quality, prefix, camera_pan, contrast, brightness``); unset ones keep their defaults. Sizes are pixels.
     """
     names = {f.name for f in dataclasses.fields(SynthConfig)}
     unknown = sorted(set(fields) - names)
