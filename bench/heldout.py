@@ -139,7 +139,7 @@ def make_synthetic(look: str, root: Path, frames: int = SYNTH_FRAMES) -> Path:
 
 def resolve_sequences(spec: str, work: Path, synth_frames: int) -> list[Sequence]:
     """The left-out sequences of ``--seqs`` (names or groups ``real``, ``synth``, ``mot17``,
-    ``all``, comma separated), in the order of :data:`ALL`."""
+    ``all``, comma separated), in the order given."""
     from pstrack.data.sequence import find_sequences
 
     wanted: list[str] = []
@@ -152,7 +152,7 @@ def resolve_sequences(spec: str, work: Path, synth_frames: int) -> list[Sequence
             if n not in wanted:
                 wanted.append(n)
     out = []
-    for name in (n for n in ALL if n in wanted):
+    for name in wanted:
         if name in LOOKS:
             out.append(Sequence(name, [make_synthetic(name, work / "data", synth_frames)], True, dict(SYNTH_PSEUDO)))
             continue
@@ -247,6 +247,34 @@ def run_pseudo(seq: Sequence, pseudo: dict, folder: Path, noise: float, seed: in
     return out
 
 
+def ugl_weights(seq: Sequence, folder: Path, eps: float | None = None) -> dict:
+    """Where UGL's box loss goes on one sequence's pseudo boxes (a diagnostic: gt read to
+    score only). UGL weighs a box's squared error by ``(S_joint + eps)^2 / 2``
+    (:func:`pstrack.model.losses.ugl_loss`); over the pseudo boxes matched to a gt box of the
+    clicked frames: the share of them with IoU < 0.5 (``poor_share``), the share of the total
+    weight they get (``poor_weight_share``), and the mean ``S_joint`` of poor and good boxes."""
+    from pstrack.data.groundtruth import read_gt
+    from pstrack.eval.pseudo_quality import pseudo_quality
+    from pstrack.labels.pseudo_boxes import pseudo_path, read_pseudo
+    from pstrack.model.detector import DetectorConfig
+
+    eps = DetectorConfig().ugl_eps if eps is None else eps
+    ious, scores = [], []
+    for root in seq.roots:
+        s = one_sequence(root)
+        q = pseudo_quality(read_pseudo(pseudo_path(folder / "pseudo", s.name)), read_gt(s))
+        ious.append(q["iou"])
+        scores.append(q["score"])
+    iou, score = np.concatenate(ious), np.clip(np.concatenate(scores), 0, None)
+    if not len(iou):
+        return {"poor_share": float("nan"), "poor_weight_share": float("nan"),
+                "s_joint_poor": float("nan"), "s_joint_good": float("nan")}
+    w, poor = (score + eps) ** 2, iou < 0.5
+    return {"poor_share": float(poor.mean()), "poor_weight_share": float(w[poor].sum() / w.sum()),
+            "s_joint_poor": float(score[poor].mean()) if poor.any() else float("nan"),
+            "s_joint_good": float(score[~poor].mean()) if (~poor).any() else float("nan")}
+
+
 # ----------------------------------------------------------------------------------------
 # training and tracking (the full protocol)
 # ----------------------------------------------------------------------------------------
@@ -259,12 +287,13 @@ def train_settings(n_fit: int, train: dict, threads: int) -> tuple[dict, int]:
     return out, max(1, int(out["epochs"]) // 4)
 
 
-def run_training(seq: Sequence, pseudo_dir: Path, settings: dict, work: Path, seed: int, threads: int) -> dict:
-    """Points- and box-supervised runs of one sequence and seed through
-    :func:`pstrack.pipeline.run_pipeline` (clicks and pseudo boxes those of ``pseudo_dir``;
-    train on the clicked half, score the rest). Returns the pipeline's results."""
+def run_config(seq: Sequence, pseudo_dir: Path, settings: dict, work: Path, seed: int, threads: int):
+    """The :class:`~pstrack.pipeline.PipelineConfig` of one sequence's points- and
+    box-supervised runs for ``seed``: clicks and pseudo boxes those of ``pseudo_dir``, trained
+    on the clicked half (its last 20 % validating), scored on the rest; its work folder
+    ``<work>/<sequence>/run-<digest of the settings>/seed<N>``."""
     from pstrack.data.splits import carve_validation
-    from pstrack.pipeline import PipelineConfig, run_pipeline
+    from pstrack.pipeline import PipelineConfig
 
     s = one_sequence(seq.roots[0])
     clicked, scored = halves(s)
@@ -272,12 +301,21 @@ def run_training(seq: Sequence, pseudo_dir: Path, settings: dict, work: Path, se
     train, val_every = train_settings(fit[1] - fit[0] + 1, settings["train"], threads)
     pipe = {"val_every": val_every, "render": False, "device": "cpu", "progress": False, **settings["pipeline"]}
     run = work / seq.name / f"run-{digest_of([settings, seq.pseudo, train, pipe])}" / f"seed{seed}"
-    if not (run / "pseudo").is_dir():        # the pseudo boxes already made: the pipeline resumes them
+    return PipelineConfig(work=str(run), data=str(seq.roots[0]), train_frames=f"{clicked[0]}-{clicked[1]}",
+                          eval_frames=f"{scored[0]}-{scored[1]}", points_dir=str(pseudo_dir / "points"),
+                          seed=seed, pseudo={**seq.pseudo, **settings["pseudo"]}, train=train, **pipe)
+
+
+def run_training(cfg, pseudo_dir: Path) -> dict:
+    """Run (or resume) :func:`pstrack.pipeline.run_pipeline` for ``cfg`` (:func:`run_config`),
+    its pseudo-box step resumed from the boxes already made in ``pseudo_dir``; returns its
+    results."""
+    from pstrack.pipeline import run_pipeline
+
+    run = Path(cfg.work)
+    if not (run / "pseudo").is_dir():
         run.mkdir(parents=True, exist_ok=True)
         shutil.copytree(pseudo_dir / "pseudo", run / "pseudo")
-    cfg = PipelineConfig(work=str(run), data=str(seq.roots[0]), train_frames=f"{clicked[0]}-{clicked[1]}",
-                         eval_frames=f"{scored[0]}-{scored[1]}", points_dir=str(pseudo_dir / "points"),
-                         seed=seed, pseudo={**seq.pseudo, **settings["pseudo"]}, train=train, **pipe)
     return run_pipeline(cfg)
 
 
@@ -312,7 +350,7 @@ def table(rows: list[dict]) -> str:
     for k, s, d in keys:
         per = [float(np.mean([x for x in r[k] if x is not None])) for r in rows
                if any(x is not None for x in r[k])]
-        means.append(_stat(per, s, d) if per else "-")
+        means.append((_stat(per, s, d) + (f" (n={len(per)})" if len(per) != len(rows) else "")) if per else "-")
     lines.append(f"| mean over {len(rows)} | | | " + " | ".join(means) + " |")
     return "\n".join(lines)
 
@@ -328,6 +366,8 @@ def main(argv=None) -> int:
     ap.add_argument("--noise", type=float, default=0.0, help="click noise std, pixels per axis (default 0)")
     ap.add_argument("--work", default="runs/heldout", help="output folder (resumable)")
     ap.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
+    ap.add_argument("--table-only", action="store_true",
+                    help="train nothing: the table of what is finished in --work (pseudo boxes are made)")
     ap.add_argument("--synth-frames", type=int, default=SYNTH_FRAMES,
                     help=f"frames of each synthetic look (default {SYNTH_FRAMES})")
     args = ap.parse_args(argv)
@@ -352,11 +392,20 @@ def main(argv=None) -> int:
                            if len(sp) == 1 else f"first half of each of {len(sp)}")
             r["mean_iou"].append(q["mean_iou"])
             r["frac_iou50"].append(q["frac_iou50"])
+            if seed == seeds[0]:
+                r["ugl"] = ugl_weights(seq, folder)
             print(f"{seq.name} seed {seed}: pseudo mean IoU {q['mean_iou']:.3f}, >=0.5 {q['frac_iou50']:.3f} "
                   f"on {q['n_gt']} gt boxes of the clicked frames ({q['seconds']:.0f} s)", flush=True)
             if args.pseudo_only or not seq.train:
                 continue
-            res = run_training(seq, folder, settings, work, seed, args.threads)
+            cfg = run_config(seq, folder, settings, work, seed, args.threads)
+            done = Path(cfg.work) / "results.json"
+            if args.table_only:
+                if not done.is_file():
+                    continue
+                res = json.loads(done.read_text())
+            else:
+                res = run_training(cfg, folder)
             hp, hb = (res["scores"][m]["combined"]["HOTA"] for m in ("points", "box"))
             r["hota_points"].append(hp)
             r["hota_box"].append(hb)
@@ -368,6 +417,14 @@ def main(argv=None) -> int:
     print(f"Held-out protocol: clicks (gt centres + {args.noise:g} px) on the first half, scored on the rest; "
           f"settings {json.dumps(settings)}")
     print(table(rows))
+    print()
+    print("Where UGL's box loss goes (pseudo boxes of the clicked frames, first seed; weight (S_joint + eps)^2):")
+    print("| left-out sequence | boxes with IoU < 0.5 | their share of the UGL weight | mean S_joint: IoU < 0.5 / >= 0.5 |")
+    print("|---|---|---|---|")
+    for r in rows:
+        u = r["ugl"]
+        print(f"| {r['name']} | {u['poor_share']:.3f} | {u['poor_weight_share']:.3f} | "
+              f"{u['s_joint_poor']:.3f} / {u['s_joint_good']:.3f} |")
     (work / "tables").mkdir(parents=True, exist_ok=True)
     (work / "tables" / f"{'pseudo' if args.pseudo_only else 'full'}-{digest_of([settings, args.noise])}.json"
      ).write_text(json.dumps({"args": vars(args), "rows": rows}, indent=1))

@@ -295,9 +295,12 @@ def test_heldout_pseudo_only_table_and_the_clicked_scored_split(tmp_path, capsys
     argv = ["--pseudo-only", "--seqs", "synth-plain", "--synth-frames", "10", "--seeds", "0,1",
             "--noise", "2", "--work", str(work)]
     assert run_bench(heldout, argv) == 0
-    lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("|")]
-    assert lines[0] == "| " + " | ".join(heldout.COLUMNS) + " |"
+    out = capsys.readouterr().out
+    start = out.index("| " + " | ".join(heldout.COLUMNS) + " |")
+    lines = out[start:].split("\n\n")[0].splitlines()
     assert len(lines) == 4                       # header, rule, synth-plain, mean
+    ugl = [ln for ln in out.split("Where UGL's box loss goes")[1].splitlines() if ln.startswith("| synth")]
+    assert len(ugl) == 1 and all(0.0 <= float(c) <= 1.0 for c in ugl[0].strip("|").split("|")[1:3])
     cells = [c.strip() for c in lines[2].strip("|").split("|")]
     assert cells[:3] == ["synth-plain", "1-5 / 6-10", "0,1"]
     assert 0.0 < float(cells[3].split()[0]) <= 1.0 and cells[5:] == ["-", "-", "-"]
