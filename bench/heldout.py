@@ -252,7 +252,9 @@ def ugl_weights(seq: Sequence, folder: Path, eps: float | None = None) -> dict:
     score only). UGL weighs a box's squared error by ``(S_joint + eps)^2 / 2``
     (:func:`pstrack.model.losses.ugl_loss`); over the pseudo boxes matched to a gt box of the
     clicked frames: the share of them with IoU < 0.5 (``poor_share``), the share of the total
-    weight they get (``poor_weight_share``), and the mean ``S_joint`` of poor and good boxes."""
+    weight they get (``poor_weight_share``), the mean ``S_joint`` of poor and good boxes, and
+    the share of poor boxes among those copy-paste may paste (score > 0, drawn uniformly;
+    ``poor_paste_share``)."""
     from pstrack.data.groundtruth import read_gt
     from pstrack.eval.pseudo_quality import pseudo_quality
     from pstrack.labels.pseudo_boxes import pseudo_path, read_pseudo
@@ -267,10 +269,11 @@ def ugl_weights(seq: Sequence, folder: Path, eps: float | None = None) -> dict:
         scores.append(q["score"])
     iou, score = np.concatenate(ious), np.clip(np.concatenate(scores), 0, None)
     if not len(iou):
-        return {"poor_share": float("nan"), "poor_weight_share": float("nan"),
-                "s_joint_poor": float("nan"), "s_joint_good": float("nan")}
+        return dict.fromkeys(("poor_share", "poor_weight_share", "s_joint_poor", "s_joint_good",
+                              "poor_paste_share"), float("nan"))
     w, poor = (score + eps) ** 2, iou < 0.5
     return {"poor_share": float(poor.mean()), "poor_weight_share": float(w[poor].sum() / w.sum()),
+            "poor_paste_share": float(poor[score > 0].mean()) if (score > 0).any() else float("nan"),
             "s_joint_poor": float(score[poor].mean()) if poor.any() else float("nan"),
             "s_joint_good": float(score[~poor].mean()) if (~poor).any() else float("nan")}
 
@@ -317,6 +320,43 @@ def run_training(cfg, pseudo_dir: Path) -> dict:
         run.mkdir(parents=True, exist_ok=True)
         shutil.copytree(pseudo_dir / "pseudo", run / "pseudo")
     return run_pipeline(cfg)
+
+
+def check_validation(cfg) -> dict:
+    """Whether the points run's choices, made against its own pseudo boxes on the validation
+    frames, are the ones gt would have made there (a diagnostic, after the run: gt of the
+    validation frames is read to judge, never to choose; the scored frames are not read).
+    For the chosen checkpoint (``val_best.pt``) and the last one (``model.pt``): HOTA on the
+    validation frames against the pseudo boxes (the run's ``validation.jsonl``) and against gt,
+    at the thresholds the run uses and at the best of the sweep; and the box run's HOTA there.
+    Cached in ``<run>/validation_check.json``."""
+    from pstrack.data.splits import parse_range
+    from pstrack.eval.validation import validate, validation_labels
+    from pstrack.runs import load_model
+
+    run = Path(cfg.work)
+    done = run / "validation_check.json"
+    if done.is_file():
+        return json.loads(done.read_text())
+    res = json.loads((run / "results.json").read_text())
+    val = parse_range(res["split"]["val"])
+    seqs = [one_sequence(Path(cfg.data))]
+    gt_ref = validation_labels(seqs, val, None)
+    used = res["scores"]["points"]["association"]
+    rows = [json.loads(ln) for ln in (run / "run_points" / "validation.jsonl").read_text().splitlines() if ln.strip()]
+    chosen_epoch = res["validation"]["points"]["epoch"]
+    out = {"chosen_epoch": chosen_epoch, "last_epoch": rows[-1]["epoch"],
+           "box_val_hota_gt": res["validation"]["box"]["HOTA"]}
+    for name, weights, epoch in (("chosen", "val_best.pt", chosen_epoch), ("last", "model.pt", rows[-1]["epoch"])):
+        model, run_cfg = load_model(run / "run_points", "cpu", weights=run / "run_points" / weights)
+        v = validate(model, gt_ref, run_cfg["input_size"], val, "cpu")
+        at_used = next((r["HOTA"] for r in v.sweep
+                        if all(r.get(k) == used.get(k) for k in ("high_score_threshold", "new_track_threshold"))),
+                       float("nan"))
+        out[name] = {"epoch": epoch, "hota_pseudo": next(r["HOTA"] for r in rows if r["epoch"] == epoch),
+                     "hota_gt_used_thresholds": at_used, "hota_gt_best": v.hota, "gt_best_thresholds": v.association}
+    done.write_text(json.dumps(out, indent=1))
+    return out
 
 
 # ----------------------------------------------------------------------------------------
@@ -368,6 +408,9 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
     ap.add_argument("--table-only", action="store_true",
                     help="train nothing: the table of what is finished in --work (pseudo boxes are made)")
+    ap.add_argument("--check-validation", action="store_true",
+                    help="after each finished run: the points run's validation choices judged against gt "
+                         "of the validation frames (check_validation; a diagnostic)")
     ap.add_argument("--synth-frames", type=int, default=SYNTH_FRAMES,
                     help=f"frames of each synthetic look (default {SYNTH_FRAMES})")
     args = ap.parse_args(argv)
@@ -379,7 +422,7 @@ def main(argv=None) -> int:
     settings = parse_sets(args.set)
     seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
     seqs = resolve_sequences(args.seqs, work, args.synth_frames)
-    rows = []
+    rows, checks = [], []
     for seq in seqs:
         pseudo = {**seq.pseudo, **settings["pseudo"]}
         r = {"name": seq.name + ("" if seq.train or args.pseudo_only else " (pseudo only)"), "seeds": seeds,
@@ -406,6 +449,8 @@ def main(argv=None) -> int:
                 res = json.loads(done.read_text())
             else:
                 res = run_training(cfg, folder)
+            if args.check_validation:
+                checks.append((seq.name, seed, check_validation(cfg)))
             hp, hb = (res["scores"][m]["combined"]["HOTA"] for m in ("points", "box"))
             r["hota_points"].append(hp)
             r["hota_box"].append(hb)
@@ -419,12 +464,25 @@ def main(argv=None) -> int:
     print(table(rows))
     print()
     print("Where UGL's box loss goes (pseudo boxes of the clicked frames, first seed; weight (S_joint + eps)^2):")
-    print("| left-out sequence | boxes with IoU < 0.5 | their share of the UGL weight | mean S_joint: IoU < 0.5 / >= 0.5 |")
-    print("|---|---|---|---|")
+    print("| left-out sequence | boxes with IoU < 0.5 | their share of the UGL weight | mean S_joint: IoU < 0.5 / >= 0.5 "
+          "| IoU < 0.5 among the boxes copy-paste draws from |")
+    print("|---|---|---|---|---|")
     for r in rows:
         u = r["ugl"]
         print(f"| {r['name']} | {u['poor_share']:.3f} | {u['poor_weight_share']:.3f} | "
-              f"{u['s_joint_poor']:.3f} / {u['s_joint_good']:.3f} |")
+              f"{u['s_joint_poor']:.3f} / {u['s_joint_good']:.3f} | {u['poor_paste_share']:.3f} |")
+    if checks:
+        print()
+        print("Points-mode validation against its own pseudo boxes, judged by gt of the same validation frames:")
+        print("| sequence | seed | checkpoint (epoch) | val HOTA vs pseudo | vs gt, thresholds used | vs gt, best "
+              "thresholds | box run's val HOTA vs gt |")
+        print("|---|---|---|---|---|---|---|")
+        for name, seed, c in checks:
+            for which in ("chosen", "last"):
+                x = c[which]
+                print(f"| {name} | {seed} | {which} ({x['epoch']}) | {100 * x['hota_pseudo']:.1f} | "
+                      f"{100 * x['hota_gt_used_thresholds']:.1f} | {100 * x['hota_gt_best']:.1f} | "
+                      f"{100 * c['box_val_hota_gt']:.1f} |")
     (work / "tables").mkdir(parents=True, exist_ok=True)
     (work / "tables" / f"{'pseudo' if args.pseudo_only else 'full'}-{digest_of([settings, args.noise])}.json"
      ).write_text(json.dumps({"args": vars(args), "rows": rows}, indent=1))
