@@ -17,7 +17,7 @@ from pstrack.labels.points import PointTable
 from pstrack.labels.pseudo_boxes import PseudoTable
 from pstrack.pseudo import model_files
 from pstrack.pseudo.crop_size import best_candidates, fit_height_model, framing_score
-from pstrack.pseudo.labelling import PseudoConfig, candidate_segmenters, choose_table
+from pstrack.pseudo.labelling import PseudoConfig, candidate_segmenters, choose_table, summary_line, tfp_summary
 from pstrack.pseudo.segmenters import build_segmenter
 
 MODEL = model_files.find_blazepose()
@@ -189,11 +189,54 @@ def test_tfp_with_blazepose_follows_the_footage_scale_and_contrast():
     boxes, models = {}, {}
     for name, (ims, p, s) in variants.items():
         seg = build_segmenter("blazepose", MODEL, threads=1)
-        t = TFP(seg).run(lambda k: ims[k - 1], p, W * s, H * s)
-        boxes[name] = t.xyxy / s
+        tfp = TFP(seg)
+        boxes[name] = tfp.run(lambda k: ims[k - 1], p, W * s, H * s).xyxy / s
         models[name] = seg.height_model
+    assert "person height " in summary_line(tfp_summary(tfp))
     for name in ("scaled 2x", "dimmed"):
         iou = iou_pairs(boxes[name], boxes["as is"])
         assert np.mean(iou) > 0.85, (name, iou)
     rows = pts.xy[:, 1]
     np.testing.assert_allclose(models["scaled 2x"].height(2 * rows) / 2, models["as is"].height(rows), rtol=0.15)
+
+
+def tiny_dataset(root):
+    from pstrack.data.groundtruth import read_gt
+    from pstrack.data.sequence import find_sequences
+    from pstrack.data.synthetic import generate_dataset
+    from pstrack.labels.points import points_path, synthesize_points, write_points
+
+    generate_dataset(root / "data", num_seqs=1, num_frames=3, num_objects=2, width=160, height=128, seed=5,
+                     min_size=0.35, max_size=0.45)
+    for seq in find_sequences(root / "data"):
+        write_points(points_path(root / "points", seq.name), synthesize_points(read_gt(seq), seq.width, seq.height))
+    return dict(data=str(root / "data"), points=str(root / "points"), out=str(root / "out"))
+
+
+def pseudo_lines(caplog, cfg):
+    import logging
+
+    from pstrack.pseudo.labelling import pseudo_label
+
+    caplog.clear()
+    with caplog.at_level(logging.INFO, logger="pstrack"):
+        pseudo_label(cfg, progress=False, overwrite=True)
+    return [r.getMessage() for r in caplog.records]
+
+
+def test_pseudo_says_which_segmenter_it_uses_and_why(tmp_path, caplog, monkeypatch):
+    paths = tiny_dataset(tmp_path)
+    monkeypatch.setattr(model_files, "blazepose_available", lambda path=None: False)
+    lines = pseudo_lines(caplog, PseudoConfig(segmenter="auto", **paths))
+    assert "pstrack fetch-model blazepose" in lines[0] and "segmenter grabcut" in lines[0]
+    seq_line = next(m for m in lines if m.startswith("pseudo synth-001:"))
+    assert "segmenter grabcut (the only candidate)" in seq_line
+
+
+@needs_model
+def test_auto_runs_both_segmenters_and_reports_its_choice(tmp_path, caplog):
+    paths = tiny_dataset(tmp_path)
+    lines = pseudo_lines(caplog, PseudoConfig(segmenter="auto", segmenter_threads=1, **paths))
+    assert "--segmenter grabcut" in lines[0]
+    seq_line = next(m for m in lines if m.startswith("pseudo synth-001:"))
+    assert "agreement with the motion prior grabcut " in seq_line and ", blazepose " in seq_line

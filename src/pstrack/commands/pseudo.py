@@ -29,8 +29,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "(--size-from) centred on every point, S_joint 1")
     p.add_argument("--size-from", dest="size_from", default=None,
                    help="--method fixed: the TFP pseudo-box folder whose median box (w, h px) is used")
-    p.add_argument("--segmenter", choices=SEGMENTERS, default=None,
-                   help="promptable segmenter (default grabcut: offline, no weights)")
+    p.add_argument("--segmenter", choices=SEGMENTERS + ("auto",), default=None,
+                   help="promptable segmenter (default grabcut: offline, no weights; blazepose: the "
+                        "pretrained person segmenter; auto: grabcut and blazepose, the one agreeing "
+                        "better with the motion prior per sequence)")
+    p.add_argument("--segmenter-weights", dest="segmenter_weights", default=None,
+                   help="blazepose: its model file pose_landmark_full.tflite (default: an installed "
+                        "mediapipe's, or the one pstrack fetch-model blazepose wrote)")
+    p.add_argument("--segmenter-threads", dest="segmenter_threads", type=int, default=None,
+                   help="blazepose: CPU threads (default 2)")
     p.add_argument("--checkpoint", help="weights file for sam / sam2 / sam3 (sam3.pt)")
     p.add_argument("--workers", type=int, default=None, help="processes (sequences are split across them)")
     p.add_argument("--mode", choices=("offline", "causal"), default=None,
@@ -83,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
     if getattr(args, "method", "tfp") == "fixed":
         return run_fixed(args)
     overrides = {k: getattr(args, k, None) for k in
-                 ("data", "points", "out", "segmenter", "checkpoint", "workers", "mode", "negatives",
+                 ("data", "points", "out", "segmenter", "segmenter_weights", "segmenter_threads", "checkpoint", "workers", "mode", "negatives",
                   "prior", "tau_dist", "max_negatives", "motion", "denoise", "click_noise_px", "scene_prior",
                   "size_template", "device")}
     cfg = resolve_config(PseudoConfig, args.config, overrides)
