@@ -35,3 +35,13 @@ def free_module_temp_dirs(request, tmp_path_factory):
         for path in set(base.iterdir()) - before:
             if path.is_dir():
                 shutil.rmtree(path, ignore_errors=True)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def offline_segmenter_by_default(tmp_path_factory):
+    """The suite pins the offline segmenter's behaviour: hide pstrack's model folder, so that
+    ``segmenter: auto`` runs GrabCut alone in every test (tests of the pretrained backend
+    name its model file themselves, tests/test_blazepose.py)."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("PSTRACK_MODELS", str(tmp_path_factory.mktemp("no_models")))
+        yield

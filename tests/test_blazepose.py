@@ -129,6 +129,11 @@ def test_choose_table_keeps_the_run_that_agrees_with_its_prior():
     assert choose_table({"grabcut": table([0.703]), "blazepose": table([0.700])})[0] == "blazepose"
 
 
+def test_the_default_is_auto_and_the_suite_sees_no_model_file():
+    assert PseudoConfig().segmenter == "auto"
+    assert candidate_segmenters(PseudoConfig()) == ("grabcut",)      # conftest hides the model folder
+
+
 def test_auto_without_the_pretrained_parts_runs_grabcut_alone(monkeypatch):
     monkeypatch.setattr(model_files, "blazepose_available", lambda path=None: False)
     assert candidate_segmenters(PseudoConfig(segmenter="auto")) == ("grabcut",)
@@ -236,7 +241,8 @@ def test_pseudo_says_which_segmenter_it_uses_and_why(tmp_path, caplog, monkeypat
 @needs_model
 def test_auto_runs_both_segmenters_and_reports_its_choice(tmp_path, caplog):
     paths = tiny_dataset(tmp_path)
-    lines = pseudo_lines(caplog, PseudoConfig(segmenter="auto", segmenter_threads=1, **paths))
+    lines = pseudo_lines(caplog, PseudoConfig(segmenter="auto", segmenter_weights=str(MODEL), segmenter_threads=1,
+                                              **paths))
     assert "--segmenter grabcut" in lines[0]
     seq_line = next(m for m in lines if m.startswith("pseudo synth-001:"))
     assert "agreement with the motion prior grabcut " in seq_line and ", blazepose " in seq_line

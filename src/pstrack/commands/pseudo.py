@@ -30,9 +30,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--size-from", dest="size_from", default=None,
                    help="--method fixed: the TFP pseudo-box folder whose median box (w, h px) is used")
     p.add_argument("--segmenter", choices=SEGMENTERS + ("auto",), default=None,
-                   help="promptable segmenter (default grabcut: offline, no weights; blazepose: the "
-                        "pretrained person segmenter; auto: grabcut and blazepose, the one agreeing "
-                        "better with the motion prior per sequence)")
+                   help="promptable segmenter (default auto: grabcut and, where LiteRT and its model "
+                        "file are present, the pretrained blazepose, per sequence the one agreeing "
+                        "better with the motion prior; grabcut: the offline one only)")
     p.add_argument("--segmenter-weights", dest="segmenter_weights", default=None,
                    help="blazepose: its model file pose_landmark_full.tflite (default: an installed "
                         "mediapipe's, or the one pstrack fetch-model blazepose wrote)")

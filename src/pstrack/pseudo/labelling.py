@@ -68,7 +68,7 @@ class PseudoConfig(TFPConfig):
         data: dataset root (any layout :func:`~pstrack.data.sequence.find_sequences` reads).
         points: points folder (``<seq>.txt`` per sequence).
         out: output folder.
-        segmenter: ``grabcut`` | ``blazepose`` | ``auto`` | ``sam`` | ``sam2`` | ``sam3``;
+        segmenter: ``auto`` (default) | ``grabcut`` | ``blazepose`` | ``sam`` | ``sam2`` | ``sam3``;
             ``auto``: per sequence, TFP with ``grabcut`` and with ``blazepose`` (where LiteRT and
             its model file are present; else ``grabcut`` alone), keeping the one whose
             second-pass masks agree better with their own motion prior (:func:`choose_table`).
@@ -97,7 +97,7 @@ class PseudoConfig(TFPConfig):
     data: str = ""
     points: str = ""
     out: str = ""
-    segmenter: str = "grabcut"
+    segmenter: str = "auto"
     checkpoint: str | None = None
     segmenter_weights: str | None = None
     segmenter_threads: int = 2
