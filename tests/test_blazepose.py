@@ -246,3 +246,11 @@ def test_auto_runs_both_segmenters_and_reports_its_choice(tmp_path, caplog):
     assert "--segmenter grabcut" in lines[0]
     seq_line = next(m for m in lines if m.startswith("pseudo synth-001:"))
     assert "agreement with the motion prior grabcut " in seq_line and ", blazepose " in seq_line
+
+
+def test_one_segmenter_for_an_auto_config_is_the_offline_one():
+    from pstrack.pseudo.labelling import make_segmenter
+    from pstrack.pseudo.segmenters.grabcut import GrabCutSegmenter
+
+    assert isinstance(make_segmenter(PseudoConfig(segmenter="auto", segmenter_weights=str(MODEL or ""))),
+                      GrabCutSegmenter)

@@ -159,10 +159,11 @@ def candidate_segmenters(cfg: PseudoConfig) -> tuple[str, ...]:
 
 
 def make_segmenter(cfg: PseudoConfig, name: str | None = None):
-    """The segmenter ``name`` (default: the config's; for ``auto`` the last of
-    :func:`candidate_segmenters`) with the config's settings (see
+    """The segmenter ``name`` (default: the config's; for ``auto``, whose choice needs whole
+    runs, the offline ``grabcut``, so that a caller wanting one segmenter, e.g. a live
+    preview, keeps the offline one) with the config's settings (see
     :func:`pstrack.pseudo.segmenters.build_segmenter`)."""
-    name = name or candidate_segmenters(cfg)[-1]
+    name = name or candidate_segmenters(cfg)[0]
     if name == "blazepose":
         return build_segmenter("blazepose", cfg.segmenter_weights, threads=cfg.segmenter_threads)
     if name == "grabcut":

@@ -9,13 +9,16 @@ person-segmentation logit map. Per prompt:
    the prior box's height when the prompt has one, else the sequence's height model at the
    click's row (:mod:`pstrack.pseudo.crop_size`, fitted by :meth:`BlazePoseSegmenter.prepare`
    on the sequence itself), else the best of a ladder of sides (:func:`candidate_sides`);
-   with ``refine`` the sides ``refine`` times that one are tried too and the crop that
-   framed its own mask best (:func:`framing_score`) is kept;
+   from the height model, the sides ``exp(-+sigma)`` times that one (its own spread; or
+   ``refine`` times it) are tried too and the crop that framed its own mask best
+   (:func:`framing_score`) is kept;
 2. the mask is the logit map above 0; pixels nearer (in a metric that counts vertical
    distance ``aspect`` times as much as horizontal, people being tall) to a negative click
    than to the positive one are removed, then the 8-connected component at the click is
    the object, its tight box mapped back to frame pixels the box;
-3. ``S_seg`` is the presence probability times the framing score of that crop.
+3. ``S_seg`` is the presence probability (times ``cut_penalty`` when the mask reaches the
+   crop's top or bottom) times the framing score of that crop. No mask is returned
+   (``SegResult.mask`` is ``None``): TFP needs the box.
 """
 
 from __future__ import annotations
