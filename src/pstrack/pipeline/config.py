@@ -176,7 +176,7 @@ class PipelineConfig:
 
 # PseudoConfig fields that say where pseudo-labelling reads and writes or how it runs, not
 # what boxes it makes
-_PSEUDO_RUN_ONLY = ("data", "points", "out", "workers", "device")
+_PSEUDO_RUN_ONLY = ("data", "points", "out", "workers", "device", "segmenter_threads")
 
 
 def pseudo_defaults(pseudo: dict) -> dict:
