@@ -25,9 +25,11 @@ sequence is run as a user runs pstrack on a video nobody tuned on:
   gt boxes are the drawn extents, which the masks follow); the real ones every default.
 - **Training budget** (:data:`RECIPE`, :func:`train_settings`): the recipe of
   ``bench/pets.py`` scaled down to a few minutes per run at one thread: input 192x256 instead
-  of 288x384, and a budget of :data:`BUDGET_IMAGES` training images per run (epochs =
-  that / fit frames, 4 to 60; validation every quarter of the epochs), the rest of the recipe
-  as it is (batch 8, cosine, EMA 0.99, mosaic 0.5, scale 0.5-2.0, copy-paste 0.5).
+  of 288x384, and a budget of :data:`BUDGET_IMAGES` (480) training images per run (epochs =
+  480 / fit frames, rounded, 2 to 60: TUD-Campus 17, a synthetic look 8, PETS09-S2L1 2;
+  validation every quarter of the epochs), the rest of the recipe as it is (batch 8, cosine,
+  EMA 0.99, mosaic 0.5, scale 0.5-2.0, copy-paste 0.5); ``--set train.epochs=N`` gives
+  every run N epochs instead.
 - **Seeds.** Each sequence runs with every seed of ``--seeds`` (default 0,1); the table gives
   the mean and, in brackets, the min-max over seeds, and a mean row over the left-out
   sequences (each sequence, and the MOT17-mini group, counts once).
@@ -84,8 +86,8 @@ ALL = (*REAL, MOT17, *LOOKS)
 # bench/pets.py's recipe, scaled down to a few minutes a run at one thread (module doc)
 RECIPE = {"batch_size": 8, "input_size": [192, 256], "backbone_lr_mult": 1.0, "schedule": "cosine",
           "ema": 0.99, "mosaic_p": 0.5, "scale_range": [0.5, 2.0], "copy_paste_p": 0.5}
-BUDGET_IMAGES = 1200           # training images per run (epochs x fit frames)
-EPOCHS_RANGE = (4, 60)
+BUDGET_IMAGES = 480            # training images per run (epochs x fit frames)
+EPOCHS_RANGE = (2, 60)
 SYNTH_PSEUDO = {"width_scale": 1.0}     # as `pstrack demo` on its synthetic data
 
 
