@@ -438,7 +438,7 @@ def main(argv=None) -> int:
             r["mean_iou"].append(q["mean_iou"])
             r["frac_iou50"].append(q["frac_iou50"])
             if seed == seeds[0]:
-                r["ugl"] = ugl_weights(seq, folder)
+                r["ugl"] = {**ugl_weights(seq, folder), "spearman": q["spearman"]}
             print(f"{seq.name} seed {seed}: pseudo mean IoU {q['mean_iou']:.3f}, >=0.5 {q['frac_iou50']:.3f} "
                   f"on {q['n_gt']} gt boxes of the clicked frames ({q['seconds']:.0f} s)", flush=True)
             if args.pseudo_only or not seq.train:
@@ -467,12 +467,13 @@ def main(argv=None) -> int:
     print()
     print("Where UGL's box loss goes (pseudo boxes of the clicked frames, first seed; weight (S_joint + eps)^2):")
     print("| left-out sequence | boxes with IoU < 0.5 | their share of the UGL weight | mean S_joint: IoU < 0.5 / >= 0.5 "
-          "| IoU < 0.5 among the boxes copy-paste draws from |")
-    print("|---|---|---|---|---|")
+          "| IoU < 0.5 among the boxes copy-paste draws from | Spearman(S_joint, IoU) |")
+    print("|---|---|---|---|---|---|")
     for r in rows:
         u = r["ugl"]
         print(f"| {r['name']} | {u['poor_share']:.3f} | {u['poor_weight_share']:.3f} | "
-              f"{u['s_joint_poor']:.3f} / {u['s_joint_good']:.3f} | {u['poor_paste_share']:.3f} |")
+              f"{u['s_joint_poor']:.3f} / {u['s_joint_good']:.3f} | {u['poor_paste_share']:.3f} | "
+              f"{u['spearman']:.3f} |")
     if checks:
         print()
         print("Points-mode validation against its own pseudo boxes, judged by gt of the same validation frames:")
