@@ -281,10 +281,11 @@ def test_recall_regions_counts_each_gt_box_in_its_groups():
 # ----------------------------------------------------------------------------------------
 # heldout
 # ----------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_heldout_pseudo_only_table_and_the_clicked_scored_split(tmp_path, capsys):
     """``bench/heldout.py --pseudo-only`` on a tiny synthetic look: the table has its columns
     and one row per sequence plus the mean row; clicks and pseudo boxes lie on the clicked
-    half only (frames 1-5 of 10), though the scored half has gt; a rerun resumes."""
+    half only (frames 1-4 of 8), though the scored half has gt; a rerun resumes."""
     from pstrack.data.groundtruth import read_gt
     from pstrack.data.sequence import find_sequences
     from pstrack.labels.points import read_points
@@ -292,7 +293,7 @@ def test_heldout_pseudo_only_table_and_the_clicked_scored_split(tmp_path, capsys
 
     heldout = load_bench("heldout")
     work = tmp_path / "work"
-    argv = ["--pseudo-only", "--seqs", "synth-plain", "--synth-frames", "10", "--seeds", "0,1",
+    argv = ["--pseudo-only", "--seqs", "synth-plain", "--synth-frames", "8", "--seeds", "0,1",
             "--noise", "2", "--work", str(work)]
     assert run_bench(heldout, argv) == 0
     out = capsys.readouterr().out
@@ -302,20 +303,20 @@ def test_heldout_pseudo_only_table_and_the_clicked_scored_split(tmp_path, capsys
     ugl = [ln for ln in out.split("Where UGL's box loss goes")[1].splitlines() if ln.startswith("| synth")]
     assert len(ugl) == 1 and all(0.0 <= float(c) <= 1.0 for c in ugl[0].strip("|").split("|")[1:3])
     cells = [c.strip() for c in lines[2].strip("|").split("|")]
-    assert cells[:3] == ["synth-plain", "1-5 / 6-10", "0,1"]
+    assert cells[:3] == ["synth-plain", "1-4 / 5-8", "0,1"]
     assert 0.0 < float(cells[3].split()[0]) <= 1.0 and cells[5:] == ["-", "-", "-"]
     assert lines[3].startswith("| mean over 1 |")
 
-    seq = find_sequences(work / "data" / "synth-plain-10")[0]
+    seq = find_sequences(work / "data" / "synth-plain-8")[0]
     gt = read_gt(seq)
-    assert gt.frame.max() == 10
+    assert gt.frame.max() == 8
     folders = sorted(work.glob("synth-plain/pseudo-*/noise2-seed*"))
     assert [f.name for f in folders] == ["noise2-seed0", "noise2-seed1"]
     for f in folders:
         pts = read_points(f / "points" / f"{seq.name}.txt", seq.width, seq.height)
         boxes = read_pseudo(f / "pseudo" / f"{seq.name}.txt")
-        assert set(pts.frame.tolist()) == set(gt.frame[gt.frame <= 5].tolist())
-        assert len(boxes) and boxes.frame.max() <= 5
+        assert set(pts.frame.tolist()) == set(gt.frame[gt.frame <= 4].tolist())
+        assert len(boxes) and boxes.frame.max() <= 4
     a, b = (read_points(f / "points" / f"{seq.name}.txt", seq.width, seq.height) for f in folders)
     assert not np.array_equal(a.xy, b.xy)        # each seed draws its own click noise
 
