@@ -203,9 +203,13 @@ def parse_sets(items: list[str]) -> dict[str, dict]:
 # ----------------------------------------------------------------------------------------
 def pseudo_folder(work: Path, seq: Sequence, pseudo: dict, noise: float, seed: int) -> Path:
     """Where one sequence's clicks and pseudo boxes of one setting (and, with noisy clicks,
-    one seed) live: ``<work>/<sequence>/pseudo-<digest>/<clicks>/``."""
+    one seed) live: ``<work>/<sequence>/pseudo-<digest>/<clicks>/``, the digest of every TFP
+    setting as it resolves (pstrack's defaults included: a default changed in pstrack makes a
+    new folder instead of reusing boxes made under the old one)."""
+    from pstrack.pipeline import pseudo_defaults
+
     clicks = f"noise{noise:g}-seed{seed}" if noise > 0 else "exact"
-    return work / seq.name / f"pseudo-{digest_of(pseudo)}" / clicks
+    return work / seq.name / f"pseudo-{digest_of({**pseudo_defaults(pseudo), **pseudo})}" / clicks
 
 
 def run_pseudo(seq: Sequence, pseudo: dict, folder: Path, noise: float, seed: int) -> dict:
