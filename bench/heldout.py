@@ -24,7 +24,8 @@ sequence is run as a user runs pstrack on a video nobody tuned on:
   camera. Synthetic sequences get TFP's ``width_scale: 1.0``, as ``pstrack demo`` does (their
   gt boxes are the drawn extents, which the masks follow); the real ones every default.
 - **Training budget** (:data:`RECIPE`, :func:`train_settings`): the recipe of
-  ``bench/pets.py`` scaled down to a few minutes per run at one thread: input 192x256 instead
+  ``bench/pets.py`` scaled down to fit a CPU (a run took 14-33 min at one thread on a shared
+  2-core machine under a load of 15-24): input 192x256 instead
   of 288x384, and a budget of :data:`BUDGET_IMAGES` (480) training images per run (epochs =
   480 / fit frames, rounded, 2 to 60: TUD-Campus 17, a synthetic look 8, PETS09-S2L1 2;
   validation every quarter of the epochs), the rest of the recipe as it is (batch 8, cosine,
@@ -36,7 +37,10 @@ sequence is run as a user runs pstrack on a video nobody tuned on:
 
 Printed per left-out sequence: clicked / scored frames, pseudo-box mean IoU on the clicked
 frames and the share of gt boxes there with IoU >= 0.5, HOTA points, HOTA box and their ratio.
-``--pseudo-only``: the pseudo-box columns alone (fast; no training).
+``--pseudo-only``: the pseudo-box columns alone (fast; no training). ``--table-only``: train
+nothing, gather what is finished. A second table says where UGL's weight and copy-paste's
+draws go on the pseudo boxes (:func:`ugl_weights`); ``--check-validation`` a third, the points
+run's checkpoint and thresholds judged by gt of its validation frames (:func:`check_validation`).
 ``--set KEY=VALUE`` (YAML values) changes a setting of every sequence: ``pseudo.KEY`` a
 :class:`~pstrack.pseudo.labelling.PseudoConfig` field, ``train.KEY`` (``train.model.KEY``) a
 training setting, ``pipeline.KEY`` a :class:`~pstrack.pipeline.PipelineConfig` field. Each
