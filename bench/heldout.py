@@ -24,17 +24,23 @@ sequence is run as a user runs pstrack on a video nobody tuned on:
   camera. Synthetic sequences get TFP's ``width_scale: 1.0``, as ``pstrack demo`` does (their
   gt boxes are the drawn extents, which the masks follow); the real ones every default.
 - **Training budget** (:data:`RECIPE`, :func:`train_settings`): the recipe of
-  ``bench/pets.py`` scaled down to a few minutes per run at one thread: input 192x256 instead
-  of 288x384, and a budget of :data:`BUDGET_IMAGES` training images per run (epochs =
-  that / fit frames, 4 to 60; validation every quarter of the epochs), the rest of the recipe
-  as it is (batch 8, cosine, EMA 0.99, mosaic 0.5, scale 0.5-2.0, copy-paste 0.5).
+  ``bench/pets.py`` scaled down to fit a CPU (a run took 14-33 min at one thread on a shared
+  2-core machine under a load of 15-24): input 192x256 instead
+  of 288x384, and a budget of :data:`BUDGET_IMAGES` (480) training images per run (epochs =
+  480 / fit frames, rounded, 2 to 60: TUD-Campus 17, a synthetic look 8, PETS09-S2L1 2;
+  validation every quarter of the epochs), the rest of the recipe as it is (batch 8, cosine,
+  EMA 0.99, mosaic 0.5, scale 0.5-2.0, copy-paste 0.5); ``--set train.epochs=N`` gives
+  every run N epochs instead.
 - **Seeds.** Each sequence runs with every seed of ``--seeds`` (default 0,1); the table gives
   the mean and, in brackets, the min-max over seeds, and a mean row over the left-out
   sequences (each sequence, and the MOT17-mini group, counts once).
 
 Printed per left-out sequence: clicked / scored frames, pseudo-box mean IoU on the clicked
 frames and the share of gt boxes there with IoU >= 0.5, HOTA points, HOTA box and their ratio.
-``--pseudo-only``: the pseudo-box columns alone (fast; no training).
+``--pseudo-only``: the pseudo-box columns alone (fast; no training). ``--table-only``: train
+nothing, gather what is finished. A second table says where UGL's weight and copy-paste's
+draws go on the pseudo boxes (:func:`ugl_weights`); ``--check-validation`` a third, the points
+run's checkpoint and thresholds judged by gt of its validation frames (:func:`check_validation`).
 ``--set KEY=VALUE`` (YAML values) changes a setting of every sequence: ``pseudo.KEY`` a
 :class:`~pstrack.pseudo.labelling.PseudoConfig` field, ``train.KEY`` (``train.model.KEY``) a
 training setting, ``pipeline.KEY`` a :class:`~pstrack.pipeline.PipelineConfig` field. Each
@@ -84,8 +90,8 @@ ALL = (*REAL, MOT17, *LOOKS)
 # bench/pets.py's recipe, scaled down to a few minutes a run at one thread (module doc)
 RECIPE = {"batch_size": 8, "input_size": [192, 256], "backbone_lr_mult": 1.0, "schedule": "cosine",
           "ema": 0.99, "mosaic_p": 0.5, "scale_range": [0.5, 2.0], "copy_paste_p": 0.5}
-BUDGET_IMAGES = 1200           # training images per run (epochs x fit frames)
-EPOCHS_RANGE = (4, 60)
+BUDGET_IMAGES = 480            # training images per run (epochs x fit frames)
+EPOCHS_RANGE = (2, 60)
 SYNTH_PSEUDO = {"width_scale": 1.0}     # as `pstrack demo` on its synthetic data
 
 
@@ -201,9 +207,13 @@ def parse_sets(items: list[str]) -> dict[str, dict]:
 # ----------------------------------------------------------------------------------------
 def pseudo_folder(work: Path, seq: Sequence, pseudo: dict, noise: float, seed: int) -> Path:
     """Where one sequence's clicks and pseudo boxes of one setting (and, with noisy clicks,
-    one seed) live: ``<work>/<sequence>/pseudo-<digest>/<clicks>/``."""
+    one seed) live: ``<work>/<sequence>/pseudo-<digest>/<clicks>/``, the digest of every TFP
+    setting as it resolves (pstrack's defaults included: a default changed in pstrack makes a
+    new folder instead of reusing boxes made under the old one)."""
+    from pstrack.pipeline import pseudo_defaults
+
     clicks = f"noise{noise:g}-seed{seed}" if noise > 0 else "exact"
-    return work / seq.name / f"pseudo-{digest_of(pseudo)}" / clicks
+    return work / seq.name / f"pseudo-{digest_of({**pseudo_defaults(pseudo), **pseudo})}" / clicks
 
 
 def run_pseudo(seq: Sequence, pseudo: dict, folder: Path, noise: float, seed: int) -> dict:
@@ -436,7 +446,7 @@ def main(argv=None) -> int:
             r["mean_iou"].append(q["mean_iou"])
             r["frac_iou50"].append(q["frac_iou50"])
             if seed == seeds[0]:
-                r["ugl"] = ugl_weights(seq, folder)
+                r["ugl"] = {**ugl_weights(seq, folder), "spearman": q["spearman"]}
             print(f"{seq.name} seed {seed}: pseudo mean IoU {q['mean_iou']:.3f}, >=0.5 {q['frac_iou50']:.3f} "
                   f"on {q['n_gt']} gt boxes of the clicked frames ({q['seconds']:.0f} s)", flush=True)
             if args.pseudo_only or not seq.train:
@@ -465,12 +475,13 @@ def main(argv=None) -> int:
     print()
     print("Where UGL's box loss goes (pseudo boxes of the clicked frames, first seed; weight (S_joint + eps)^2):")
     print("| left-out sequence | boxes with IoU < 0.5 | their share of the UGL weight | mean S_joint: IoU < 0.5 / >= 0.5 "
-          "| IoU < 0.5 among the boxes copy-paste draws from |")
-    print("|---|---|---|---|---|")
+          "| IoU < 0.5 among the boxes copy-paste draws from | Spearman(S_joint, IoU) |")
+    print("|---|---|---|---|---|---|")
     for r in rows:
         u = r["ugl"]
         print(f"| {r['name']} | {u['poor_share']:.3f} | {u['poor_weight_share']:.3f} | "
-              f"{u['s_joint_poor']:.3f} / {u['s_joint_good']:.3f} | {u['poor_paste_share']:.3f} |")
+              f"{u['s_joint_poor']:.3f} / {u['s_joint_good']:.3f} | {u['poor_paste_share']:.3f} | "
+              f"{u['spearman']:.3f} |")
     if checks:
         print()
         print("Points-mode validation against its own pseudo boxes, judged by gt of the same validation frames:")
