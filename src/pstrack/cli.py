@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("pstrack.commands.demo", "run the pipeline end to end on synthetic data"),
     "pseudo": ("pstrack.commands.pseudo", "points -> pseudo boxes with quality scores (TFP)"),
     "pseudo-eval": ("pstrack.commands.pseudo_eval", "score pseudo boxes against gt boxes"),
+    "fetch-model": ("pstrack.commands.fetch_model", "fetch a pretrained model file (blazepose: TFP's person segmenter)"),
     "size-template": ("pstrack.commands.size_template", "fit a person-size template on pseudo boxes (for pseudo --size-template)"),
     "show": ("pstrack.commands.show", "draw labels on frames (show pseudo: pseudo boxes, Fig. 4)"),
     "train": ("pstrack.commands.train", "train a point-supervised detector"),
@@ -67,6 +68,49 @@ def build_parser() -> argparse.ArgumentParser:
             if name == chosen:
                 importlib.import_module(module).add_arguments(p)
     return parser
+
+
+def reference_markdown() -> str:
+    """The command-line reference (docs/cli.md) as Markdown: every subcommand with its flags,
+    grouped as its ``--help`` groups them, each with its help text. Built from the parsers
+    themselves, so that a test can tell when docs/cli.md is stale."""
+    lines = ["# Command-line reference", "",
+             "Generated from the parsers by `python docs/make_cli.py`; `pstrack COMMAND --help` "
+             "prints the same.", ""]
+    lines += [f"- [`pstrack {name}`](#pstrack-{name}): {help_text}" for name, (_, help_text) in COMMANDS.items()]
+    for name, (module, help_text) in COMMANDS.items():
+        p = argparse.ArgumentParser(prog=f"pstrack {name}", description=help_text)
+        importlib.import_module(module).add_arguments(p)
+        lines += ["", f"## pstrack {name}", "", help_text[:1].upper() + help_text[1:] + "."]
+        for group in p._action_groups:
+            actions = [a for a in group._group_actions
+                       if a.help is not argparse.SUPPRESS and not isinstance(a, argparse._HelpAction)]
+            if not actions:
+                continue
+            title = {"positional arguments": "arguments", "options": "options"}.get(group.title, group.title)
+            lines += ["", f"**{title}**", "", "| flag | meaning |", "|---|---|"]
+            for action in actions:
+                flags = ", ".join(action.option_strings) or action.dest
+                if action.option_strings and action.nargs != 0:
+                    flags += f" {action.metavar or action.dest.upper()}"
+                text = (action.help or "") % {**vars(action), "prog": p.prog}
+                if action.choices and "{" not in flags:
+                    text += f" (one of: {', '.join(map(str, action.choices))})"
+                cell = text.replace("|", "\\|")
+                lines.append(f"| `{flags}` | {cell} |")
+    lines += ["", "## Environment variables", "", "| variable | meaning |", "|---|---|"]
+    lines += [f"| `{name}` | {meaning} |" for name, meaning in ENVIRONMENT.items()]
+    return "\n".join(lines) + "\n"
+
+
+# the environment variables pstrack reads, for docs/cli.md
+ENVIRONMENT = {
+    "PSTRACK_FRAME_CACHE_MB": "memory for decoded frames shared by all open sequences of a process, "
+                              "in MB (default 2048)",
+    "PSTRACK_PEWA_COMPILE": "compile PEWA's wavelet arithmetic with torch.compile in training: `auto` "
+                            "(default: for feature maps large enough to pay for the compilation), `1` "
+                            "always, `0` never",
+}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -16,7 +16,9 @@ from pstrack.errors import PstrackError
 from pstrack.eval.benchmarks import BENCHMARKS
 from pstrack.eval.metrics import evaluate, format_table
 from pstrack.eval.ospa import DEFAULT_CUTOFF, DEFAULT_ORDER
+from pstrack.folder_kind import check_report_file
 from pstrack.fsutil import atomic_write_text
+from pstrack.commands import add_renamed
 
 
 @dataclass
@@ -34,13 +36,15 @@ class EvalConfig:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--gt", help="dataset root or one sequence folder (gt from gt/gt.txt)")
-    p.add_argument("--pred", help="folder of <sequence name>.txt tracker output (MOT format)")
-    p.add_argument("--out", help="write the figures as JSON to this file")
+    add_renamed(p, "--data", "--gt", dest="gt", help="dataset root or one sequence folder (gt from gt/gt.txt)")
+    add_renamed(p, "--tracks", "--pred", dest="pred",
+                help="folder of <sequence name>.txt tracker output (MOT format)")
+    add_renamed(p, "--json", "--out", dest="out", help="write the figures as JSON to this file")
     p.add_argument("--split", help="dataset split to score (e.g. train)")
     p.add_argument("--seqmap", help="seqmap file (or the name of one in <gt>/seqmaps/)")
-    p.add_argument("--ospa-cutoff", type=float, help=f"OSPA cutoff c (default {DEFAULT_CUTOFF})")
-    p.add_argument("--ospa-order", type=float, help=f"OSPA order p (default {DEFAULT_ORDER})")
+    adv = p.add_argument_group("advanced", "ablation switches and tuning knobs; the defaults are the paper's and the benchmarks'")
+    adv.add_argument("--ospa-cutoff", type=float, help=f"OSPA cutoff c (default {DEFAULT_CUTOFF})")
+    adv.add_argument("--ospa-order", type=float, help=f"OSPA order p (default {DEFAULT_ORDER})")
     p.add_argument("--benchmark", choices=BENCHMARKS,
                    help="score as this benchmark's own toolkit does (default generic: gt rows with "
                         "conf 0 dropped, nothing else)")
@@ -50,10 +54,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run_eval(cfg: EvalConfig) -> dict:
     """Evaluate as ``cfg`` says, print the table to stdout, write ``cfg.out`` (JSON)."""
     if not cfg.gt or not cfg.pred:
-        raise PstrackError("both --gt and --pred are needed")
+        raise PstrackError("both --data (the gt) and --tracks are needed")
     if cfg.ospa_cutoff <= 0 or cfg.ospa_order < 1:
         raise PstrackError(f"OSPA needs cutoff > 0 and order >= 1 (got c={cfg.ospa_cutoff}, "
                            f"p={cfg.ospa_order})")
+    if cfg.out:
+        check_report_file(cfg.out, {"gt": cfg.gt, "prediction": cfg.pred})
     result = evaluate(cfg.gt, cfg.pred, split=cfg.split, seqmap=cfg.seqmap,
                       ospa_cutoff=cfg.ospa_cutoff, ospa_order=cfg.ospa_order,
                       benchmark=cfg.benchmark)

@@ -18,14 +18,16 @@ from pstrack.labels.points import (
     synthesize_points,
     write_points,
 )
+from pstrack.folder_kind import writing_folder
 from pstrack.locks import refuse_input_as_output
+from pstrack.commands import add_renamed
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", required=True, help="dataset root or one sequence folder")
     p.add_argument("--out", required=True, help="folder to write <sequence>.txt point files to")
-    p.add_argument("--noise-sigma", type=float, default=0.0,
-                   help="std of Gaussian noise added per axis, pixels (default 0: exact centres)")
+    add_renamed(p, "--click-noise-px", "--noise-sigma", dest="noise_sigma", type=float, default=0.0,
+                help="std of Gaussian noise added to each click per axis, pixels (default 0: exact centres)")
     p.add_argument("--seed", type=int, default=0, help="seed of the noise (default 0)")
     p.add_argument("--split", default=None, help="dataset split to use (e.g. train)")
     p.add_argument("--every", type=int, default=1,
@@ -61,7 +63,8 @@ def make_points(data: str | Path, out: str | Path, noise_sigma: float = 0.0, see
 
 def run(args: argparse.Namespace) -> int:
     refuse_input_as_output(args.out, {"data": args.data})
-    result = make_points(args.data, args.out, args.noise_sigma, args.seed, args.split, args.every)
+    with writing_folder(args.out, "points"):
+        result = make_points(args.data, args.out, args.noise_sigma, args.seed, args.split, args.every)
     for name, n in result["sequences"].items():
         print(f"{name}: {n} points -> {points_path(args.out, name)}")
     c = result["cost"]

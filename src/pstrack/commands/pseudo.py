@@ -9,12 +9,14 @@ boxes in ``TFP_DIR`` (:func:`pstrack.pseudo.fixed.fixed_size_boxes`).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import functools
 
 from pstrack.config import resolve_config
 from pstrack.data.shards import parse_shard, select_shard
 from pstrack.errors import PstrackError
+from pstrack.folder_kind import writing_folder
 from pstrack.pseudo.labelling import PseudoConfig, pseudo_label
 from pstrack.pseudo.segmenters import SEGMENTERS
 from pstrack.pseudo.shards import merge_shards, sequence_work, shard_folder
@@ -29,8 +31,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "(--size-from) centred on every point, S_joint 1")
     p.add_argument("--size-from", dest="size_from", default=None,
                    help="--method fixed: the TFP pseudo-box folder whose median box (w, h px) is used")
-    p.add_argument("--segmenter", choices=SEGMENTERS, default=None,
-                   help="promptable segmenter (default grabcut: offline, no weights)")
+    p.add_argument("--segmenter", choices=SEGMENTERS + ("auto",), default=None,
+                   help="promptable segmenter (default auto: grabcut and, where LiteRT and its model "
+                        "file are present, the pretrained blazepose, per sequence the one agreeing "
+                        "better with the motion prior; grabcut: the offline one only)")
+    p.add_argument("--segmenter-weights", dest="segmenter_weights", default=None,
+                   help="blazepose: its model file pose_landmark_full.tflite (default: an installed "
+                        "mediapipe's, or the one pstrack fetch-model blazepose wrote)")
+    p.add_argument("--segmenter-threads", dest="segmenter_threads", type=int, default=None,
+                   help="blazepose: CPU threads (default 2)")
     p.add_argument("--checkpoint", help="weights file for sam / sam2 / sam3 (sam3.pt)")
     p.add_argument("--workers", type=int, default=None, help="processes (sequences are split across them)")
     p.add_argument("--mode", choices=("offline", "causal"), default=None,
@@ -67,13 +76,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run_fixed(args: argparse.Namespace) -> int:
     """``--method fixed``: fixed-size boxes on the points (no frame read)."""
-    from pstrack.locks import refuse_input_as_output
     from pstrack.pseudo.fixed import fixed_size_boxes
 
     if not (args.points and args.out and args.size_from):
         raise PstrackError("pstrack pseudo --method fixed needs --points, --size-from (TFP boxes) and --out")
-    refuse_input_as_output(args.out, {"points": args.points, "size-from": args.size_from})
-    made = fixed_size_boxes(args.points, args.size_from, args.out)
+    with writing_folder(args.out, "pseudo", inputs={"points": args.points, "size-from": args.size_from}):
+        made = fixed_size_boxes(args.points, args.size_from, args.out)
     for name, m in made.items():
         print(f"{name}: {m['boxes']} fixed boxes of {m['w']:.1f} x {m['h']:.1f} px -> {args.out}/{name}.txt")
     return 0
@@ -83,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
     if getattr(args, "method", "tfp") == "fixed":
         return run_fixed(args)
     overrides = {k: getattr(args, k, None) for k in
-                 ("data", "points", "out", "segmenter", "checkpoint", "workers", "mode", "negatives",
+                 ("data", "points", "out", "segmenter", "segmenter_weights", "segmenter_threads", "checkpoint", "workers", "mode", "negatives",
                   "prior", "tau_dist", "max_negatives", "motion", "denoise", "click_noise_px", "scene_prior",
                   "size_template", "device")}
     cfg = resolve_config(PseudoConfig, args.config, overrides)
@@ -102,6 +110,8 @@ def run(args: argparse.Namespace) -> int:
             raise PstrackError("pstrack pseudo needs --out")
         select = functools.partial(select_shard, shard=shard, weight=functools.partial(sequence_work, cfg))
         cfg = dataclasses.replace(cfg, out=str(shard_folder(cfg.out, shard)))
-    written = pseudo_label(cfg, progress=not args.quiet, overwrite=args.overwrite, select=select)
+    inputs = {"points": cfg.points, "data": cfg.data}
+    with writing_folder(cfg.out, "pseudo", lock=False, inputs=inputs, mark=False) if cfg.out else contextlib.nullcontext():
+        written = pseudo_label(cfg, progress=not args.quiet, overwrite=args.overwrite, select=select)
     print(f"pseudo boxes of {len(written)} sequence(s) in {cfg.out}")
     return 0

@@ -14,16 +14,21 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+import numpy as np
+
 from pstrack.data.sequence import find_sequences
 from pstrack.errors import PstrackError
+from pstrack.folder_kind import check_report_file
 from pstrack.labels.pseudo_boxes import pseudo_path, read_pseudo
+from pstrack.commands import add_renamed
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", required=True, help="dataset root of the sequences the pseudo boxes label")
     p.add_argument("--pseudo", required=True, help="pseudo-box folder (<sequence>.txt)")
-    p.add_argument("--out", required=True, help="the template file to write (.npz)")
-    p.add_argument("--frames", type=int, default=160, help="frames (spread over the sequences) to learn from")
+    add_renamed(p, "--template", "--out", dest="out", required=True, help="the template file to write (.npz)")
+    add_renamed(p, "--max-frames", "--frames", dest="frames", type=int, default=160,
+                help="how many frames (spread over the sequences) to learn from (default 160)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -39,11 +44,15 @@ def size_template(data: str | Path, pseudo: str | Path, out: str | Path, frames:
 
     if frames < 1:
         raise PstrackError(f"--frames must be at least 1, not {frames}")
+    check_report_file(out, {"data": data, "pseudo-box": pseudo}, what="size template (.npz)",
+                      is_one=lambda p: np.load(p, allow_pickle=False).close())
     pairs = []
     for seq in find_sequences(data):
         path = pseudo_path(pseudo, seq.name)
         if path.is_file():
-            pairs.append((seq.frame, read_pseudo(path)))
+            table = read_pseudo(path)
+            seq.check_labelled_boxes(table.frame, table.xywh, table.line, path, "pseudo-box")
+            pairs.append((seq.frame, table))
     if not pairs:
         raise PstrackError("no sequence of the dataset has a pseudo-box file here", pseudo)
     samples, aspects = pseudo_samples(pairs, frames)

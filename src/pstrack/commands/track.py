@@ -26,16 +26,19 @@ from pstrack.data.sequence import find_sequences
 from pstrack.data.shards import parse_shard, select_shard
 from pstrack.devices import INFERENCE_PRECISIONS, inference_bf16, resolve_device
 from pstrack.errors import PstrackError
+from pstrack.folder_kind import writing_folder
 from pstrack.locks import refuse_input_as_output
 from pstrack.model.decode import DEFAULT_NMS_IOU, check_nms_iou
 from pstrack.runs import read_run_config, run_arch
 from pstrack.track.dataset import ASSOCIATORS, MOTIP_THRESHOLDS, track_dataset
 from pstrack.track.interpolate import DEFAULT_MAX_GAP
 from pstrack.track.smoothing import DEFAULT_SMOOTH_SECONDS, check_smooth_seconds
+from pstrack.commands import add_renamed
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--model", required=True, help="training run folder (holds model.pt, config.yaml)")
+    add_renamed(p, "--run", "--model", dest="model", required=True, metavar="RUN",
+                help="training run folder (holds model.pt, config.yaml)")
     p.add_argument("--weights", default=None,
                    help="a state dict of the run's model to track with instead of RUN/model.pt (the last "
                         "epoch), e.g. RUN/val_best.pt, the checkpoint a pipeline chose on validation frames")
@@ -52,22 +55,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--shard", default=None,
                    help="I/N (0 <= I < N) or auto (Slurm array / torchrun env): track only this "
                         "shard's sequences (whole sequences, balanced by length) into --out")
-    p.add_argument("--embeddings", action="store_true",
+    adv = p.add_argument_group("advanced", "ablation switches and tuning knobs; the defaults are the paper's and the benchmarks'")
+    adv.add_argument("--embeddings", action="store_true",
                    help="dense runs: fuse the detector's identity embeddings into association "
                         "(re-find lost tracks; BYTE only)")
     p.add_argument("--associator", default="byte", choices=list(ASSOCIATORS),
                    help="dense runs: byte (pstrack's BYTE, default), sort or ocsort (roboflow "
                         "`trackers`, optional extra: pip install -e '.[trackers]')")
-    p.add_argument("--association", nargs="+", default=[], metavar="KEY=VALUE",
+    adv.add_argument("--association", nargs="+", default=[], metavar="KEY=VALUE",
                    help="dense runs: the associator's parameters, e.g. high_score_threshold=0.3 "
                         "new_track_threshold=0.4 (byte) or score_threshold=0.3 min_iou=0.1 (sort, "
                         "ocsort); scores in [0, 1], IoU 0-1, buffers in frames at 30 fps")
-    p.add_argument("--fill-gaps", dest="fill_gaps", type=_frames_at_least_0, default=DEFAULT_MAX_GAP,
+    adv.add_argument("--fill-gaps", dest="fill_gaps", type=_frames_at_least_0, default=DEFAULT_MAX_GAP,
                    metavar="FRAMES",
                    help="fill gaps of at most FRAMES frames inside a track by linear interpolation between "
                         f"its boxes either side (an offline step over the finished tracks; default "
                         f"{DEFAULT_MAX_GAP}; 0 writes only what the associator output, frame by frame)")
-    p.add_argument("--smooth-seconds", dest="smooth_seconds", type=_smooth_seconds,
+    adv.add_argument("--smooth-seconds", dest="smooth_seconds", type=_smooth_seconds,
                    default=DEFAULT_SMOOTH_SECONDS, metavar="SECONDS",
                    help="then smooth each track's boxes over time: each box coordinate becomes the value of a "
                         "Gaussian-weighted local line fit through the track's boxes, standard deviation SECONDS "
@@ -76,7 +80,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--flip-test", dest="flip_test", action="store_true",
                    help="dense runs: fuse each frame's detector outputs with those of its mirror image "
                         "(twice the detector's time)")
-    p.add_argument("--nms-iou", dest="nms_iou", type=_nms_iou, default=DEFAULT_NMS_IOU, metavar="IOU",
+    adv.add_argument("--nms-iou", dest="nms_iou", type=_nms_iou, default=DEFAULT_NMS_IOU, metavar="IOU",
                    help="dense runs: drop a detection whose box overlaps a better-scoring one by more than "
                         f"this IoU (greedy box NMS after the heat-map peaks; default {DEFAULT_NMS_IOU:g}; "
                         "0: none)")
@@ -147,15 +151,16 @@ def run(args: argparse.Namespace) -> int:
     precision = args.precision                        # resolved once (a warning says it once)
     if arch == "dense":
         precision = "bf16" if inference_bf16(precision, resolve_device(args.device)) else "fp32"
-    results = track_dataset(args.model, args.data, args.out, args.device, args.split, frames,
-                            args.render, use_embeddings=args.embeddings, motip_thresholds=thresholds,
-                            sequences=seqs, precision=precision,
-                            association_params=parse_association(getattr(args, "association", [])) or None,
-                            associator=getattr(args, "associator", "byte"),
-                            weights=getattr(args, "weights", None), fill_gaps=getattr(args, "fill_gaps", DEFAULT_MAX_GAP),
-                            smooth_seconds=getattr(args, "smooth_seconds", DEFAULT_SMOOTH_SECONDS),
-                            flip_test=getattr(args, "flip_test", False),
-                            nms_iou=getattr(args, "nms_iou", DEFAULT_NMS_IOU))
+    with writing_folder(args.out, "tracks"):
+        results = track_dataset(
+            args.model, args.data, args.out, args.device, args.split, frames, args.render,
+            use_embeddings=args.embeddings, motip_thresholds=thresholds, sequences=seqs, precision=precision,
+            association_params=parse_association(getattr(args, "association", [])) or None,
+            associator=getattr(args, "associator", "byte"),
+            weights=getattr(args, "weights", None), fill_gaps=getattr(args, "fill_gaps", DEFAULT_MAX_GAP),
+            smooth_seconds=getattr(args, "smooth_seconds", DEFAULT_SMOOTH_SECONDS),
+            flip_test=getattr(args, "flip_test", False),
+            nms_iou=getattr(args, "nms_iou", DEFAULT_NMS_IOU))
     association = "ID decoder" if arch == "motip" else "association"
     arithmetic = {"bf16": " (bf16)", "fp32": " (float32)"}.get(precision, "") if arch == "dense" else ""
     for name, r in results.items():

@@ -13,11 +13,14 @@ folder's files. Rerunning the same command after an interruption continues the r
 from __future__ import annotations
 
 import argparse
+import contextlib
 from pathlib import Path
 
 from pstrack.errors import PstrackError
+from pstrack.folder_kind import writing_folder
 from pstrack.runs import ARCHS
 from pstrack.train import TrainConfig, ddp, load_train_config, train
+from pstrack.commands import add_renamed
 
 # flag destination -> TrainConfig field
 _FLAGS = {"arch": "arch", "data": "data", "split": "split", "seqmap": "seqmap", "labels": "labels",
@@ -67,11 +70,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device", choices=("auto", "cpu", "cuda"), help="default auto")
     parser.add_argument("--amp", choices=("auto", "bf16", "fp16", "off"),
                         help="mixed precision (default auto: on a GPU bf16, or fp16 where it has no bf16; on a CPU bf16 only where it has bf16 units, else float32)")
-    parser.add_argument("--workers", type=int, help="data-loader worker processes (default 0)")
+    add_renamed(parser, "--loader-workers", "--workers", dest="workers", type=int,
+                help="data-loader worker processes per training process (default 0)")
     parser.add_argument("--threads", type=int, help="torch CPU threads (default: torch's choice)")
     parser.add_argument("--seed", type=int, help=f"random seed (default {d.seed})")
-    parser.add_argument("--no-augment", dest="augment", action="store_false", default=None,
-                        help="train without augmentation")
     parser.add_argument("--no-cache-frames", dest="cache_frames", action="store_false", default=None,
                         help="read each training frame from disk when drawn instead of keeping all "
                              "resized frames in memory (large image-folder datasets)")
@@ -80,10 +82,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--backbone", help="resnet18, resnet34, resnet50 or mobilenet_v2 (default: resnet18 dense, resnet50 motip)")
     g.add_argument("--pretrained", help="'imagenet' (mobilenet_v2: the weights pstrack[pretrained] installs), "
                                      "'torchvision' or a state-dict file for the backbone")
-    g.add_argument("--box-loss", dest="box_loss", choices=("ugl", "ugl-laplace", "l1", "giou"),
+    adv = parser.add_argument_group("advanced", "ablation switches and tuning knobs; the defaults are the paper's and the benchmarks'")
+    adv.add_argument("--box-loss", dest="box_loss", choices=("ugl", "ugl-laplace", "l1", "giou"),
                    help="default ugl (the paper's Gaussian NLL); ugl-laplace: the same weighting, Laplace likelihood")
-    g.add_argument("--no-pewa", dest="use_pewa", action="store_false", default=None,
+    adv.add_argument("--no-pewa", dest="use_pewa", action="store_false", default=None,
                    help="train without PEWA")
+    adv.add_argument("--no-augment", dest="augment", action="store_false", default=None,
+                     help="train without augmentation")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -100,7 +105,10 @@ def run(args: argparse.Namespace) -> int:
                                                    "box_loss": args.box_loss, "use_pewa": args.use_pewa})
     if cfg.data is None:
         raise PstrackError("no training data: pass --data ROOT")
-    run_dir = train(cfg, resume=args.resume, overwrite=args.overwrite)
+    inputs = {"data": cfg.data, "points": cfg.points, "pseudo": cfg.pseudo}
+    with (writing_folder(cfg.out, "run", lock=False, inputs=inputs, mark=False) if ddp.env_dist_info().is_main
+          else contextlib.nullcontext()):
+        run_dir = train(cfg, resume=args.resume, overwrite=args.overwrite)
 
     if ddp.env_dist_info().is_main:
         print(f"trained model: {run_dir / 'model.pt'} (config {run_dir / 'config.yaml'}, "
