@@ -140,7 +140,7 @@ def test_click_noise_flags_reach_the_config(dataset, tmp_path):
 
     out = tmp_path / "out"
     rc = main(["pseudo", "--data", str(dataset / "data"), "--points", str(dataset / "points"),
-               "--out", str(out), "--denoise", "on", "--click-noise", "4", "--quiet"])
+               "--out", str(out), "--denoise", "on", "--click-noise-px", "4", "--quiet"])
     assert rc == 0
     cfg = yaml.safe_load((out / "config.yaml").read_text())
     assert cfg["denoise"] == "on" and cfg["click_noise_px"] == 4.0
@@ -148,4 +148,4 @@ def test_click_noise_flags_reach_the_config(dataset, tmp_path):
         main(["pseudo", "--data", str(dataset / "data"), "--points", str(dataset / "points"),
               "--out", str(out), "--denoise", "maybe"])
     assert main(["pseudo", "--data", str(dataset / "data"), "--points", str(dataset / "points"),
-                 "--out", str(tmp_path / "o2"), "--click-noise", "-3", "--quiet"]) == 2
+                 "--out", str(tmp_path / "o2"), "--click-noise-px", "-3", "--quiet"]) == 2

@@ -20,9 +20,11 @@ from pstrack.folder_kind import writing_folder
 from pstrack.pseudo.labelling import PseudoConfig, pseudo_label
 from pstrack.pseudo.segmenters import SEGMENTERS
 from pstrack.pseudo.shards import merge_shards, sequence_work, shard_folder
+from pstrack.commands import add_renamed
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    adv = p.add_argument_group("advanced", "ablation switches and tuning knobs; the defaults are the paper's and the benchmarks'")
     p.add_argument("--data", help="dataset root (MOTChallenge layout, video files or image folders)")
     p.add_argument("--points", help="points folder (<sequence>.txt per sequence)")
     p.add_argument("--out", help="output folder for the pseudo-box files")
@@ -38,27 +40,27 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--segmenter-weights", dest="segmenter_weights", default=None,
                    help="blazepose: its model file pose_landmark_full.tflite (default: an installed "
                         "mediapipe's, or the one pstrack fetch-model blazepose wrote)")
-    p.add_argument("--segmenter-threads", dest="segmenter_threads", type=int, default=None,
+    adv.add_argument("--segmenter-threads", dest="segmenter_threads", type=int, default=None,
                    help="blazepose: CPU threads (default 2)")
     p.add_argument("--checkpoint", help="weights file for sam / sam2 / sam3 (sam3.pt)")
     p.add_argument("--workers", type=int, default=None, help="processes (sequences are split across them)")
-    p.add_argument("--mode", choices=("offline", "causal"), default=None,
+    adv.add_argument("--mode", choices=("offline", "causal"), default=None,
                    help="offline: Kalman smoother, two passes (default); causal: the paper's loop")
-    p.add_argument("--no-negatives", dest="negatives", action="store_const", const=False, default=None,
+    adv.add_argument("--no-negatives", dest="negatives", action="store_const", const=False, default=None,
                    help="do not prompt with neighbours' points")
-    p.add_argument("--no-prior", dest="prior", action="store_const", const=False, default=None,
+    adv.add_argument("--no-prior", dest="prior", action="store_const", const=False, default=None,
                    help="no Kalman motion prior")
-    p.add_argument("--tau-dist", type=float, default=None, help="negatives: neighbours nearer than this (pixels)")
-    p.add_argument("--max-negatives", type=int, default=None, help="negatives: at most this many (0: all)")
-    p.add_argument("--motion", choices=("auto", "on", "off"), default=None, help="GrabCut's motion cue")
-    p.add_argument("--denoise", choices=("auto", "on", "off"), default=None,
+    adv.add_argument("--tau-dist", type=float, default=None, help="negatives: neighbours nearer than this (pixels)")
+    adv.add_argument("--max-negatives", type=int, default=None, help="negatives: at most this many (0: all)")
+    adv.add_argument("--motion", choices=("auto", "on", "off"), default=None, help="GrabCut's motion cue")
+    adv.add_argument("--denoise", choices=("auto", "on", "off"), default=None,
                    help="smooth noisy clicks per track first (offline mode; auto: when the noise "
                         "estimated from the clicks is over 3 px)")
-    p.add_argument("--click-noise", dest="click_noise_px", type=float, default=None,
+    add_renamed(adv, "--click-noise-px", "--click-noise", dest="click_noise_px", type=float, default=None,
                    help="the clicks' noise std in pixels (default: estimated from the clicks)")
-    p.add_argument("--scene-prior", dest="scene_prior", choices=("auto", "on", "off"), default=None,
+    adv.add_argument("--scene-prior", dest="scene_prior", choices=("auto", "on", "off"), default=None,
                    help="box height against image row pooled across tracks (auto: where the fit holds)")
-    p.add_argument("--size-template", dest="size_template", default=None,
+    adv.add_argument("--size-template", dest="size_template", default=None,
                    help="person-size template (.npz) fitted on other footage's pseudo boxes: box "
                         "sizes from it where the masks' heights do not follow the scene line")
     p.add_argument("--device", default=None, help="auto | cpu | cuda (sam / sam2)")
