@@ -1,24 +1,34 @@
-"""The AR-MOT arm at its tiny size: point- vs box-supervised HOTA on synthetic data with the
-same training budget, training images/s and tracking frames/s; or (``--gpu-check``) one
-training step and an inference pass at the paper-size setting.
+"""The AR-MOT arm at its tiny size: point- vs box-supervised tracking on synthetic data with
+the same training budget, as ``bench/motip_tiny.py`` measures the MOTIP arm; or
+(``--gpu-check``) one training step and an inference pass at the paper-size setting.
 
 Usage::
 
-    .venv/bin/python bench/armot_tiny.py [--steps 300] [--frames 60] [--seed 0] [--work DIR]
-        [--threads 1] [--no-raa]
+    .venv/bin/python bench/armot_tiny.py [--steps 2000] [--frames 60] [--train-seqs 10] [--seed 0]
+        [--threads 1] [--modes points,box] [--set FIELD=VALUE ...] [--no-score] [--work DIR]
     .venv/bin/python bench/armot_tiny.py --gpu-check [--clip 30] [--infer-frames 50]
     .venv/bin/python bench/armot_tiny.py --gpu-check --device cpu --config configs/armot_tiny.yaml \
         --size 128x160 --clip 4 --objects 3 --infer-frames 5        # a smoke run of that mode
 
-Default mode, as ``bench/motip_tiny.py``: a synthetic dataset (3 sequences to train on, 1
-held out), points from the gt box centres, TFP pseudo boxes (GrabCut), then the tiny config
-(``configs/armot_tiny.yaml``) trained from the same initial weights twice for ``--steps``
-steps of the same clips: on points + pseudo boxes (UGL, PEWA; identity tags from the point
-tracks) and on gt boxes (L1 + GIoU, no PEWA). The held-out sequence is tracked with
-:class:`~pstrack.model.armot.inference.ArmotInference` +
-:class:`~pstrack.track.armot_tracker.ArmotTracker` (constrained decoding) and scored (HOTA,
-DetA, AssA, MOTA, IDF1). Prints the table, the point / box HOTA ratio, training images/s
-(clip frames) and tracking frames/s (detector + decoding).
+Default mode, the protocol of ``bench/motip_tiny.py``: a synthetic dataset (``--train-seqs``
+sequences to train on, 2 to validate, 2 held out), points from the gt box centres, TFP pseudo
+boxes (GrabCut), then the tiny config (``configs/armot_tiny.yaml``: model, input size, lr with
+its warm-up and drops, clipping, clips per step) trained from the same initial weights once
+per label mode for ``--steps`` steps of the same clips: on points + pseudo boxes (UGL plus
+the YAML's ``lambda_giou`` times the S_joint-weighted GIoU, PEWA; identity tags from the
+point tracks) and on gt boxes (MOTIP's L1 + GIoU, no PEWA). The tracker's ``det_thresh`` /
+``newborn_thresh`` are chosen per mode on the validation sequences (best HOTA over
+``motip_tiny.THRESHOLD_GRID``); the held-out sequences are tracked once with them by
+:class:`~pstrack.track.armot_tracker.ArmotTracker` (constrained decoding) and scored.
+Per mode it prints HOTA, DetA, AssA, MOTA, IDF1, detections per frame above ``det_thresh``,
+training images/s, tracking fps, the chosen thresholds, the validation HOTA, the mean of
+each loss over the last 20 steps and the ID loss's chance level ``ln(K + 1)``; then the
+point / box HOTA ratio. ``--no-score`` stops after the validation sequences (a lever run
+that must not see the held-out ones). ``--init-detector FILE``: the detector's weights
+(backbone, encoder, decoder, heads) from a MOTIP or AR-MOT state dict of the same detector
+size, before training (a points row must start from a points-trained file: a box-trained
+one has seen gt boxes). Each finished mode is kept in ``--work`` (``result_<mode>.json``,
+``model_<mode>.pt``): a rerun with the same settings skips it.
 
 ``--gpu-check``: ``configs/armot_dancetrack.yaml`` (ResNet-50 without ImageNet weights, 300
 queries, 6 + 6 detector layers, 30-frame clips with 4 frames under gradients, a 6 x 512 LM)
@@ -31,7 +41,10 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
+import math
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -41,55 +54,358 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "bench"))
 
-from motip_tiny import mode_config, tiny_data, train_tiny  # noqa: E402
+from motip_tiny import (  # noqa: E402
+    FIGURES,
+    ROW_KEYS,
+    THRESHOLD_GRID,
+    CountingDetector,
+    kept_row,
+    last_losses,
+    mode_config,
+    print_rows,
+    tiny_data_with_validation,
+    train_tiny,
+)
+
+TINY = ROOT / "configs" / "armot_tiny.yaml"
+
+
+class ReplayDetector:
+    """A detector that runs once per sequence and replays its detections on later passes
+    (the tracker thresholds change between passes, the detections do not): call
+    :meth:`start` with the sequence's name before each pass."""
+
+    def __init__(self, detector):
+        self.detector = detector
+        self.cache: dict[tuple[str, int], list] = {}
+        self.key, self.calls = "", 0
+
+    def start(self, name: str) -> None:
+        self.key, self.calls = name, 0
+
+    def detect_frames(self, frames):
+        key = (self.key, self.calls)
+        self.calls += 1
+        if key not in self.cache:
+            self.cache[key] = self.detector.detect_frames(frames)
+        return self.cache[key]
+
+
+def tiny_setup(args):
+    """``(ArmotConfig with --set applied, augmentation, the YAML's schedule, lr, initial
+    weights)``; the initial weights are drawn from ``args.seed``, the same for every mode."""
+    import yaml
+
+    from pstrack.model.armot import build_armot, load_armot_config
+    from pstrack.train.config import load_train_config
+
+    overrides = {k: yaml.safe_load(v) for k, v in (x.split("=", 1) for x in args.set)}
+    if args.no_raa:
+        overrides["raa"] = False
+    cfg = load_armot_config(TINY, overrides)
+    schedule = yaml.safe_load(TINY.read_text())
+    for key in ("warmup", "lr_gamma"):
+        if getattr(args, key) is not None:
+            schedule[key] = getattr(args, key)
+    if args.lr_drops is not None:
+        schedule["lr_drops"] = [float(v) for v in args.lr_drops.split(",") if v]
+    lr = args.lr if args.lr is not None else float(schedule["lr"])
+    torch.manual_seed(args.seed)
+    return cfg, load_train_config(TINY).augmentation(), schedule, lr, build_armot(cfg).state_dict()
+
+
+def train_for_minutes(model, groups: list[dict], dataset, minutes: float, seed: int, grad_clip: float,
+                      batch: int, warmup: float, drops: tuple[float, ...], gamma: float,
+                      history: list) -> tuple[torch.nn.Module, float, int]:
+    """Train ``model`` with AdamW over ``groups`` (each at its own ``lr``) for ``minutes`` of
+    wall-clock time (clip loading included), the lr schedule (:func:`pstrack.train.loop.lr_factor`:
+    warm-up, drops at fractions) running on the elapsed fraction of that time instead of the
+    steps: on a machine whose load changes the budget is the time, not a step count. Each
+    step's losses go to ``history``. Returns ``(model, training images/s, steps done)``."""
+    from motip_tiny import clip_batches
+
+    from pstrack.train.loop import lr_factor
+
+    model.train()
+    opt = torch.optim.AdamW(groups)
+    base = [g["lr"] for g in opt.param_groups]
+    torch.manual_seed(seed)
+    batches = clip_batches(dataset, batch, seed)
+    budget, n_images, step = minutes * 60.0, 0, 0
+    start = time.perf_counter()
+    while (elapsed := time.perf_counter() - start) < budget:
+        factor = lr_factor(int(1000 * elapsed / budget), 1000, warmup, drops, gamma, "step")
+        for g, lr in zip(opt.param_groups, base):
+            g["lr"] = lr * factor
+        images, targets = next(batches)
+        losses = model(images, targets)
+        opt.zero_grad(set_to_none=True)
+        losses["loss"].backward()
+        if grad_clip > 0:
+            torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)
+        opt.step()
+        n_images += images.shape[0] * images.shape[1]
+        history.append({k: float(v.detach()) for k, v in losses.items()})
+        if step % 50 == 0:
+            print(f"  step {step + 1} ({elapsed / 60:.1f} of {minutes:g} min, lr x{factor:.3g}): " + ", ".join(
+                f"{k} {v:.3f}" for k, v in history[-1].items())
+                + f" ({n_images / (time.perf_counter() - start):.2f} img/s)",
+                flush=True)
+        step += 1
+    print(f"  {step} steps in {minutes:g} min", flush=True)
+    return model.eval(), n_images / max(time.perf_counter() - start, 1e-9), step
+
+
+def train_mode(mode: str, cfg, init: dict, sequences, points, pseudo, input_size, schedule: dict,
+               augment, lr: float, args, frame_range=None):
+    """Train the tiny AR-MOT model in label ``mode`` from ``init`` (then ``--init-detector``'s
+    detector) for ``args.steps`` steps, or ``args.minutes``, on the clips of ``sequences``
+    (``frame_range`` 1-based inclusive, or None: all frames): ``(model, training images/s,
+    per-step losses)``."""
+    from pstrack.model.armot import armot_param_groups, build_armot, load_detector_weights
+    from pstrack.train.datasets import build_clip_dataset
+
+    mode_cfg = mode_config(cfg, mode, args.points_giou)
+    ds = build_clip_dataset(sequences, mode, input_size, points, pseudo, frame_range=frame_range,
+                            augment=augment, seed=args.seed, clip_length=cfg.clip_length,
+                            max_interval=cfg.clip_max_interval, include_empty=True, progress=False)
+    warmup, drops = float(schedule["warmup"]), tuple(schedule["lr_drops"])
+    print(f"{mode}: training {args.steps} steps on {len(ds)} clips (lr {lr}, warm-up {warmup}, drops "
+          f"{drops}, GIoU weight {mode_cfg.lambda_giou:g}; ID loss at chance: ln {cfg.num_id_vocabulary + 1} "
+          f"= {math.log(cfg.num_id_vocabulary + 1):.3f}) ...", flush=True)
+    model = build_armot(mode_cfg)
+    model.load_state_dict(init, strict=False)
+    if args.init_detector:
+        print(f"  detector: {load_detector_weights(model, args.init_detector)} tensors from {args.init_detector}")
+    history: list[dict] = []
+    groups = armot_param_groups(model, lr, float(schedule["backbone_lr_mult"]), float(schedule["weight_decay"]))
+    if args.minutes:
+        model, ips, steps = train_for_minutes(model, groups, ds, args.minutes, args.seed,
+                                              float(schedule["grad_clip"]), int(schedule["batch_size"]),
+                                              warmup, drops, float(schedule["lr_gamma"]), history)
+        return model, ips, history
+    model, ips = train_tiny(model, groups, ds, args.steps, args.seed, lr, float(schedule["grad_clip"]),
+                            int(schedule["batch_size"]), warmup, drops, float(schedule["lr_gamma"]), history)
+    return model, ips, history
+
+
+def post_process(res, fps: float):
+    """``pstrack track``'s post-processing at its defaults: gaps of up to
+    ``DEFAULT_MAX_GAP`` frames filled inside each track, then each track's boxes smoothed by
+    a Gaussian of ``DEFAULT_SMOOTH_SECONDS`` (``fps``: the sequence's frames per second)."""
+    from pstrack.track.interpolate import DEFAULT_MAX_GAP
+    from pstrack.track.smoothing import DEFAULT_SMOOTH_SECONDS
+
+    return res.with_gaps_filled(DEFAULT_MAX_GAP).with_boxes_smoothed(DEFAULT_SMOOTH_SECONDS * fps)
+
+
+def track_and_score(replay: ReplayDetector, model, root: Path, out: Path, det_thresh: float,
+                    newborn_thresh: float, post: bool = False):
+    """Track every sequence under ``root`` with the AR-MOT tracker at the given thresholds
+    (``post``: then :func:`post_process`) and score them together: ``(figures, detections
+    per frame above det_thresh, fps)``."""
+    from pstrack.data.sequence import find_sequences
+    from pstrack.eval.metrics import evaluate
+    from pstrack.track.armot_tracker import ArmotTracker
+    from pstrack.track.sequence import track_sequence
+
+    det = _Counting(replay, det_thresh)
+    frames = seconds = 0.0
+    for seq in find_sequences(root):
+        replay.start(seq.name)
+        res = track_sequence(det, ArmotTracker(model, det_thresh=det_thresh, newborn_thresh=newborn_thresh),
+                             seq, batch_size=1, prefetch=False)
+        (post_process(res, seq.fps) if post else res).write(out / f"{seq.name}.txt")
+        frames += seq.num_frames
+        seconds += seq.num_frames / max(res.fps, 1e-9)
+    figures = evaluate(root, out)["combined"]
+    return {k: float(figures[k]) for k in FIGURES}, det.above / max(det.frames, 1), frames / max(seconds, 1e-9)
+
+
+class _Counting:
+    """``motip_tiny.CountingDetector`` over a detector with ``detect_frames`` only."""
+
+    def __init__(self, detector, threshold: float):
+        self.detector, self.threshold = detector, threshold
+        self.frames = self.above = 0
+
+    def detect_frames(self, frames):
+        return CountingDetector._count(self, self.detector.detect_frames(frames))
+
+
+def choose_thresholds(validate) -> tuple[float, float, float]:
+    """``(val HOTA, det_thresh, newborn_thresh)``: the best of :data:`THRESHOLD_GRID` by the
+    HOTA of ``validate(d, n)`` (validation sequences only)."""
+    best = None
+    for d, n in THRESHOLD_GRID:
+        hota = validate(d, n)["HOTA"]
+        print(f"  validation det {d} newborn {n}: HOTA {hota:.3f}", flush=True)
+        if best is None or hota > best[0]:
+            best = (hota, d, n)
+    return best
+
+
+def run_modes(args, work: Path, settings: dict, input_size, train, track) -> dict:
+    """Each label mode of ``args.modes``: kept from ``work`` when it finished there with
+    ``settings``; else ``train(mode)`` -> ``(model, images/s, losses)`` (weights saved as
+    ``model_<mode>.pt``), the thresholds chosen on the validation part by ``track(replay,
+    model, mode, 'val', out, d, n)`` -> ``(figures, det/frame, fps)``, then (unless
+    ``--no-score``) the scored part tracked once with them (``'score'``), and its tracks
+    once more post-processed as ``pstrack track`` does (``post=True``: the row's
+    ``'post-processed'`` figures). Kept as
+    ``result_<mode>.json`` with the per-step losses. Returns mode -> row."""
+    import json
+
+    from pstrack.model.armot.inference import ArmotInference
+
+    rows = {}
+    for mode in args.modes.split(","):
+        done = work / f"result_{mode}.json"
+        rows[mode] = kept_row(done, settings)
+        if rows[mode] is not None:
+            continue
+        model, ips, history = train(mode)
+        torch.save(model.state_dict(), work / f"model_{mode}.pt")
+        replay = ReplayDetector(ArmotInference(model, input_size))
+        val_hota, d, n = choose_thresholds(
+            lambda d, n: track(replay, model, mode, "val", work / f"val_{mode}_{d}_{n}", d, n)[0])
+        row = {"steps": len(history), "det_thresh": d, "newborn_thresh": n, "val HOTA": val_hota,
+               "train img/s": ips, "last losses": last_losses(history)}
+        if args.no_score:
+            _, row["val det/frame"], row["track fps"] = track(replay, model, mode, "val",
+                                                              work / f"val_{mode}_{d}_{n}", d, n)
+        else:
+            scored = ReplayDetector(replay.detector)
+            figures, row["det/frame"], row["track fps"] = track(scored, model, mode, "score",
+                                                                work / f"tracks_{mode}", d, n)
+            row.update(figures)
+            row["post-processed"] = track(scored, model, mode, "score", work / f"tracks_post_{mode}", d, n,
+                                          post=True)[0]
+        rows[mode] = row
+        done.write_text(json.dumps({"settings": settings, "row": row, "history": history}, indent=1))
+    return rows
+
+
+def print_post(rows: dict) -> None:
+    """Each mode's scored figures after ``pstrack track``'s post-processing."""
+    for mode, r in rows.items():
+        if "post-processed" in r:
+            print(f"{mode} with pstrack track's gap filling + smoothing: "
+                  + ", ".join(f"{k} {v:.3f}" for k, v in r["post-processed"].items()))
+
+
+def run_settings(args, schedule: dict, lr: float, cfg, **extra) -> dict:
+    """What a finished mode's result is kept for: a rerun with other settings trains again."""
+    return {"steps": args.steps, "minutes": args.minutes, "seed": args.seed, "lr": lr, "set": sorted(args.set),
+            "raa": cfg.raa, "warmup": float(schedule["warmup"]), "drops": list(schedule["lr_drops"]),
+            "points_giou": args.points_giou, "init_detector": args.init_detector, "score": not args.no_score,
+            "config": TINY.read_text(), **extra}
 
 
 def run_tiny(args) -> int:
-    import yaml
+    work, points, pseudo, train_seqs, val_root, eval_root = tiny_data_with_validation(args, "armot_tiny_")
+    cfg, augment, schedule, lr, init = tiny_setup(args)
+    input_size = tuple(schedule["input_size"])
+    settings = run_settings(args, schedule, lr, cfg, frames=args.frames, train_seqs=args.train_seqs)
 
-    from pstrack.eval.metrics import evaluate
-    from pstrack.model.armot import armot_param_groups, build_armot, load_armot_config
-    from pstrack.model.armot.inference import ArmotInference
+    def train(mode):
+        return train_mode(mode, cfg, init, train_seqs, points, pseudo, input_size, schedule, augment, lr, args)
+
+    def track(replay, model, mode, part, out, d, n, post=False):
+        return track_and_score(replay, model, val_root if part == "val" else eval_root, out, d, n, post)
+
+    rows = run_modes(args, work, settings, input_size, train, track)
+    print()
+    budget = f"{args.minutes:g} min of training" if args.minutes else f"{args.steps} steps"
+    print(f"AR-MOT tiny ({'RAA' if cfg.raa else 'no RAA'}), {budget} per mode ("
+          + ", ".join(f"{m} {r.get('steps', args.steps)} steps" for m, r in rows.items()) + f"), seed {args.seed}, "
+          f"{args.frames} frames per sequence, {args.train_seqs} training sequences; thresholds chosen on "
+          f"{', '.join(sorted(x.name for x in val_root.iterdir()))}"
+          + ("" if args.no_score else f", scored on {', '.join(sorted(x.name for x in eval_root.iterdir()))}")
+          + f"; ID loss at chance ln {cfg.num_id_vocabulary + 1} = {math.log(cfg.num_id_vocabulary + 1):.3f}")
+    if args.no_score:
+        keys = ("val HOTA", "val det/frame", "det_thresh", "newborn_thresh", "train img/s", "track fps")
+        print(f"{'labels':8s}" + "".join(f"{k:>15s}" for k in keys))
+        for mode, r in rows.items():
+            print(f"{mode:8s}" + "".join(f"{r[k]:15.3f}" for k in keys))
+            print(f"{mode} last losses (mean of the last 20 steps): "
+                  + ", ".join(f"{k} {v:.3f}" for k, v in r["last losses"].items()))
+    else:
+        print_rows(rows, ROW_KEYS)
+        print_post(rows)
+    return 0
+
+
+def track_frames(replay: ReplayDetector, model, seq, frames: tuple[int, int], reference, out: Path,
+                 det_thresh: float, newborn_thresh: float, post: bool = False):
+    """Track ``frames`` (1-based, inclusive) of ``seq`` with the AR-MOT tracker (``post``:
+    then :func:`post_process`) and score them against ``reference`` (a MotTable, xywh pixels:
+    gt, or pseudo boxes on validation frames of points mode): ``(figures, detections per
+    frame above det_thresh, tracking fps)``."""
+    from pstrack.data.motio import read_mot
+    from pstrack.eval.metrics import score_sequence, summarise
     from pstrack.track.armot_tracker import ArmotTracker
     from pstrack.track.sequence import track_sequence
-    from pstrack.train.config import load_train_config
-    from pstrack.train.datasets import build_clip_dataset
 
-    work, points, pseudo, train_seqs, eval_seq = tiny_data(args, "armot_tiny_")
-    tiny = ROOT / "configs" / "armot_tiny.yaml"
-    cfg = load_armot_config(tiny, {"raa": False} if args.no_raa else None)
-    augment = load_train_config(tiny).augmentation()
-    schedule = yaml.safe_load(tiny.read_text())
-    input_size = tuple(schedule["input_size"])
-    lr = args.lr if args.lr is not None else float(schedule["lr"])
-    torch.manual_seed(args.seed)
-    init = build_armot(cfg).state_dict()
-    rows = {}
-    points_giou = mode_config(cfg, "points", args.points_giou).lambda_giou
-    for mode in ("points", "box"):
-        mode_cfg = mode_config(cfg, mode, args.points_giou)
-        ds = build_clip_dataset(train_seqs, mode, input_size, points, pseudo, augment=augment,
-                                seed=args.seed, clip_length=cfg.clip_length,
-                                max_interval=cfg.clip_max_interval, include_empty=True, progress=False)
-        print(f"{mode}: training {args.steps} steps ...", flush=True)
-        model = build_armot(mode_cfg)
-        model.load_state_dict(init, strict=False)
-        model, ips = train_tiny(model, armot_param_groups(model, lr, 0.1, 5e-4), ds, args.steps, args.seed,
-                                lr, float(schedule["grad_clip"]), int(schedule["batch_size"]))
-        res = track_sequence(ArmotInference(model, input_size), ArmotTracker(model), eval_seq, batch_size=1)
-        pred = work / f"tracks_{mode}"
-        res.write(pred / f"{eval_seq.name}.txt")
-        figures = evaluate(eval_seq.path, pred)["combined"]
-        rows[mode] = {**{k: figures[k] for k in ("HOTA", "DetA", "AssA", "MOTA", "IDF1")},
-                      "train img/s": ips, "track fps": res.fps}
+    det = _Counting(replay, det_thresh)
+    replay.start(f"{seq.name}:{frames[0]}-{frames[1]}")
+    res = track_sequence(det, ArmotTracker(model, det_thresh=det_thresh, newborn_thresh=newborn_thresh),
+                         seq, frames=frames, batch_size=1, prefetch=False)
+    pred = read_mot((post_process(res, seq.fps) if post else res).write(out / f"{seq.name}.txt"))
+    figures = summarise(score_sequence(reference, pred, frames=frames))
+    return {k: float(figures[k]) for k in FIGURES}, det.above / max(det.frames, 1), res.fps
+
+
+def run_pets(args) -> int:
+    """The tiny AR-MOT arm on PETS09-S2L1 under the detector benchmark's protocol, as
+    ``motip_tiny.py --pets-labels``: fit ``--fit`` (1-317) on the points and TFP pseudo boxes
+    of a ``bench/pets.py`` seed folder (or the gt boxes, box mode), choose the tracker's
+    thresholds on ``--val`` (318-397; against gt in box mode, against the pseudo boxes in
+    points mode, never gt), score ``--score`` (398-795); 16 ID slots (up to 9 people share a
+    clip)."""
+    from pstrack.data.groundtruth import read_gt
+    from pstrack.data.motio import read_mot
+    from pstrack.data.sequence import open_sequence
+    from pstrack.data.splits import parse_range
+
+    labels = Path(args.pets_labels)
+    points, pseudo = labels / "points", labels / "pseudo"
+    seq = open_sequence(Path(args.pets_data))
+    fit, val, score_frames = (parse_range(x) for x in (args.fit, args.val, args.score))
+    if not (fit[1] < val[0] <= val[1] < score_frames[0]):
+        raise SystemExit(f"armot_tiny.py: error: fit {args.fit}, validation {args.val} and scored "
+                         f"{args.score} frames must be disjoint and in that order")
+    for name in (points, pseudo):
+        if not (name / f"{seq.name}.txt").is_file():
+            raise SystemExit(f"armot_tiny.py: error: {name / (seq.name + '.txt')} not found "
+                             "(--pets-labels: a bench/pets.py seed folder)")
+    work = Path(args.work or tempfile.mkdtemp(prefix="armot_pets_"))
+    work.mkdir(parents=True, exist_ok=True)
+    input_size = tuple(int(v) for v in args.pets_size.split("x"))
+    args.set = ["num_id_vocabulary=16", *args.set]
+    cfg, augment, schedule, lr, init = tiny_setup(args)
+    settings = run_settings(args, schedule, lr, cfg, data=str(seq.path), labels=str(labels), fit=args.fit,
+                            val=args.val, score=args.score, input_size=list(input_size))
+    pseudo_val = read_mot(pseudo / f"{seq.name}.txt", what="pseudo-box")
+    pseudo_val = pseudo_val.select(pseudo_val.score > 0)
+    gt = functools.cache(lambda: read_gt(seq))
+
+    def train(mode):
+        return train_mode(mode, cfg, init, [seq], points, pseudo, input_size, schedule, augment, lr, args, fit)
+
+    def track(replay, model, mode, part, out, d, n, post=False):
+        if part == "val":       # against what the mode may read there: gt boxes (box), its pseudo boxes (points)
+            return track_frames(replay, model, seq, val, gt() if mode == "box" else pseudo_val, out, d, n)
+        return track_frames(replay, model, seq, score_frames, gt(), out, d, n, post)
+
+    rows = run_modes(args, work, settings, input_size, train, track)
     print()
-    print(f"AR-MOT tiny ({'no RAA' if args.no_raa else 'RAA'}), {args.steps} steps, seed {args.seed}, "
-          f"{args.frames} frames per sequence, points mode's GIoU weight {points_giou:g}")
-    print(f"{'labels':8s}" + "".join(f"{k:>13s}" for k in rows["box"]))
-    for mode, r in rows.items():
-        print(f"{mode:8s}" + "".join(f"{v:13.3f}" for v in r.values()))
-    if rows["box"]["HOTA"] > 0:
-        print(f"point / box HOTA: {rows['points']['HOTA'] / rows['box']['HOTA']:.3f}")
+    print(f"AR-MOT tiny on {seq.name}, {args.minutes or args.steps} {'min' if args.minutes else 'steps'} per "
+          f"mode, seed {args.seed}, input {args.pets_size}; fit {args.fit}, thresholds chosen on {args.val}, "
+          f"scored on {args.score}")
+    if not args.no_score:
+        print_rows(rows, ROW_KEYS)
+        print_post(rows)
     return 0
 
 
@@ -194,13 +510,38 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--gpu-check", action="store_true", help="paper-size step + inference on CUDA")
     p.add_argument("--steps", type=int, default=300, help="training steps per label mode")
+    p.add_argument("--minutes", type=float, default=None,
+                   help="train each mode for this many minutes of wall-clock time instead of --steps "
+                        "(the lr schedule then runs on the elapsed time)")
+    p.add_argument("--modes", default="points,box", help="label modes to run (comma separated); "
+                   "a mode already finished in --work with the same settings is kept")
     p.add_argument("--frames", type=int, default=60, help="frames per synthetic sequence")
+    p.add_argument("--train-seqs", type=int, default=10, help="synthetic training sequences "
+                   "(2 more validate, 2 more are held out)")
     p.add_argument("--lr", type=float, default=None, help="default: configs/armot_tiny.yaml's")
+    p.add_argument("--warmup", type=float, default=None, help="warm-up fraction of the steps (default: the YAML's)")
+    p.add_argument("--lr-drops", default=None, metavar="F,F", help="fractions of the steps where the lr "
+                   "drops (default: the YAML's; '' for none)")
+    p.add_argument("--lr-gamma", type=float, default=None, help="factor of each drop (default: the YAML's)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                   help="override an ArmotConfig field of the tiny config (repeatable), e.g. lm_dim=64")
     p.add_argument("--no-raa", action="store_true", help="switch Region-Aware Alignment off")
     p.add_argument("--points-giou", type=float, default=None, metavar="W",
                    help="points mode: W times the GIoU loss, each box weighted by its S_joint, beside "
                         "UGL (default: configs/armot_tiny.yaml's lambda_giou, 0: the paper's single term)")
+    p.add_argument("--init-detector", default=None, metavar="FILE",
+                   help="start the detector from this MOTIP / AR-MOT state dict (same detector size)")
+    p.add_argument("--no-score", action="store_true",
+                   help="stop after choosing the thresholds on the validation sequences (lever runs)")
+    p.add_argument("--pets-labels", default=None, metavar="SEED_DIR",
+                   help="train on PETS09-S2L1 instead of synthetic data, with the points and pseudo "
+                        "boxes of this bench/pets.py seed folder (e.g. WORK/seed0)")
+    p.add_argument("--pets-data", default=str(ROOT.parent / "shared" / "data" / "PETS09-S2L1"))
+    p.add_argument("--pets-size", default="192x256", help="--pets-labels: input HxW pixels")
+    p.add_argument("--fit", default="1-317", help="--pets-labels: training frames")
+    p.add_argument("--val", default="318-397", help="--pets-labels: frames choosing the thresholds")
+    p.add_argument("--score", default="398-795", help="--pets-labels: scored frames")
     p.add_argument("--work", default=None, help="output folder (default: a new temporary one)")
     p.add_argument("--threads", type=int, default=0,
                    help="torch CPU threads (0: torch's default; 1 is faster on a busy machine)")
@@ -216,7 +557,9 @@ def main(argv=None) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     print(f"torch threads: {torch.get_num_threads()}")
-    return run_gpu_check(args) if args.gpu_check else run_tiny(args)
+    if args.gpu_check:
+        return run_gpu_check(args)
+    return run_pets(args) if args.pets_labels else run_tiny(args)
 
 
 if __name__ == "__main__":

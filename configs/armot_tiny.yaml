@@ -17,7 +17,7 @@ grad_clip: 1.0
 model:
   backbone: resnet18
   pretrained: null
-  d_model: 32
+  d_model: 64           # the MOTIP tiny arm's (configs/motip_tiny.yaml): the same detector, so its weights load here
   nheads: 4
   enc_layers: 1
   dec_layers: 2
@@ -31,12 +31,13 @@ model:
   use_pewa: true
   pewa_levels: [layer2, layer3, layer4]
   box_loss: ugl
+  lambda_giou: 0.4      # + GIoU weighted by S_joint beside UGL (points mode), as configs/motip_tiny.yaml
   lambda_reg: 5.0
   lambda_cls: 2.0
   lambda_id: 1.0
   num_id_vocabulary: 8
   rel_pe_length: 9
-  id_groups: 2
+  id_groups: 8           # random slot labellings per clip and step (2: ID loss still at chance after 50 steps of tests/test_armot_schedule.py's clips, 8: 1.15 against ln 9 = 2.20)
   traj_occlusion_p: 0.2
   traj_switch_p: 0.2
   clip_length: 4
@@ -54,7 +55,8 @@ model:
   memory_frames: 4
   fuse_decay: 0.9
   lm_path: null
-  lm_dim: 32
+  lm_dim: 64
+  id_channels: 32        # token features on 32 channels, the slot embedding alone on the other 32 (the MOTIP arm's concatenation); summed over all 64: ID loss 1.86 after those 50 steps
   lm_layers: 2
   lm_heads: 4
   lm_ffn_ratio: 2

@@ -16,8 +16,10 @@ import torch
 from helpers import forbid_gt
 from test_motip import square_clips
 
+from pstrack.boxes import xywh_to_xyxy, xyxy_to_xywh
 from pstrack.errors import PstrackError
 from pstrack.model.armot import ARMOT, ArmotConfig, build_armot, load_armot_config
+from pstrack.model.armot.armot import TRACKING_PARTS
 from pstrack.model.armot.memory import clip_problems, ema_update
 from pstrack.model.armot.sequence import FrameProblem, assemble, attention_mask
 from pstrack.model.motip.criterion import clip_objects, frame_targets, match_layer
@@ -30,6 +32,8 @@ from pstrack.track.armot_tracker import (
     greedy_decode,
 )
 from pstrack.track.base import Detections
+from pstrack.track.interpolate import DEFAULT_MAX_GAP, fill_track_gaps
+from pstrack.track.smoothing import DEFAULT_SMOOTH_SECONDS, smooth_track_boxes
 from pstrack.train import TrainConfig
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -55,7 +59,7 @@ def random_problem(d: int, m: int = 5, g: int = 4, n: int = 4, k: int = 8, seed:
 
 def test_config_files_load_and_fit_the_train_config():
     tiny, paper = load_armot_config(TINY), load_armot_config(PAPER)
-    assert tiny.lm_dim == 32 and tiny.raa and tiny.lm_path is None
+    assert (tiny.lm_dim, tiny.id_channels) == (64, 32) and tiny.raa and tiny.lm_path is None
     # the notes' defaults at the paper size
     assert (paper.num_id_vocabulary, paper.memory_frames, paper.fuse_decay, paper.image_grid) == (50, 8, 0.9, 16)
     assert (paper.lm_layers, paper.lm_dim, paper.lm_heads, paper.miss_tolerance) == (6, 512, 8, 30)
@@ -285,9 +289,7 @@ def test_overfit_loss_falls_and_the_decoder_gives_the_identities_back():
     # overfit the identity part (tokenizer, alignment, LM) on the trained detector's matches
     model.eval()
     data = [matched(model, clip, clip_t) for clip, clip_t in zip(clips, targets)]
-    id_params = [p for name, p in model.named_parameters()
-                 if name.split(".")[0] in ("object_tokenizer", "image_tokenizer", "raa", "lm", "id_embed",
-                                           "gap_embed", "type_embed", "id_head")]
+    id_params = [p for name, p in model.named_parameters() if name.split(".")[0] in TRACKING_PARTS]
     opt = torch.optim.AdamW(id_params, lr=3e-3, weight_decay=0.0)
     for _ in range(120):
         problems = []
@@ -358,6 +360,10 @@ def test_cli_train_then_track_without_gt(tmp_path, capsys):
         loose = tmp_path / "loose"
         assert main(args + ["--out", str(loose), "--det-thresh", "0", "--newborn-thresh", "0",
                             "--miss-tolerance", "3"]) == 0
+        # the dense arm's post-processing (gap filling, then smoothing) applies to AR-MOT runs
+        raw = tmp_path / "raw"
+        assert main(args + ["--out", str(raw), "--det-thresh", "0", "--newborn-thresh", "0",
+                            "--miss-tolerance", "3", "--fill-gaps", "0", "--smooth-seconds", "0"]) == 0
     finally:
         mp.undo()
     k = cfg["model"]["num_id_vocabulary"]
@@ -368,6 +374,15 @@ def test_cli_train_then_track_without_gt(tmp_path, capsys):
         for f in set(table.frame.tolist()):
             ids = table.id[table.frame == f]
             assert len(set(ids.tolist())) == len(ids)
+    for s in seqs:
+        plain, post = read_mot(raw / f"{s.name}.txt"), read_mot(loose / f"{s.name}.txt")
+        frame, ids, xyxy, _ = fill_track_gaps(plain.frame, plain.id, xywh_to_xyxy(plain.xywh), plain.score,
+                                              DEFAULT_MAX_GAP)
+        xyxy = smooth_track_boxes(frame, ids, xyxy, DEFAULT_SMOOTH_SECONDS * s.fps)
+        order = np.lexsort((ids, frame))
+        assert np.array_equal(post.frame, frame[order]) and np.array_equal(post.id, ids[order])
+        assert np.allclose(post.xywh, xyxy_to_xywh(xyxy[order]), atol=0.02)
+        assert not np.allclose(post.xywh, plain.xywh, atol=0.01)
     capsys.readouterr()
     assert main(args + ["--out", str(tmp_path / "e"), "--embeddings"]) == 2
 
@@ -427,3 +442,41 @@ def test_the_sequence_loop_hands_the_frame_tokens_to_the_tracker():
         rec = Recorder()
         track_sequence(Detector(), rec, find_sequences(tmp)[0], batch_size=1)
     assert len(rec.seen) == 3 and all(t is not None and t.shape == (2, 3) for t in rec.seen)
+
+
+def test_id_channels_keep_the_slot_apart_from_the_token_features():
+    model = build_armot(tiny_config())
+    c, d = model.cfg.id_channels, model.cfg.lm_dim
+    assert 0 < c < d                                    # the tiny config concatenates
+    problem = random_problem(d)
+    base = model.embed(assemble([problem], d, "cpu", torch.float32))
+    other_slots = dataclasses.replace(problem, memory_slots=(problem.memory_slots + 1) % 8,
+                                      id_inputs=(problem.id_inputs + 1) % 8)
+    moved = model.embed(assemble([other_slots], d, "cpu", torch.float32))
+    other_features = dataclasses.replace(problem, memory=problem.memory + 1.0, objects=problem.objects - 1.0)
+    shifted = model.embed(assemble([other_features], d, "cpu", torch.float32))
+    assert torch.equal(base[..., :d - c], moved[..., :d - c])          # slots live on the last c only
+    assert not torch.equal(base[..., d - c:], moved[..., d - c:])
+    assert torch.equal(base[..., d - c:], shifted[..., d - c:])         # features on the first d - c only
+    assert not torch.equal(base[..., :d - c], shifted[..., :d - c])
+    logits, _ = model.id_logits([problem])
+    assert logits.shape == (1, len(problem.objects), 9)
+
+
+def test_a_motip_detector_loads_into_the_armot_arm(tmp_path):
+    from pstrack.model.armot import load_detector_weights
+    from pstrack.model.armot.armot import detector_names
+    from pstrack.model.motip import build_motip, load_motip_config
+
+    torch.manual_seed(0)
+    motip = build_motip(load_motip_config(ROOT / "configs" / "motip_tiny.yaml"))
+    torch.save({"model": motip.state_dict()}, tmp_path / "motip.pt")
+    armot = build_armot(tiny_config())
+    lm_before = {k: v.clone() for k, v in armot.state_dict().items() if k.startswith("lm.")}
+    assert load_detector_weights(armot, tmp_path / "motip.pt") == len(detector_names(armot)) > 100
+    own, theirs = armot.state_dict(), motip.state_dict()
+    assert all(torch.equal(own[k], theirs[k]) for k in detector_names(armot))
+    assert all(torch.equal(own[k], v) for k, v in lm_before.items())
+    small = build_armot(tiny_config(d_model=32))
+    with pytest.raises(PstrackError, match="motip.pt"):
+        load_detector_weights(small, tmp_path / "motip.pt")

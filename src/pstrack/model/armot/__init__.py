@@ -10,7 +10,13 @@ swappable causal LM), :mod:`.armot` (the whole model), :mod:`.inference` (frames
 -> detections with object and image tokens). Tracking: :mod:`pstrack.track.armot_tracker`.
 """
 
-from pstrack.model.armot.armot import ARMOT, armot_param_groups, build_armot, load_armot
+from pstrack.model.armot.armot import (
+           ARMOT,
+           armot_param_groups,
+           build_armot,
+           load_armot,
+           load_detector_weights,
+)
 from pstrack.model.armot.config import (
            ArmotConfig,
            armot_config_from_dict,
@@ -25,4 +31,5 @@ __all__ = [
            "build_armot",
            "load_armot",
            "load_armot_config",
+           "load_detector_weights",
 ]

@@ -63,6 +63,11 @@ from pstrack.model.motip.deformable_detr import DeformableDETR
 from pstrack.model.motip.motip import motip_param_groups, split_clip_batch
 
 EVAL_SCORE_FLOOR = 0.05
+# the AR-MOT modules around the Deformable DETR (first name part of their parameters): every
+# other tensor is the detector's, named as in the MOTIP arm, so one arm's detector loads in
+# the other's
+TRACKING_PARTS = ("object_tokenizer", "image_tokenizer", "raa", "lm", "id_embed", "gap_embed",
+                  "type_embed", "id_head")
 NO_GRAD_CHUNK = 8
 C5_LEVEL = len(BACKBONE_LEVELS) - 1          # index of C5 among the encoder's levels
 
@@ -86,7 +91,10 @@ class ARMOT(DeformableDETR):
         self.id_embed = nn.Embedding(k + 1, d)                  # K slots + <new>
         self.gap_embed = nn.Embedding(cfg.miss_tolerance + 1, d)
         self.type_embed = nn.Embedding(NUM_KINDS, d)
-        self.id_head = nn.Linear(d, k + 1)
+        c = cfg.id_channels
+        self.id_head = nn.Linear(c or d, k + 1)
+        if c:   # content on the first d - c channels, the slot on the last c (a concatenation)
+            self.register_buffer("content_mask", (torch.arange(d) < d - c).float(), persistent=False)
         # embeddings at unit scale (torch's default N(0, 1)), as the layer-normed object and
         # image tokens they are added to: a slot must not drown in the token it tags
         self.costs = match_costs(cfg)
@@ -132,9 +140,13 @@ class ARMOT(DeformableDETR):
         has_id = (k == KIND_MEMORY) | (k == KIND_FUSED) | (k == KIND_ID)
         is_mem = (k == KIND_MEMORY) | (k == KIND_FUSED)
         x = batch.features + self.type_embed(k).to(batch.features.dtype)
-        x = x + self.id_embed(batch.slots).to(x.dtype) * has_id[..., None]
         gaps = batch.gaps.clamp(0, self.cfg.miss_tolerance)
-        return x + self.gap_embed(gaps).to(x.dtype) * is_mem[..., None]
+        x = x + self.gap_embed(gaps).to(x.dtype) * is_mem[..., None]
+        slot = self.id_embed(batch.slots).to(x.dtype) * has_id[..., None]
+        if self.cfg.id_channels:
+            keep = self.content_mask.to(x.dtype)
+            return x * keep + slot * (1.0 - keep)
+        return x + slot
 
     def id_logits(self, problems: list[FrameProblem]) -> tuple[torch.Tensor, torch.Tensor]:
         """``(logits (B, Nmax, K + 1), targets (B, Nmax))`` at the object positions of the
@@ -145,6 +157,8 @@ class ARMOT(DeformableDETR):
         hidden = self.lm(self.embed(batch), attention_mask(batch.times, batch.ranks, batch.valid), batch.ranks)
         pos = batch.object_pos.clamp(min=0)
         picked = torch.gather(hidden, 1, pos[..., None].expand(-1, -1, hidden.shape[-1]))
+        if self.cfg.id_channels:
+            picked = picked[..., -self.cfg.id_channels:]
         return self.id_head(picked), batch.targets
 
     # ------------------------------------------------------------------ inference
@@ -265,6 +279,30 @@ def load_armot(cfg: ArmotConfig, state_dict_path: str | Path | None = None) -> A
     if state_dict_path is not None:
         load_model_weights(model, state_dict_path, "AR-MOT")
     return model
+
+
+def detector_names(model: ARMOT) -> list[str]:
+    """Names of the Deformable DETR's tensors in ``model`` (all but :data:`TRACKING_PARTS`'):
+    a MOTIP model of the same detector settings holds them under the same names and shapes."""
+    return [k for k in model.state_dict() if k.split(".")[0] not in TRACKING_PARTS]
+
+
+def load_detector_weights(model: ARMOT, path: str | Path) -> int:
+    """Copy the detector's tensors (:func:`detector_names`) from the state dict at ``path``
+    (a MOTIP or AR-MOT model's, plain or under ``'model'``) into ``model``, leaving its
+    tracking parts as they are; returns how many were copied. A missing tensor or one of
+    another shape (another detector size) is a :class:`PstrackError` naming the file."""
+    state = torch.load(path, map_location="cpu", weights_only=True)
+    if isinstance(state, dict) and isinstance(state.get("model"), dict):
+        state = state["model"]
+    own = model.state_dict()
+    names = detector_names(model)
+    bad = [k for k in names if k not in state or tuple(state[k].shape) != tuple(own[k].shape)]
+    if bad:
+        raise PstrackError(f"no detector tensor of this AR-MOT model's shape for {len(bad)} names, "
+                           f"e.g. {bad[0]} (a detector of other settings?)", path)
+    model.load_state_dict({k: state[k] for k in names}, strict=False)
+    return len(names)
 
 
 def armot_param_groups(model: ARMOT, lr: float, backbone_lr_mult: float = 0.1,

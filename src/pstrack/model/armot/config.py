@@ -78,6 +78,11 @@ class ArmotConfig(MotipConfig):
     lora_alpha: float = 16.0
     lora_dropout: float = 0.05
     lora_targets: tuple[str, ...] = ("q_proj", "v_proj")
+    # id_channels > 0: the LM inputs are a concatenation, as the MOTIP arm's ID decoder's: the
+    # token features (plus type and gap embeddings) on the first lm_dim - id_channels
+    # channels, the slot / ID embedding alone on the last id_channels, and the ID head reads
+    # those last channels of the LM's output; 0: all of them summed over the full width
+    id_channels: int = 0
     # training
     freeze_detector: bool = False
     object_order: str = "score"
@@ -90,6 +95,8 @@ class ArmotConfig(MotipConfig):
                      "lm_layers", "lm_heads", "lm_ffn_ratio"):
             if getattr(self, name) < 1:
                 p.append(f"{name} must be >= 1")
+        if not 0 <= self.id_channels < self.lm_dim:
+            p.append(f"id_channels must be in [0, lm_dim {self.lm_dim})")
         if self.lm_dim % self.lm_heads or (self.lm_dim // max(self.lm_heads, 1)) % 2:
             p.append(f"lm_dim {self.lm_dim} must split into {self.lm_heads} heads of even width (RoPE)")
         if self.d_model % 4:
