@@ -4,8 +4,10 @@ the same training budget, as ``bench/motip_tiny.py`` measures the MOTIP arm; or
 
 Usage::
 
-    .venv/bin/python bench/armot_tiny.py [--steps 2000] [--frames 60] [--train-seqs 10] [--seed 0]
-        [--threads 1] [--modes points,box] [--set FIELD=VALUE ...] [--no-score] [--work DIR]
+    .venv/bin/python bench/armot_tiny.py [--steps 300 | --minutes 45] [--frames 60] [--train-seqs 10]
+        [--seed 0] [--threads 1] [--modes points,box] [--set FIELD=VALUE ...] [--lr LR] [--warmup F]
+        [--lr-drops F,F] [--no-score] [--init-detector FILE] [--work DIR]
+    .venv/bin/python bench/armot_tiny.py --pets-labels WORK/seed0 [--minutes 60] [--pets-size 192x256]
     .venv/bin/python bench/armot_tiny.py --gpu-check [--clip 30] [--infer-frames 50]
     .venv/bin/python bench/armot_tiny.py --gpu-check --device cpu --config configs/armot_tiny.yaml \
         --size 128x160 --clip 4 --objects 3 --infer-frames 5        # a smoke run of that mode
@@ -29,6 +31,12 @@ that must not see the held-out ones). ``--init-detector FILE``: the detector's w
 size, before training (a points row must start from a points-trained file: a box-trained
 one has seen gt boxes). Each finished mode is kept in ``--work`` (``result_<mode>.json``,
 ``model_<mode>.pt``): a rerun with the same settings skips it.
+
+``--pets-labels SEED_DIR``: the same tiny config on PETS09-S2L1 under the detector benchmark's
+protocol, as ``motip_tiny.py --pets-labels``: fit frames 1-317 (``--fit``) on the points and
+TFP pseudo boxes that ``bench/pets.py`` made in ``SEED_DIR`` (or the gt boxes, box mode),
+thresholds chosen on 318-397 (``--val``; against the pseudo boxes there in points mode,
+never gt), 398-795 scored (``--score``); 192 x 256 input, 16 ID slots.
 
 ``--gpu-check``: ``configs/armot_dancetrack.yaml`` (ResNet-50 without ImageNet weights, 300
 queries, 6 + 6 detector layers, 30-frame clips with 4 frames under gradients, a 6 x 512 LM)
@@ -170,7 +178,8 @@ def train_mode(mode: str, cfg, init: dict, sequences, points, pseudo, input_size
                             augment=augment, seed=args.seed, clip_length=cfg.clip_length,
                             max_interval=cfg.clip_max_interval, include_empty=True, progress=False)
     warmup, drops = float(schedule["warmup"]), tuple(schedule["lr_drops"])
-    print(f"{mode}: training {args.steps} steps on {len(ds)} clips (lr {lr}, warm-up {warmup}, drops "
+    budget = f"{args.minutes:g} min" if args.minutes else f"{args.steps} steps"
+    print(f"{mode}: training {budget} on {len(ds)} clips (lr {lr}, warm-up {warmup}, drops "
           f"{drops}, GIoU weight {mode_cfg.lambda_giou:g}; ID loss at chance: ln {cfg.num_id_vocabulary + 1} "
           f"= {math.log(cfg.num_id_vocabulary + 1):.3f}) ...", flush=True)
     model = build_armot(mode_cfg)
@@ -298,12 +307,33 @@ def run_settings(args, schedule: dict, lr: float, cfg, **extra) -> dict:
     """What a finished mode's result is kept for: a rerun with other settings trains again."""
     return {"steps": args.steps, "minutes": args.minutes, "seed": args.seed, "lr": lr, "set": sorted(args.set),
             "raa": cfg.raa, "warmup": float(schedule["warmup"]), "drops": list(schedule["lr_drops"]),
+            "gamma": float(schedule["lr_gamma"]),
             "points_giou": args.points_giou, "init_detector": args.init_detector, "score": not args.no_score,
             "config": TINY.read_text(), **extra}
 
 
+def tiny_data(args):
+    """``motip_tiny.tiny_data_with_validation``'s data, made once per ``--work``: a rerun with
+    the same ``--frames``, ``--train-seqs`` and ``--seed`` reuses it (``data.json`` records
+    them) instead of drawing and pseudo-labelling it again."""
+    import json
+
+    from pstrack.data.sequence import find_sequences
+
+    stamp = {"frames": args.frames, "train_seqs": args.train_seqs, "seed": args.seed}
+    work = Path(args.work) if args.work else None
+    if work is not None and (work / "data.json").is_file() and json.loads((work / "data.json").read_text()) == stamp:
+        print(f"work folder: {work} (data kept)")
+        seqs = sorted(find_sequences(work / "data"), key=lambda q: q.name)
+        return (work, work / "points", work / "pseudo", seqs[:args.train_seqs], work / "validation",
+                work / "held_out")
+    out = tiny_data_with_validation(args, "armot_tiny_")
+    (out[0] / "data.json").write_text(json.dumps(stamp))
+    return out
+
+
 def run_tiny(args) -> int:
-    work, points, pseudo, train_seqs, val_root, eval_root = tiny_data_with_validation(args, "armot_tiny_")
+    work, points, pseudo, train_seqs, val_root, eval_root = tiny_data(args)
     cfg, augment, schedule, lr, init = tiny_setup(args)
     input_size = tuple(schedule["input_size"])
     settings = run_settings(args, schedule, lr, cfg, frames=args.frames, train_seqs=args.train_seqs)
