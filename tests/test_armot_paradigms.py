@@ -1,6 +1,7 @@
 """bench/paradigms.py (the paper's Table 7 on PETS09-S2L1): its dry run names the three arms'
 commands under the one validation protocol and runs nothing; its table averages the seeds
-and gives each arm's point / box ratio beside the paper's."""
+and gives each arm's point / box ratio beside the paper's. And bench/armot_tiny.py's
+detection replay: one detector pass per sequence, whatever the number of threshold passes."""
 
 from __future__ import annotations
 
@@ -40,3 +41,21 @@ def test_table_averages_the_seeds_and_gives_the_ratios(tmp_path):
     assert "BYTE (dense): point / box HOTA 0.82 (paper 0.91)" in text       # 45 / 55
     assert "MOTIP: point / box HOTA 0.83 (paper 0.81)" in text               # 25 / 30
     assert "AR-MOT: point / box HOTA 0.83 (paper 0.87)" in text
+
+
+def test_the_armot_bench_detects_each_sequence_once_across_threshold_passes():
+    armot_tiny = load_bench("armot_tiny")
+    calls = []
+
+    class Detector:
+        def detect_frames(self, frames):
+            calls.append(list(frames))
+            return [{"frame": f} for f in frames]
+
+    replay = armot_tiny.ReplayDetector(Detector())
+    for _ in range(3):                                  # three threshold pairs
+        for name in ("a", "b"):
+            replay.start(name)
+            assert [replay.detect_frames([f"{name}{k}"]) for k in range(2)] == [
+                [{"frame": f"{name}0"}], [{"frame": f"{name}1"}]]
+    assert calls == [["a0"], ["a1"], ["b0"], ["b1"]]
