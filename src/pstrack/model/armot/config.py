@@ -49,7 +49,9 @@ class ArmotConfig(MotipConfig):
     read with ``local_files_only``, its hidden size bridged by linear layers when it is not
     ``lm_dim``), ``lora_r`` (> 0: LoRA adapters of rank r through ``peft`` on
     ``lora_targets``, base weights frozen; 0: the whole LM is trained), ``lora_alpha``,
-    ``lora_dropout``.
+    ``lora_dropout``. ``id_channels`` (> 0: the slot / ID embeddings on their own last
+    channels of the LM's input and the ID head reading those of its output, a concatenation
+    as in the MOTIP arm's ID decoder; 0: summed over the full width, the notes' reading).
 
     Training: ``freeze_detector`` (the notes freeze a pretrained D-DETR; here the detector
     is trained with PS-Track's losses unless this is set), ``object_order`` (order of a
