@@ -49,7 +49,9 @@ class ArmotConfig(MotipConfig):
     read with ``local_files_only``, its hidden size bridged by linear layers when it is not
     ``lm_dim``), ``lora_r`` (> 0: LoRA adapters of rank r through ``peft`` on
     ``lora_targets``, base weights frozen; 0: the whole LM is trained), ``lora_alpha``,
-    ``lora_dropout``.
+    ``lora_dropout``. ``id_channels`` (> 0: the slot / ID embeddings on their own last
+    channels of the LM's input and the ID head reading those of its output, a concatenation
+    as in the MOTIP arm's ID decoder; 0: summed over the full width, the notes' reading).
 
     Training: ``freeze_detector`` (the notes freeze a pretrained D-DETR; here the detector
     is trained with PS-Track's losses unless this is set), ``object_order`` (order of a
@@ -78,6 +80,11 @@ class ArmotConfig(MotipConfig):
     lora_alpha: float = 16.0
     lora_dropout: float = 0.05
     lora_targets: tuple[str, ...] = ("q_proj", "v_proj")
+    # id_channels > 0: the LM inputs are a concatenation, as the MOTIP arm's ID decoder's: the
+    # token features (plus type and gap embeddings) on the first lm_dim - id_channels
+    # channels, the slot / ID embedding alone on the last id_channels, and the ID head reads
+    # those last channels of the LM's output; 0: all of them summed over the full width
+    id_channels: int = 0
     # training
     freeze_detector: bool = False
     object_order: str = "score"
@@ -90,6 +97,8 @@ class ArmotConfig(MotipConfig):
                      "lm_layers", "lm_heads", "lm_ffn_ratio"):
             if getattr(self, name) < 1:
                 p.append(f"{name} must be >= 1")
+        if not 0 <= self.id_channels < self.lm_dim:
+            p.append(f"id_channels must be in [0, lm_dim {self.lm_dim})")
         if self.lm_dim % self.lm_heads or (self.lm_dim // max(self.lm_heads, 1)) % 2:
             p.append(f"lm_dim {self.lm_dim} must split into {self.lm_heads} heads of even width (RoPE)")
         if self.d_model % 4:
