@@ -10,12 +10,14 @@ formats' own (CVAT, Label Studio, CSV) in ``test_formats.py``.
 
 from __future__ import annotations
 
+import re
 import shutil
 from pathlib import Path
 
 import pytest
 import yaml
 
+from pstrack.cli import main
 from pstrack.data.groundtruth import read_gt
 from pstrack.data.sequence import find_sequences
 from pstrack.data.synthetic import generate_dataset
@@ -196,10 +198,16 @@ def test_5_a_box_wholly_outside_the_frame_is_refused(base, case, capsys):
                                     "wholly outside the 64x64 frame")
     tracks = case / "tracks" / f"{SEQ}.txt"
     line = set_row(tracks, "1,1,-50,10,20,20,0.9,-1,-1,-1")
-    for cmd in ("eval", "export-tracks"):
-        out = case / f"out-{cmd}"
-        refused_and_nothing_outside(capsys, case, command(case, base, cmd, out), out, f"{tracks}:{line}",
-                                    "wholly outside")
+    out = case / "out-export-tracks"
+    refused_and_nothing_outside(capsys, case, command(case, base, "export-tracks", out), out,
+                                f"{tracks}:{line}", "wholly outside")
+    # eval scores a tracker's file as the benchmarks' toolkits do (the box is a false positive)
+    # and names the row
+    out = case / "out-eval"
+    out.mkdir()
+    with pytest.warns(PstrackWarning, match=f"{re.escape(str(tracks))}:{line}: .*wholly outside"):
+        assert main([str(a) for a in command(case, base, "eval", out)]) == 0
+    assert (out / "eval.json").is_file()
 
 
 def test_5_pseudo_eval_checks_frames_and_says_when_ids_are_not_the_gts(base, case, capsys):

@@ -271,7 +271,9 @@ def evaluate(gt_root: str | Path, pred_dir: str | Path, split: str | None = None
             pred = MotTable.empty()
         else:
             pred = read_mot(path, what="prediction")
-            seq.check_labelled_boxes(pred.frame, pred.xywh, pred.line, path, "prediction")
+            # a tracker's box off the frame (a motion model running on) is scored as the
+            # benchmarks' toolkits score it, a false positive, and said so
+            seq.check_labelled_boxes(pred.frame, pred.xywh, pred.line, path, "prediction", refuse=False)
         gt, pred = preprocess(benchmark, gt, pred)
         num_frames = seq.length if benchmark != "generic" else max(seq.frame_numbers, default=seq.length)
         raws[seq.name] = score_sequence(gt, pred, num_frames=num_frames,
