@@ -45,3 +45,39 @@ def offline_segmenter_by_default(tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("PSTRACK_MODELS", str(tmp_path_factory.mktemp("no_models")))
         yield
+
+
+# --memory-report: which tests raised the test process's (or its children's) peak memory
+def pytest_addoption(parser):
+    parser.addoption("--memory-report", action="store_true",
+                     help="print the tests that raised the peak resident memory of the test process "
+                          "or of a child process, with the new peak (MB)")
+
+
+_PEAKS: list[tuple[str, str, float]] = []
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    if not item.config.getoption("--memory-report"):
+        yield
+        return
+    import resource
+
+    def peaks():
+        return (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024)
+
+    before = peaks()
+    yield
+    after = peaks()
+    for who, b, a in zip(("process", "child"), before, after):
+        if a > b + 100:
+            _PEAKS.append((item.nodeid, who, a))
+
+
+def pytest_terminal_summary(terminalreporter, config):
+    if config.getoption("--memory-report"):
+        terminalreporter.section("peak memory raised by (MB)")
+        for nodeid, who, peak in _PEAKS:
+            terminalreporter.write_line(f"{peak:8.0f}  {who:7s}  {nodeid}")
