@@ -52,7 +52,6 @@ import dataclasses
 import functools
 import math
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -64,6 +63,7 @@ sys.path.insert(0, str(ROOT / "bench"))
 
 from motip_tiny import (  # noqa: E402
     FIGURES,
+    pets_inputs,
     ROW_KEYS,
     THRESHOLD_GRID,
     CountingDetector,
@@ -395,23 +395,9 @@ def run_pets(args) -> int:
     clip)."""
     from pstrack.data.groundtruth import read_gt
     from pstrack.data.motio import read_mot
-    from pstrack.data.sequence import open_sequence
-    from pstrack.data.splits import parse_range
 
+    seq, points, pseudo, (fit, val, score_frames), work, input_size = pets_inputs(args, "armot")
     labels = Path(args.pets_labels)
-    points, pseudo = labels / "points", labels / "pseudo"
-    seq = open_sequence(Path(args.pets_data))
-    fit, val, score_frames = (parse_range(x) for x in (args.fit, args.val, args.score))
-    if not (fit[1] < val[0] <= val[1] < score_frames[0]):
-        raise SystemExit(f"armot_tiny.py: error: fit {args.fit}, validation {args.val} and scored "
-                         f"{args.score} frames must be disjoint and in that order")
-    for name in (points, pseudo):
-        if not (name / f"{seq.name}.txt").is_file():
-            raise SystemExit(f"armot_tiny.py: error: {name / (seq.name + '.txt')} not found "
-                             "(--pets-labels: a bench/pets.py seed folder)")
-    work = Path(args.work or tempfile.mkdtemp(prefix="armot_pets_"))
-    work.mkdir(parents=True, exist_ok=True)
-    input_size = tuple(int(v) for v in args.pets_size.split("x"))
     args.set = ["num_id_vocabulary=16", *args.set]
     cfg, augment, schedule, lr, init = tiny_setup(args)
     settings = run_settings(args, schedule, lr, cfg, data=str(seq.path), labels=str(labels), fit=args.fit,

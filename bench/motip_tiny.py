@@ -413,6 +413,31 @@ def track_frames(model, input_size, seq, frames: tuple[int, int], reference, out
     return {k: float(figures[k]) for k in FIGURES}, det.above / max(det.frames, 1), res.fps
 
 
+def pets_inputs(args, arm: str):
+    """The PETS mode's inputs, checked (``--pets-labels``, ``--pets-data``, ``--fit`` /
+    ``--val`` / ``--score``, ``--work``, ``--pets-size``): the sequence, the points and pseudo
+    folders, the three frame ranges (1-based, inclusive), the work folder and the network input
+    (H, W pixels). ``arm`` names the bench in errors and the temporary folder."""
+    from pstrack.data.sequence import open_sequence
+    from pstrack.data.splits import parse_range
+
+    labels = Path(args.pets_labels)
+    points, pseudo = labels / "points", labels / "pseudo"
+    seq = open_sequence(Path(args.pets_data))
+    fit, val, score_frames = (parse_range(x) for x in (args.fit, args.val, args.score))
+    if not (fit[1] < val[0] <= val[1] < score_frames[0]):
+        raise SystemExit(f"{arm}_tiny.py: error: fit {args.fit}, validation {args.val} and scored "
+                         f"{args.score} frames must be disjoint and in that order")
+    for name in (points, pseudo):
+        if not (name / f"{seq.name}.txt").is_file():
+            raise SystemExit(f"{arm}_tiny.py: error: {name / (seq.name + '.txt')} not found "
+                             "(--pets-labels: a bench/pets.py seed folder)")
+    work = Path(args.work or tempfile.mkdtemp(prefix=f"{arm}_pets_"))
+    work.mkdir(parents=True, exist_ok=True)
+    input_size = tuple(int(v) for v in args.pets_size.split("x"))
+    return seq, points, pseudo, (fit, val, score_frames), work, input_size
+
+
 def run_pets(args) -> int:
     """The tiny MOTIP arm on PETS09-S2L1 under the detector benchmark's protocol (fit 1-317,
     choose the tracker's thresholds on 318-397, score 398-795), both label modes, with the
@@ -422,23 +447,9 @@ def run_pets(args) -> int:
 
     from pstrack.data.groundtruth import read_gt
     from pstrack.data.motio import read_mot
-    from pstrack.data.sequence import open_sequence
-    from pstrack.data.splits import parse_range
 
+    seq, points, pseudo, (fit, val, score_frames), work, input_size = pets_inputs(args, "motip")
     labels = Path(args.pets_labels)
-    points, pseudo = labels / "points", labels / "pseudo"
-    seq = open_sequence(Path(args.pets_data))
-    fit, val, score_frames = (parse_range(x) for x in (args.fit, args.val, args.score))
-    if not (fit[1] < val[0] <= val[1] < score_frames[0]):
-        raise SystemExit(f"motip_tiny.py: error: fit {args.fit}, validation {args.val} and scored "
-                         f"{args.score} frames must be disjoint and in that order")
-    for name in (points, pseudo):
-        if not (name / f"{seq.name}.txt").is_file():
-            raise SystemExit(f"motip_tiny.py: error: {name / (seq.name + '.txt')} not found "
-                             "(--pets-labels: a bench/pets.py seed folder)")
-    work = Path(args.work or tempfile.mkdtemp(prefix="motip_pets_"))
-    work.mkdir(parents=True, exist_ok=True)
-    input_size = tuple(int(v) for v in args.pets_size.split("x"))
     cfg, augment, schedule, lr, init = tiny_setup(args, {"num_id_vocabulary": 16})
     settings = run_settings(args, schedule, lr, data=str(seq.path), labels=str(labels),
                             fit=args.fit, val=args.val, score=args.score, input_size=list(input_size))
