@@ -105,3 +105,30 @@ def walker_missed(frames: int = 30, missed: tuple[int, int] = (14, 16)):
     ref = MotTable(a[:, 0].astype(int), a[:, 1].astype(int), a[:, 2:6].astype(np.float32),
                    np.ones(len(a), np.float32), np.zeros((len(a), 0)), np.arange(len(a)))
     return dets, ref
+
+
+def first_quarter_losses(model, opt, schedule: dict, clips, targets, steps: int, on_step=None) -> list[dict]:
+    """Train a query arm for ``steps`` steps on ``clips`` / ``targets`` under the first quarter
+    of a tiny YAML ``schedule`` (warm-up done, no learning-rate drop yet), clipping gradients
+    at its ``grad_clip``; the per-step losses as floats. ``on_step(step, losses)`` runs after
+    each step (for printing)."""
+    import torch
+
+    from pstrack.train.loop import lr_factor
+
+    total = 4 * steps
+    sched = torch.optim.lr_scheduler.LambdaLR(
+        opt, lambda s: lr_factor(s, total, float(schedule["warmup"]), tuple(schedule["lr_drops"]),
+                                 float(schedule["lr_gamma"]), "step"))
+    losses = []
+    for step in range(steps):
+        out = model(clips, targets)
+        opt.zero_grad(set_to_none=True)
+        out["loss"].backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), float(schedule["grad_clip"]))
+        opt.step()
+        sched.step()
+        losses.append({k: float(v.detach()) for k, v in out.items()})
+        if on_step is not None:
+            on_step(step, losses)
+    return losses

@@ -22,11 +22,11 @@ import numpy as np
 import pytest
 import torch
 import yaml
+from helpers import first_quarter_losses
 from test_motip import square_clips
 from torchvision.ops import box_iou
 
 from pstrack.model.armot import armot_param_groups, build_armot, load_armot_config
-from pstrack.train.loop import lr_factor
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "configs" / "armot_tiny.yaml"
@@ -45,26 +45,17 @@ def first_steps(changes: dict | None = None, steps: int = STEPS, verbose: bool =
     lr = float(schedule["lr"])
     opt = torch.optim.AdamW(armot_param_groups(model, lr, float(schedule["backbone_lr_mult"]),
                                                float(schedule["weight_decay"])), lr=lr)
-    total = 4 * steps       # the first quarter of a schedule: warm-up done, no drop yet
-    sched = torch.optim.lr_scheduler.LambdaLR(
-        opt, lambda s: lr_factor(s, total, float(schedule["warmup"]), tuple(schedule["lr_drops"]),
-                                 float(schedule["lr_gamma"]), "step"))
     clips, targets = square_clips(num_seqs=1, length=3, objects=2)
     for clip in targets:
         for t in clip:
             t["box_scores"] = torch.ones_like(t["box_scores"])
-    losses = []
-    for step in range(steps):
-        out = model(clips, targets)
-        opt.zero_grad(set_to_none=True)
-        out["loss"].backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), float(schedule["grad_clip"]))
-        opt.step()
-        sched.step()
-        losses.append({k: float(v.detach()) for k, v in out.items()})
+
+    def report(step, losses):
         if verbose and step % 10 == 9:
             print(f"step {step + 1}: loss_cls {losses[-1]['loss_cls']:.3f}, loss_id mean of the last 10 "
                   f"{np.mean([x['loss_id'] for x in losses[-10:]]):.3f}", flush=True)
+
+    losses = first_quarter_losses(model, opt, schedule, clips, targets, steps, report)
     return model.eval(), losses, clips, targets, cfg
 
 

@@ -17,11 +17,11 @@ import numpy as np
 import pytest
 import torch
 import yaml
+from helpers import first_quarter_losses
 from test_motip import square_clips
 from torchvision.ops import box_iou
 
 from pstrack.model.motip import build_motip, load_motip_config, motip_param_groups
-from pstrack.train.loop import lr_factor
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ROOT / "configs" / "motip_tiny.yaml"
@@ -42,24 +42,12 @@ def test_tiny_schedule_first_steps_loss_falls_and_detections_appear(mode):
     lr = float(schedule["lr"])
     opt = torch.optim.AdamW(motip_param_groups(model, lr, float(schedule["backbone_lr_mult"]),
                                                float(schedule["weight_decay"])), lr=lr)
-    total = 4 * STEPS       # the first quarter of a schedule: warm-up done, no drop yet
-    sched = torch.optim.lr_scheduler.LambdaLR(
-        opt, lambda s: lr_factor(s, total, float(schedule["warmup"]), tuple(schedule["lr_drops"]),
-                                 float(schedule["lr_gamma"]), "step"))
     clips, targets = square_clips(num_seqs=1, length=3, objects=2)
     if mode == "box":
         for clip in targets:
             for t in clip:
                 t["box_scores"] = torch.ones_like(t["box_scores"])
-    losses = []
-    for _ in range(STEPS):
-        out = model(clips, targets)
-        opt.zero_grad(set_to_none=True)
-        out["loss"].backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), float(schedule["grad_clip"]))
-        opt.step()
-        sched.step()
-        losses.append({k: float(v.detach()) for k, v in out.items()})
+    losses = first_quarter_losses(model, opt, schedule, clips, targets, STEPS)
     first = np.mean([x["loss"] for x in losses[:3]])
     last = np.mean([x["loss"] for x in losses[-3:]])
     assert last < 0.6 * first, (mode, first, last)
