@@ -168,3 +168,30 @@ def test_pipeline_rounds_refine_train_again_and_track_with_the_last_run(tmp_path
     assert q["n_gt"] == results["pseudo_quality"]["tfp"]["n_gt"] > 0 and 0 <= q["mean_iou"] <= 1
     with pytest.raises(PstrackError, match="rounds"):
         PipelineConfig(rounds=-1)
+
+
+def test_refine_resume_redoes_nothing_stale(trained, tmp_path, monkeypatch):
+    """A rerun keeps a refined file only while it is the one written from the same inputs:
+    a refined pseudo-box input changed in place is refused by name; a kept output changed
+    since it was written is refused too."""
+    root, run = trained
+    forbid_gt(monkeypatch)
+    pseudo = tmp_path / "pseudo"
+    shutil.copytree(root / "pseudo", pseudo)
+    out = tmp_path / "round1"
+    args = ["refine", "--run", str(run), "--data", str(root / "nogt"), "--points", str(root / "points"),
+            "--pseudo", str(pseudo), "--out", str(out), "--device", "cpu"]
+    assert main(args) == 0
+    victim = sorted(pseudo.glob("*.txt"))[0]
+    lines = victim.read_text().splitlines()
+    victim.write_text("\n".join(lines[:-1]) + "\n")             # one row fewer, same path
+    with pytest.raises(PstrackError, match=f"refined pseudo-box file {victim.stem}.txt"):
+        refine(RefineConfig(run=str(run), data=str(root / "nogt"), points=str(root / "points"),
+                            pseudo=str(pseudo), out=str(out), device="cpu"))
+    victim.write_text("\n".join(lines) + "\n")
+    kept = out / victim.name
+    kept.write_text(kept.read_text().replace(",", " ,", 1))
+    with pytest.raises(PstrackError, match="changed after") as err:
+        refine(RefineConfig(run=str(run), data=str(root / "nogt"), points=str(root / "points"),
+                            pseudo=str(pseudo), out=str(out), device="cpu"))
+    assert err.value.path == kept

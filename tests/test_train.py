@@ -416,3 +416,16 @@ def test_pipeline_trains_and_tracks_a_motip_run(tmp_path):
     assert run_cfg["arch"] == "motip" and run_cfg["labels"] == "box"
     assert (tmp_path / "w" / "tracks_box" / "synth-002.txt").is_file()
     assert 0 <= results["scores"]["box"]["combined"]["HOTA"] <= 1
+
+
+def test_resume_refuses_a_checkpoint_another_run_wrote(dataset, tmp_path, monkeypatch):
+    """A checkpoint copied in from another run (same shape-setting keys, other seed) is not
+    resumed as if it were this run's: each checkpoint is sealed with its run's record."""
+    _no_gt(monkeypatch)
+    ours, other = tmp_path / "ours", tmp_path / "other"
+    train(_cfg(dataset, ours, epochs=1, seed=0))
+    train(_cfg(dataset, other, epochs=1, seed=1))
+    shutil.copyfile(other / "checkpoint.pt", ours / "checkpoint.pt")
+    with pytest.raises(PstrackError, match="written by another run") as err:
+        train(_cfg(dataset, ours, epochs=2, seed=0))
+    assert err.value.path == ours / "checkpoint.pt"

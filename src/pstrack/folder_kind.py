@@ -102,6 +102,22 @@ def check_report_file(out: str | Path, inputs: dict[str, str | Path | None], fla
 
 
 @contextlib.contextmanager
+def report_lock(out: str | Path):
+    """For the ``with`` block a command writes its one report file ``out``: when the folder
+    it goes into holds another pstrack command's outputs (a training run, an export), hold
+    that folder's lock (:func:`pstrack.locks.folder_lock`), so the report is never written
+    while that command writes there. Any other folder gets no lock file."""
+    from pstrack.locks import folder_lock
+
+    where = Path(out).resolve().parent
+    if folder_kind(where) is None:
+        yield where
+        return
+    with folder_lock(where):
+        yield where
+
+
+@contextlib.contextmanager
 def writing_folder(folder: str | Path, kind: str, lock: bool = True, inputs: dict | None = None,
                    mark: bool = True):
     """For the ``with`` block a command writes ``folder``: refuse one of its ``inputs``

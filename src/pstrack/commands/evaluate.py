@@ -16,7 +16,7 @@ from pstrack.errors import PstrackError
 from pstrack.eval.benchmarks import BENCHMARKS
 from pstrack.eval.metrics import evaluate, format_table
 from pstrack.eval.ospa import DEFAULT_CUTOFF, DEFAULT_ORDER
-from pstrack.folder_kind import check_report_file
+from pstrack.folder_kind import check_report_file, report_lock
 from pstrack.fsutil import atomic_write_text
 from pstrack.commands import add_renamed
 
@@ -66,7 +66,8 @@ def run_eval(cfg: EvalConfig) -> dict:
     result["config"] = config_to_dict(cfg)
     print(format_table(result), end="")
     if cfg.out:
-        atomic_write_text(Path(cfg.out), json.dumps(result, indent=2) + "\n")
+        with report_lock(cfg.out):
+            atomic_write_text(Path(cfg.out), json.dumps(result, indent=2) + "\n")
         print(f"figures written to {cfg.out}")
     return result
 

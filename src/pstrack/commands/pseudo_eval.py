@@ -18,7 +18,7 @@ from pstrack.data.groundtruth import read_gt
 from pstrack.data.sequence import find_sequences
 from pstrack.errors import PstrackError, warn
 from pstrack.eval.pseudo_quality import pseudo_quality, summarise
-from pstrack.folder_kind import check_report_file
+from pstrack.folder_kind import check_report_file, report_lock
 from pstrack.fsutil import atomic_write_text
 from pstrack.labels.pseudo_boxes import pseudo_path, read_pseudo
 from pstrack.commands import add_renamed
@@ -65,7 +65,8 @@ def pseudo_eval(gt_root: str | Path, pseudo_dir: str | Path, out: str | Path | N
     result = {"sequences": {k: {f: v[f] for f in _FIELDS} for k, v in per.items()},
               "overall": {f: summarise(per)[f] for f in _FIELDS}}
     if out is not None:
-        atomic_write_text(out, json.dumps(result, indent=2) + "\n")
+        with report_lock(out):
+            atomic_write_text(out, json.dumps(result, indent=2) + "\n")
     return result
 
 

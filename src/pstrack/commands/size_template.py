@@ -18,7 +18,7 @@ import numpy as np
 
 from pstrack.data.sequence import find_sequences
 from pstrack.errors import PstrackError
-from pstrack.folder_kind import check_report_file
+from pstrack.folder_kind import check_report_file, report_lock
 from pstrack.labels.pseudo_boxes import pseudo_path, read_pseudo
 from pstrack.commands import add_renamed
 
@@ -60,4 +60,6 @@ def size_template(data: str | Path, pseudo: str | Path, out: str | Path, frames:
         raise PstrackError("no pseudo box with a score above 0 to learn from", pseudo)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    return fit_size_template(samples, aspects=aspects).save(out)
+    template = fit_size_template(samples, aspects=aspects)
+    with report_lock(out):
+        return template.save(out)

@@ -14,10 +14,12 @@ was used, whether GrabCut had a background; :func:`tfp_summary`) is reported on 
 
 Resume and reruns: before a sequence is labelled, ``<out>/fingerprints/<sequence>.json``
 records the settings that shape its boxes and digests of its inputs (the sequence's
-points file, its frames' list and sizes; :mod:`pstrack.fingerprint`). A rerun keeps a
-sequence whose file and record are there and whose record matches; a record that differs
-(other points, frames or settings) stops the run naming what changed (``overwrite`` redoes
-the folder). ``out`` may not be the points or data folder, and one process at a time
+points file, its frames' list and sizes; :mod:`pstrack.fingerprint`); once its file is
+written, the record gets that file's digest too (:func:`seal_output`). A rerun keeps a
+sequence whose file and record are there, whose record matches and whose file still has
+the digest it was written with; a record that differs (other points, frames or settings)
+or a file changed since it was written stops the run naming what changed (``overwrite``
+redoes those); a file whose digest never got into its record is redone. ``out`` may not be the points or data folder, and one process at a time
 writes it (:func:`pstrack.locks.folder_lock`).
 """
 
@@ -58,6 +60,7 @@ logger = logging.getLogger("pstrack")
 # folders are recorded by content, not by path
 _RUN_ONLY = ("workers", "device", "data", "points", "out", "segmenter_threads")
 RECORDS = "fingerprints"
+OUTPUT = "output"          # a record's digest of the pseudo-box file written from it
 
 
 @dataclass
@@ -222,6 +225,37 @@ def record_path(out: str | Path, name: str) -> Path:
     return Path(out) / RECORDS / f"{name}.json"
 
 
+def seal_output(out: str | Path, name: str) -> None:
+    """Add the digest of sequence ``name``'s pseudo-box file to its record (after the file
+    is written), so that a resume can tell the kept file is the one written here. Without
+    a record (a call outside :func:`pseudo_label`) nothing is added."""
+    rec = read_record(record_path(out, name))
+    if rec is not None:
+        rec[OUTPUT] = file_digest(pseudo_path(out, name))
+        write_record(record_path(out, name), rec)
+
+
+def check_output(out: str | Path, name: str, found: dict) -> bool:
+    """Whether the pseudo-box file of ``name`` in ``out`` is the one its record ``found``
+    was sealed with (:func:`seal_output`): ``False`` for an unsealed record (a run stopped
+    between writing the file and its digest, or a folder of an older pstrack: the sequence
+    is redone); a sealed one whose file changed since raises :class:`PstrackError`."""
+    sealed = found.get(OUTPUT)
+    if sealed is None:
+        return False
+    file = pseudo_path(out, name)
+    if file_digest(file) != sealed:
+        raise PstrackError(f"{file.name} was changed after pstrack pseudo wrote it (its content no "
+                           f"longer matches the digest in {RECORDS}/{name}.json); rerun with "
+                           "--overwrite to make it again, or write to a new --out", file)
+    return True
+
+
+def made_from(record: dict) -> dict:
+    """A record without its output digest: what the output was made from."""
+    return {k: v for k, v in record.items() if k != OUTPUT}
+
+
 def process_sequence(cfg: PseudoConfig, seq, segmenter=None, progress=None) -> Path:
     """Pseudo boxes of one :class:`~pstrack.data.sequence.Sequence`, written atomically to
     ``<out>/<name>.txt``; returns that path. ``segmenter``: a segmenter, or ``{name:
@@ -235,6 +269,7 @@ def process_sequence(cfg: PseudoConfig, seq, segmenter=None, progress=None) -> P
     name, why = choose_table({n: r[0] for n, r in runs.items()})
     table, tfp, bg, on_motion = runs[name]
     path = write_pseudo(pseudo_path(cfg.out, seq.name), table)
+    seal_output(cfg.out, seq.name)
     summary = tfp_summary(tfp, bg, on_motion)
     summary.update(segmenter=name, segmenter_why=why)
     logger.info(f"pseudo {seq.name}: " + summary_line(summary))
@@ -418,15 +453,24 @@ def pseudo_label(cfg: PseudoConfig, progress: bool = True, overwrite: bool = Fal
         for s in with_points:
             file = pseudo_path(out, s.name)
             found = read_record(record_path(out, s.name)) if file.is_file() else None
-            if not file.is_file() or (overwrite and found != records[s.name]):
+            if not file.is_file() or (overwrite and made_from(found or {}) != records[s.name]):
                 todo.append(s)
                 continue
             if found is None:
                 raise PstrackError(f"{file.name} is already here but was not made by pstrack pseudo "
                                    f"(no {RECORDS}/{s.name}.json); rerun with --overwrite, or write "
                                    "to a new --out", file)
-            check_record(found, records[s.name], file, f"{file.name}")
-            done[s.name] = file
+            check_record(made_from(found), records[s.name], file, f"{file.name}")
+            try:
+                kept = check_output(out, s.name, found)
+            except PstrackError:
+                if not overwrite:
+                    raise
+                kept = False
+            if kept:
+                done[s.name] = file
+            else:
+                todo.append(s)
         points = {s.name: load_sequence_points(cfg.points, s) for s in todo}    # bad input: before any write
         save_config(cfg, out / "config.yaml")
         for s in todo:                        # the record first: a file is never without its record

@@ -5,7 +5,8 @@ weighted by the size of each sequence's points file) into its own folder,
 ``<out>/shards/<I>-of-<N>/``, with its own lock, config and fingerprints, so N processes
 (a Slurm job array, torchrun ranks) never write the same folder. Each shard resumes on its
 own like an unsharded run. :func:`merge_shards` then checks that the N shards ran from one
-config and together hold every sequence with points, and copies their files into
+config and together hold every sequence with points, each file still the one its record
+was sealed with (:func:`~pstrack.pseudo.labelling.check_output`), and copies their files into
 ``<out>/``: the merged folder holds the same bytes as one unsharded run with the same
 settings (``<seq>.txt``, ``fingerprints/<seq>.json``, ``config.yaml``).
 """
@@ -25,7 +26,8 @@ from pstrack.fsutil import atomic_save
 from pstrack.labels.points import points_path
 from pstrack.labels.pseudo_boxes import pseudo_path
 from pstrack.locks import folder_lock
-from pstrack.pseudo.labelling import RECORDS, PseudoConfig, record_path
+from pstrack.fingerprint import read_record
+from pstrack.pseudo.labelling import RECORDS, PseudoConfig, check_output, record_path
 
 SHARDS = "shards"
 _NAME = re.compile(r"^(\d+)-of-(\d+)$")
@@ -91,7 +93,7 @@ def merge_shards(out: str | Path, overwrite: bool = False) -> dict[str, Path]:
     for s in seqs:
         src = shard_folder(out, (owner[s.name], n))
         files = (pseudo_path(src, s.name), record_path(src, s.name))
-        if not all(f.is_file() for f in files):
+        if not all(f.is_file() for f in files) or not check_output(src, s.name, read_record(files[1])):
             raise PstrackError(f"shard {owner[s.name]}/{n} has no pseudo boxes for '{s.name}' yet: "
                                f"run (or finish) pstrack pseudo --shard {owner[s.name]}/{n}", src)
         pairs += [(files[0], pseudo_path(out, s.name)), (files[1], record_path(out, s.name))]

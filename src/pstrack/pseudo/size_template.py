@@ -30,6 +30,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from pstrack.fsutil import atomic_save
+
 PATCH_H, PATCH_W = 128, 64
 NEG_SCALES = (0.5, 0.63, 0.8, 1.25, 1.6, 2.0)
 
@@ -54,13 +56,15 @@ class SizeTemplate:
     n_positives: int = 0
 
     def save(self, path: str | Path) -> Path:
-        """Write the template to ``path`` (``.npz``); returns the path."""
-        path = Path(path)
-        with open(path, "wb") as f:
-            np.savez(f, weights=self.weights.astype(np.float32), bias=np.float64(self.bias),
-                     margin=np.float64(self.margin), aspect=np.float64(self.aspect),
-                     n_positives=np.int64(self.n_positives))
-        return path
+        """Write the template to ``path`` (``.npz``) atomically (an interrupted save leaves
+        the old file or none, never a part); returns the path."""
+        def write(tmp):
+            with open(tmp, "wb") as f:
+                np.savez(f, weights=self.weights.astype(np.float32), bias=np.float64(self.bias),
+                         margin=np.float64(self.margin), aspect=np.float64(self.aspect),
+                         n_positives=np.int64(self.n_positives))
+
+        return atomic_save(path, write)
 
 
 def load_size_template(path: str | Path) -> SizeTemplate:

@@ -79,13 +79,20 @@ def load_checkpoint(path: Path) -> dict:
 
 
 def restore_checkpoint(path: Path, cfg_dict: dict, model, optimizer, scheduler, scaler, rank: int,
-                       world: int, seed: int, ema=None) -> tuple[int, list[list], list[dict]]:
+                       world: int, seed: int, ema=None, record: str | None = None
+                       ) -> tuple[int, list[list], list[dict]]:
     """Load ``path`` into the model, optimizer, scheduler, grad scaler and, if given, the
     weight average ``ema`` (refusing a run made with other settings) and restore this
-    process's random states. Returns the epochs done, the per-step loss history and the
-    per-epoch records."""
+    process's random states. ``record``: the digest of the run's fingerprint record; a
+    checkpoint sealed with another one (written by another run, then copied here) is
+    refused. Returns the epochs done, the per-step loss history and the per-epoch records."""
     state = load_checkpoint(path)
     check_compatible(state["config"], cfg_dict)
+    sealed = state.get("record")
+    if record is not None and sealed is not None and sealed != record:
+        raise PstrackError("this checkpoint was written by another run than the one this folder's "
+                           "fingerprint.json describes (other inputs or settings); rerun with "
+                           "--overwrite to train again, or choose another --out", path)
     model.load_state_dict(state["model"])
     if ema is not None:
         if "ema" not in state:

@@ -71,7 +71,7 @@ from pstrack.config import config_to_dict, save_config
 from pstrack.data.sequence import find_sequences
 from pstrack.devices import amp_dtype, resolve_device
 from pstrack.errors import PstrackError, warn
-from pstrack.fingerprint import check_record, read_record, write_record
+from pstrack.fingerprint import check_record, digest, read_record, write_record
 from pstrack.locks import folder_lock, refuse_input_as_output
 from pstrack.model.armot import armot_param_groups, build_armot
 from pstrack.model.detector import PointDetector
@@ -266,6 +266,7 @@ def train(cfg: TrainConfig, resume: bool = False,
         if info.is_main:
             lock.enter_context(folder_lock(run, "run folder"))
         resume = prepare_run_folder(cfg, run, seqs, resume, overwrite, write=info.is_main)
+        made_of = digest(run_record(cfg, seqs))        # sealed into each checkpoint
         ddp.barrier()
 
         model_cfg = cfg.model_config()                 # checks the model keys before any work
@@ -303,7 +304,7 @@ def train(cfg: TrainConfig, resume: bool = False,
         if resume and ckpt_path.exists():
             start_epoch, history, epoch_log = restore_checkpoint(
                 ckpt_path, cfg_dict, model, optimizer, scheduler, scaler, info.rank, info.world, cfg.seed,
-                ema=ema)
+                ema=ema, record=made_of)
         elif resume and info.is_main:
             warn(f"{ckpt_path} not found: starting a new run")
         if info.rank and start_epoch == 0:
@@ -360,7 +361,8 @@ def train(cfg: TrainConfig, resume: bool = False,
                     **({"ema": ema.state_dict()} if ema is not None else {}),
                     "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(),
                     "scaler": scaler.state_dict(), "rng": rng_states,
-                    "history": torch.tensor(history, dtype=torch.float64), "epochs": epoch_log})
+                    "history": torch.tensor(history, dtype=torch.float64), "epochs": epoch_log,
+                    "record": made_of})
                 write_step_log(run, history)
                 write_epoch_log(run, epoch_log)
                 plot_losses(run, history, steps_per_epoch)

@@ -11,11 +11,11 @@ the first epoch; the checkpoint carries it too.
 from __future__ import annotations
 
 from pstrack.config import config_to_dict
-from pstrack.errors import PstrackError
+from pstrack.errors import PstrackError, warn
 from pstrack.fingerprint import file_digest, frames_digest, read_record
 from pstrack.labels.points import points_path, read_points
 from pstrack.labels.pseudo_boxes import pseudo_path, read_pseudo
-from pstrack.pseudo.labelling import record_path
+from pstrack.pseudo.labelling import OUTPUT, RECORDS, record_path
 
 # values a resumed run may differ in: how it runs, how long (more epochs continue the run),
 # and where its inputs are (they are recorded by content)
@@ -43,13 +43,18 @@ def run_record(cfg, seqs) -> dict:
 def check_pseudo_matches_points(cfg, seqs, min_inside: float = 0.5) -> None:
     """Refuse pseudo boxes that were not made from these points and frames: when the
     pseudo-box folder holds ``pstrack pseudo``'s record of a sequence, its points and
-    frames digests must equal this data's; without a record, at least ``min_inside`` of
+    frames digests must equal this data's (a file edited since it was written, by its
+    sealed digest, is used with a warning); without a record, at least ``min_inside`` of
     the points matched to a pseudo box (same frame and id, box not failed) must lie in
     their box. Raises :class:`PstrackError` naming the pseudo-box file."""
     for s in seqs:
         pfile = pseudo_path(cfg.pseudo, s.name)
         rec = read_record(record_path(cfg.pseudo, s.name))
         if rec is not None:
+            sealed = rec.get(OUTPUT)
+            if sealed is not None and pfile.is_file() and file_digest(pfile) != sealed:
+                warn(f"{pfile}: changed after it was written (its digest in {RECORDS}/{s.name}.json "
+                     "differs); training on the file as it is now")
             made = rec.get("inputs", {})
             if made.get(f"points file {s.name}.txt") != file_digest(points_path(cfg.points, s.name)):
                 raise PstrackError(f"these pseudo boxes were made from other points than "

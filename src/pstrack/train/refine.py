@@ -44,6 +44,7 @@ import yaml
 from pstrack.boxes import iou_pairs, xyxy_to_xywh
 from pstrack.config import config_to_dict, save_config
 from pstrack.errors import PstrackError
+from pstrack.fingerprint import check_record, file_digest, frames_digest, read_record, write_record
 from pstrack.labels.points import load_sequence_points, points_path
 from pstrack.labels.pseudo_boxes import (
     PseudoTable,
@@ -52,6 +53,7 @@ from pstrack.labels.pseudo_boxes import (
     write_pseudo,
 )
 from pstrack.model.transform import Letterbox, boxes_to_frame, points_to_input
+from pstrack.pseudo.labelling import check_output, made_from, record_path, seal_output
 
 logger = logging.getLogger("pstrack")
 _RUN_ONLY = ("device", "batch_size")
@@ -241,8 +243,11 @@ def _same(old: dict, new: dict) -> bool:
 
 def refine(cfg: RefineConfig) -> dict[str, Path]:
     """One round of self-training's labels over every sequence with a pseudo-box file
-    (module doc). Returns ``{sequence: refined file}``; resumable; refuses an output folder
-    made with another config."""
+    (module doc). Returns ``{sequence: refined file}``. Resumable: a sequence whose refined
+    file is still the one written from the same inputs (its record, :func:`refine_record`,
+    and the file's digest sealed into it) is kept; one without a record is redone; a record
+    of other inputs, or a kept file changed since, raises :class:`PstrackError`, as does an
+    output folder made with another config."""
     from pstrack.data.sequence import find_sequences
     from pstrack.devices import resolve_device
     from pstrack.runs import load_model, run_arch
@@ -273,13 +278,36 @@ def refine(cfg: RefineConfig) -> dict[str, Path]:
     done = {}
     for seq in seqs:
         path = pseudo_path(out, seq.name)
-        if not path.is_file():
+        record = refine_record(cfg, seq)
+        found = read_record(record_path(out, seq.name)) if path.is_file() else None
+        if found is not None:
+            check_record(made_from(found), record, path, path.name,
+                         "use a new --out (or delete the folder)")
+        if found is None or not check_output(out, seq.name, found):
+            write_record(record_path(out, seq.name), record)    # the record first, sealed after
             table = refine_sequence(cfg, seq, model, tuple(run_cfg["input_size"]), str(device))
             write_pseudo(path, table)
+            seal_output(out, seq.name)
             logger.info(f"refine: {seq.name}: {len(table)} boxes, mean confidence "
                         f"{float(np.mean(table.s_seg)) if len(table) else float('nan'):.3f}")
         done[seq.name] = path
     return done
+
+
+def refine_record(cfg: RefineConfig, seq) -> dict:
+    """What the refined boxes of ``seq`` are made from (a record as ``pstrack pseudo``
+    writes, :mod:`pstrack.fingerprint`): the settings that shape them and digests of the
+    points file, the frames, the pseudo-box file refined and the run's weights."""
+    weights = Path(cfg.run) / "model.pt"
+    if not weights.is_file():
+        weights = Path(cfg.run) / "checkpoint.pt"
+    settings = {k: v for k, v in config_to_dict(cfg).items()
+                if k not in _RUN_ONLY + ("run", "data", "points", "pseudo", "out")}
+    return {"settings": settings,
+            "inputs": {f"points file {seq.name}.txt": file_digest(points_path(cfg.points, seq.name)),
+                       f"frames of {seq.name}": frames_digest(seq),
+                       f"refined pseudo-box file {seq.name}.txt": file_digest(pseudo_path(cfg.pseudo, seq.name)),
+                       f"weights {weights.name}": file_digest(weights)}}
 
 
 def refine_config_from_dict(d: dict) -> RefineConfig:
