@@ -7,9 +7,13 @@ Usage::
     .venv/bin/python bench/own_footage.py --work runs/own [--data ../shared/data/TUD-Campus]
         [--every 10] [--click-noise-px 4] [--epochs 15] [--threads 1] [--seed 0]
 
-- Clicks: gt box centres of the first half of the frames (the clicked part), every ``--every``-th
-  frame with ``--click-noise-px`` of hand error, the frames between filled by linear
+- Clicks: gt box centres of the first half of the frames (the clicked part) with
+  ``--click-noise-px`` of hand error on keyframes, the frames between filled by linear
   interpolation (``pstrack propagate``, as CVAT interpolates a point track between keyframes).
+  ``--keyframes track`` (default) keys each CVAT track as a labelling team does: where the
+  person appears, every ``--every``-th frame after that, and where they leave (each run of
+  visible frames of an identity its own track); ``--keyframes grid`` keys frames 1, 1 +
+  every, ... only, so a person seen between two of them is missed there.
 - *own*: a folder holding only the sequence's video file, with those clicks, through
   ``pstrack run`` with ``points_dir`` (train on the clicked frames, their last 20 % choosing the
   checkpoint and thresholds against the run's own pseudo boxes; every frame tracked). No gt is
@@ -32,6 +36,25 @@ SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 KEYS = ("HOTA", "DetA", "AssA", "MOTA", "IDF1")
 
 
+def track_keyframes(frames: np.ndarray, ids: np.ndarray, every: int) -> np.ndarray:
+    """Which rows a labelling team keys in CVAT (a bool mask over the rows): per identity,
+    each run of consecutive frames (1-based) it is visible in is one track, keyed at its
+    first frame, every ``every`` frames after it and at its last frame."""
+    keep = np.zeros(len(frames), bool)
+    for i in np.unique(ids):
+        rows = np.flatnonzero(ids == i)
+        rows = rows[np.argsort(frames[rows], kind="stable")]
+        f = frames[rows]
+        starts = np.r_[0, np.flatnonzero(np.diff(f) > 1) + 1]
+        ends = np.r_[starts[1:], len(f)]
+        for a, b in zip(starts, ends):
+            run = rows[a:b]
+            offset = f[a:b] - f[a]
+            keep[run[offset % every == 0]] = True
+            keep[run[-1]] = True
+    return keep
+
+
 def main(argv=None) -> int:
     from pstrack.data.groundtruth import read_gt
     from pstrack.data.motio import read_mot
@@ -46,6 +69,9 @@ def main(argv=None) -> int:
     ap.add_argument("--work", required=True, help="output folder (resumable)")
     ap.add_argument("--every", type=int, default=10, help="keyframe spacing of the sparse clicks, frames")
     ap.add_argument("--click-noise-px", type=float, default=4.0, help="hand error of the sparse clicks, px per axis")
+    ap.add_argument("--keyframes", choices=("track", "grid"), default="track",
+                    help="track: each track keyed where it appears, every --every frames and where it "
+                         "leaves; grid: frames 1, 1 + every, ... only")
     ap.add_argument("--epochs", type=int, default=15)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--seed", type=int, default=0)
@@ -68,7 +94,11 @@ def main(argv=None) -> int:
         link.symlink_to(videos[0].resolve())
     rng = np.random.default_rng(args.seed)
     sparse = synthesize_points(clicked, seq.width, seq.height, args.click_noise_px, rng)
-    sparse = sparse.select((sparse.frame - 1) % args.every == 0)
+    if args.keyframes == "grid":
+        sparse = sparse.select((sparse.frame - 1) % args.every == 0)
+    else:
+        sparse = sparse.select(track_keyframes(sparse.frame, sparse.id, args.every))
+    n_clicks = len(sparse)
     filled = propagate_points(sparse, "linear", image_size=(seq.width, seq.height))
     write_points(points_path(work / "clicks_sparse", seq.name), filled)
     write_points(points_path(work / "clicks_dense", seq.name), synthesize_points(clicked, seq.width, seq.height))
@@ -89,9 +119,9 @@ def main(argv=None) -> int:
         s = summarise(score_sequence(gt, tracks, frames=(half + 1, seq.length)))
         scores[name] = {k: round(100 * s[k], 1) for k in KEYS}
     own, dense = scores.values()
-    print(f"\n{seq.name}: clicks on frames 1-{half} (sparse: every {args.every}th, {args.click_noise_px:g} px, "
-          f"filled linearly), scored on {half + 1}-{seq.length} against the hidden gt; "
-          f"{args.epochs} epochs, seed {args.seed}")
+    print(f"\n{seq.name}: clicks on frames 1-{half} (sparse: {n_clicks} clicks, {args.keyframes} keyframes "
+          f"every {args.every}th, {args.click_noise_px:g} px, filled linearly; dense: {len(clicked)}), "
+          f"scored on {half + 1}-{seq.length} against the hidden gt; {args.epochs} epochs, seed {args.seed}")
     print("| run | " + " | ".join(KEYS) + " |")
     print("|---|" + "---|" * len(KEYS))
     for name, s in scores.items():
