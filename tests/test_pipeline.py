@@ -132,3 +132,28 @@ def test_a_marker_of_another_record_schema_stops_the_rerun_in_one_line(finished,
     said = _stops_then_overwrites(finished, tmp_path, "track_box", lambda record: record.pop("schema", None),
                                   r"step track_box was recorded by another pstrack \(record schema 1, this one writes 2")
     assert "[track_box] ..." in said and any(s.startswith("[train_box] done before, skipped") for s in said)
+
+
+def test_a_finished_steps_file_changed_since_stops_the_rerun(finished, tmp_path):
+    """A resume keeps a finished step only while the files it wrote are as it left them: a
+    tracks file edited by hand stops the rerun naming it; --overwrite writes it again."""
+    import shutil
+
+    from pstrack.errors import PstrackError
+
+    work = tmp_path / "work"
+    shutil.copytree(finished[0], work)
+    tracks = work / "tracks_points" / "synth-002.txt"
+    original = tracks.read_bytes()
+    info = json.loads((work / "steps" / "track_points.json").read_text())
+    assert "tracks_points/synth-002.txt" in info["outputs"]
+    tracks.write_bytes(original + b"1,99,10,10,20,40,1,-1,-1,-1\n")       # a track added by hand
+    with pytest.raises(PstrackError, match="output tracks_points/synth-002.txt is not the file") as err:
+        run_pipeline(_cfg(work), log=lambda *a: None)
+    assert err.value.path == tracks
+    said = []
+    n = torch.get_num_threads()
+    run_pipeline(_cfg(work), log=said.append, overwrite=True)
+    torch.set_num_threads(n)
+    assert "[track_points] ..." in said
+    assert tracks.read_bytes() == original

@@ -9,6 +9,10 @@ every finished step's record with the one the current settings make and stops at
 difference with one line naming it (unless ``overwrite``: then that step and the steps
 reading it are redone); the **run** pass then skips the matching steps and runs the rest.
 
+With ``outputs_root``, each marker also seals the files its step wrote there
+(:mod:`pstrack.pipeline.outputs`): a finished step whose files were changed or removed since
+is not skipped but refused with one line naming the file (``overwrite``: it is redone).
+
 ``SCHEMA`` numbers the layout of the records. A marker written under another schema (or
 none: a marker from before records) matches nothing and stops the run with one line
 saying so; ``--overwrite`` redoes it.
@@ -24,6 +28,7 @@ from typing import Any, Callable
 from pstrack.errors import PstrackError
 from pstrack.fingerprint import check_record, digest
 from pstrack.fsutil import atomic_write_text
+from pstrack.pipeline.outputs import first_changed, seal, snapshot, written
 
 SCHEMA = 2          # 1: records without a schema field (older settings were left out when off)
 RESTART = "rerun with --overwrite to redo what changed, or use a new work folder"
@@ -32,10 +37,15 @@ RESTART = "rerun with --overwrite to redo what changed, or use a new work folder
 class StepCache:
     """The finished steps of ``folder`` (module doc). ``log``: one line per step event."""
 
-    def __init__(self, folder: str | Path, log: Callable[[str], Any], overwrite: bool = False):
+    def __init__(self, folder: str | Path, log: Callable[[str], Any], overwrite: bool = False,
+                 outputs_root: str | Path | None = None, ignore: tuple[str, ...] = ()):
         self.folder = Path(folder)
         self.log = log
         self.overwrite = overwrite
+        # where the steps write (their files are sealed into their markers); top-level
+        # entries named in ``ignore`` (and this cache's own folder) are no step's output
+        self.root = Path(outputs_root) if outputs_root is not None else None
+        self.ignore = frozenset(ignore) | ({self.folder.name} if self.root is not None else frozenset())
         self.checking = False
         self.records: dict[str, dict] = {}          # this pass: step -> its record
         self.timings: dict[str, float] = {}         # step -> seconds (as recorded when skipped)
@@ -66,27 +76,63 @@ class StepCache:
         record = make_record()
         if info is not None:
             found = info.get("record")
-            if found == record:
+            changed = self._changed_output(info) if found == record else None
+            if found == record and changed is None:
                 self.records[name] = record
                 self.timings[name] = info.get("seconds", 0.0)
                 if not self.checking:
                     self.log(f"[{name}] done before, skipped ({marker})")
                 return info.get("result")
             if not self.overwrite:
+                if changed is not None:
+                    raise PstrackError(f"step {name}'s output {changed} is not the file the step wrote "
+                                       f"(changed or removed since); {RESTART}", self.root / changed)
                 self._refuse(name, found, record, marker)
         self.records[name] = record
         if self.checking:
             return None
         marker.unlink(missing_ok=True)
         self.log(f"[{name}] ...")
+        before = snapshot(self.root, self.ignore) if self.root is not None else {}
         t0 = time.perf_counter()
         result = fn()
         seconds = time.perf_counter() - t0
         self.timings[name] = seconds
-        atomic_write_text(marker, json.dumps({"seconds": seconds, "result": result, "record": record},
-                                             indent=1))
+        info = {"seconds": seconds, "result": result, "record": record}
+        if self.root is not None:
+            changed_files, removed = written(before, snapshot(self.root, self.ignore))
+            info["outputs"] = seal(self.root, changed_files)
+            self._reseal_others(name, info["outputs"], removed)
+        atomic_write_text(marker, json.dumps(info, indent=1))
         self.log(f"[{name}] finished in {seconds:.1f} s")
         return result
+
+    def _changed_output(self, info: dict) -> str | None:
+        """The first file a finished step sealed that is no longer as it wrote it."""
+        sealed = info.get("outputs")
+        if self.root is None or not isinstance(sealed, dict):
+            return None                         # a marker from before seals: nothing to check
+        return first_changed(self.root, sealed)
+
+    def _reseal_others(self, name: str, now: dict[str, str], removed: list[str]) -> None:
+        """A step that rewrote or removed files sealed by an earlier step: their seals follow,
+        so that they say how the run as a whole left each file."""
+        for other in sorted(self.folder.glob("*.json")):
+            if other.stem == name:
+                continue
+            try:
+                info = json.loads(other.read_text())
+            except (OSError, ValueError):
+                continue
+            sealed = info.get("outputs") if isinstance(info, dict) else None
+            if not isinstance(sealed, dict) or not (set(sealed) & (set(now) | set(removed))):
+                continue
+            for k in list(sealed):
+                if k in removed:
+                    del sealed[k]
+                elif k in now:
+                    sealed[k] = now[k]
+            atomic_write_text(other, json.dumps(info, indent=1))
 
     @staticmethod
     def _refuse(name: str, found, record: dict, marker: Path) -> None:

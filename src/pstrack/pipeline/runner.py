@@ -44,7 +44,8 @@ class Pipeline(RunData):
         super().__init__(cfg)
         self.log = log or logger.info          # progress lines: the "pstrack" logger by default
         self.overwrite = overwrite
-        self.cache = StepCache(self.work / "steps", self.log, overwrite)
+        self.cache = StepCache(self.work / "steps", self.log, overwrite, outputs_root=self.work,
+                               ignore=("config.yaml", "results.json"))
 
     @property
     def timings(self) -> dict[str, float]:
