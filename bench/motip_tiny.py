@@ -120,7 +120,7 @@ def _tiny_sequences(args, prefix: str, num_seqs: int):
     print(f"work folder: {work}")
     dirs = generate_dataset(data, overwrite=True, num_seqs=num_seqs, num_frames=args.frames,
                             num_objects=4, seed=args.seed)
-    make_points(data, points, seed=args.seed)
+    make_points(data, points, seed=args.seed, overwrite=True)   # the data above was made again too
     t0 = time.perf_counter()
     pseudo_label(PseudoConfig(data=str(data), points=str(points), out=str(pseudo)), progress=False)
     print(f"TFP pseudo boxes (GrabCut): {time.perf_counter() - t0:.0f} s")

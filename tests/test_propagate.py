@@ -285,3 +285,27 @@ def test_propagate_dataset_python_api(tmp_path):
     assert result["sequences"]["seq01"] == {"keyframes": 4, "points": 12, "every": 5, "max_gap": 15}
     cfg = PropagateConfig(**yaml.safe_load((tmp_path / "out" / "config.yaml").read_text()))
     assert cfg.method == "kalman" and isinstance(cfg.flow, FlowParams)
+
+
+@pytest.mark.parametrize("command", ["points", "propagate"])
+def test_cli_refuses_to_replace_other_points_in_out_unless_overwrite(tmp_path, capsys, command):
+    """Like ``pstrack import``: a points file in --out holding other points (hand clicks) is
+    refused, never replaced silently; the same command again succeeds; --overwrite replaces."""
+    data = tmp_path / "data"
+    _moving_square_sequence(data)
+    sparse, out = tmp_path / "sparse", tmp_path / "out"
+    assert main(["points", "--data", str(data), "--out", str(sparse), "--every", "5"]) == 0
+    args = (["points", "--data", str(data), "--out", str(out)] if command == "points" else
+            ["propagate", "--data", str(data), "--points", str(sparse), "--out", str(out)])
+    out.mkdir()
+    (out / "notes.txt").write_text("unrelated\n")
+    hand = "1,7,30.00,20.00\n"
+    (out / "seq01.txt").write_text(hand)
+    assert main(args) == 2
+    assert "already holds other points for sequence 'seq01'" in capsys.readouterr().err
+    assert (out / "seq01.txt").read_text() == hand
+    assert main(args + ["--overwrite"]) == 0
+    written = (out / "seq01.txt").read_text()
+    assert written != hand and (out / "notes.txt").read_text() == "unrelated\n"
+    assert main(args) == 0                               # a rerun writes the same points
+    assert (out / "seq01.txt").read_text() == written

@@ -16,7 +16,7 @@ from pstrack.labels.points import (
     annotation_cost,
     points_path,
     synthesize_points,
-    write_points,
+    write_point_files,
 )
 from pstrack.folder_kind import writing_folder
 from pstrack.locks import refuse_input_as_output
@@ -32,31 +32,37 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--split", default=None, help="dataset split to use (e.g. train)")
     p.add_argument("--every", type=int, default=1,
                    help="keep only the points of keyframes 1, 1+K, ... (default 1: every frame)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace points files already in --out that hold other points (without it, such a "
+                        "file is refused, never replaced)")
 
 
 def make_points(data: str | Path, out: str | Path, noise_sigma: float = 0.0, seed: int = 0,
-                split: str | None = None, every: int = 1) -> dict:
+                split: str | None = None, every: int = 1, overwrite: bool = False) -> dict:
     """Write ``<out>/<seq>.txt`` point files (pixels) for every sequence of ``data``.
 
     Each gt row with conf != 0 gives its box centre plus ``N(0, noise_sigma^2)`` pixels
     per axis, clipped into the image; with ``every = K > 1`` only frames 1, 1+K, ... keep
-    their points. Returns per-sequence counts and the annotation-cost estimate.
+    their points. A file in ``out`` holding other points is an error unless ``overwrite``
+    (:func:`~pstrack.labels.points.write_point_files`). Returns per-sequence counts and the
+    annotation-cost estimate.
     """
     if every < 1:
         raise ValueError("every must be >= 1")
     rng = np.random.default_rng(seed)
     out = Path(out)
-    per_seq = {}
+    per_seq, tables = {}, {}
     n_points = n_boxes = 0
     for seq in find_sequences(data, split=split):
         gt = read_gt(seq, evaluated_only=True)
         pts = synthesize_points(gt, seq.width, seq.height, noise_sigma, rng)
         if every > 1:
             pts = pts.select((pts.frame - 1) % every == 0)
-        write_points(points_path(out, seq.name), pts)
+        tables[seq.name] = pts
         per_seq[seq.name] = len(pts)
         n_points += len(pts)
         n_boxes += len(gt)
+    write_point_files(out, tables, overwrite)
     cost = annotation_cost(n_points, n_boxes)
     return {"sequences": per_seq, "cost": cost}
 
@@ -64,7 +70,8 @@ def make_points(data: str | Path, out: str | Path, noise_sigma: float = 0.0, see
 def run(args: argparse.Namespace) -> int:
     refuse_input_as_output(args.out, {"data": args.data})
     with writing_folder(args.out, "points"):
-        result = make_points(args.data, args.out, args.noise_sigma, args.seed, args.split, args.every)
+        result = make_points(args.data, args.out, args.noise_sigma, args.seed, args.split, args.every,
+                             args.overwrite)
     for name, n in result["sequences"].items():
         print(f"{name}: {n} points -> {points_path(args.out, name)}")
     c = result["cost"]

@@ -50,6 +50,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"flow: a track missing the other keyframe's click by more is not used, pixels "
                         f"(default {f.end_max:g})")
     p.add_argument("--config", help="YAML file of PropagateConfig keys (flags override it)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace points files already in --out that hold other points (without it, such a "
+                        "file is refused, never replaced)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -62,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     if flow:
         cfg.flow = dataclasses.replace(cfg.flow, **flow)
     with writing_folder(cfg.out, "points") if cfg.out else contextlib.nullcontext():
-        result = run_propagate(cfg)
+        result = run_propagate(cfg, args.overwrite)
     for name, r in result["sequences"].items():
         print(f"{name}: {r['keyframes']} keyframe points -> {r['points']} points "
               f"({cfg.method}, K={r['every']}, max gap {r['max_gap']}) -> {cfg.out}/{name}.txt")

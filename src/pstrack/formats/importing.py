@@ -80,7 +80,7 @@ def import_points(fmt: str, files, data, out, sequence: str | None = None, split
     from pstrack.config import save_config
     from pstrack.data.sequence import find_sequences
     from pstrack.formats.clicks import to_points, write_classes
-    from pstrack.labels.points import format_points, points_path, write_points
+    from pstrack.labels.points import write_point_files
 
     cfg = ImportConfig(fmt, [str(f) for f in files], str(data), str(out), sequence, split, frame_offset,
                        keyframes_only, overwrite)
@@ -96,16 +96,9 @@ def import_points(fmt: str, files, data, out, sequence: str | None = None, split
             classes[seq.name] = {t: clicks.labels.get(t, "object") for t in set(tables[seq.name].id.tolist())}
             sources[seq.name] = clicks.source
     out = Path(out)
-    if not overwrite:
-        for name, pts in sorted(tables.items()):
-            path = points_path(out, name)
-            if path.exists() and path.read_text() != format_points(pts):
-                raise PstrackError(f"already holds other points for sequence '{name}' (an earlier import or "
-                                   "annotation); pass --overwrite to replace them, or import into another --out",
-                                   path)
+    write_point_files(out, tables, overwrite)
     summary = {}
     for name, pts in sorted(tables.items()):
-        write_points(points_path(out, name), pts)
         summary[name] = {"points": len(pts), "tracks": len(set(pts.id.tolist())),
                          "frames": (int(pts.frame.min()), int(pts.frame.max())),
                          "classes": sorted(set(classes[name].values())),

@@ -130,6 +130,25 @@ def write_points(path: str | Path, points: PointTable) -> Path:
     return atomic_write_text(path, format_points(points))
 
 
+def write_point_files(out: str | Path, tables: dict[str, PointTable], overwrite: bool = False) -> None:
+    """Write ``<out>/<sequence>.txt`` for every ``{sequence name: points}`` of ``tables``.
+
+    A file already there that holds other points (hand clicks, an earlier import or run) is
+    refused with a :class:`~pstrack.errors.PstrackError` before anything is written, unless
+    ``overwrite``; one holding the same points is written again unchanged, so a rerun of the
+    same command succeeds."""
+    texts = {name: format_points(pts) for name, pts in tables.items()}
+    if not overwrite:
+        for name, text in sorted(texts.items()):
+            path = points_path(out, name)
+            if path.exists() and path.read_text() != text:
+                raise PstrackError(f"already holds other points for sequence '{name}' (clicks, an earlier "
+                                   "import or run); pass --overwrite to replace them, or choose another --out",
+                                   path)
+    for name, text in sorted(texts.items()):
+        atomic_write_text(points_path(out, name), text)
+
+
 def synthesize_points(gt: MotTable, width: int, height: int, noise_sigma: float = 0.0,
                       rng: np.random.Generator | None = None) -> PointTable:
     """Points from gt boxes (the paper's protocol, appendix B).

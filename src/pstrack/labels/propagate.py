@@ -52,7 +52,7 @@ from pstrack.labels.points import (
     PointTable,
     load_sequence_points,
     points_path,
-    write_points,
+    write_point_files,
 )
 from pstrack.motion.fill import (
     DEFAULT_TAU,
@@ -229,9 +229,10 @@ def _check_spacing(points: PointTable, every: int, path: Path) -> None:
              + (f"; {off} point(s) lie off the frames 1, 1+{every}, ..." if off else ""))
 
 
-def run_propagate(cfg: PropagateConfig) -> dict:
+def run_propagate(cfg: PropagateConfig, overwrite: bool = False) -> dict:
     """Propagate every sequence of ``cfg.data`` as ``cfg`` says: read ``<points>/<seq>.txt``,
-    write ``<out>/<seq>.txt`` (pixels) and ``<out>/config.yaml``. Returns per sequence
+    write ``<out>/<seq>.txt`` (pixels) and ``<out>/config.yaml``; a file in ``out`` holding
+    other points is an error unless ``overwrite``. Returns per sequence
     ``{"keyframes", "points", "every", "max_gap"}`` (counts, frames) under ``"sequences"``."""
     cfg.validate()
     if not cfg.data or not cfg.points or not cfg.out:
@@ -240,7 +241,7 @@ def run_propagate(cfg: PropagateConfig) -> dict:
     if out.resolve() == Path(cfg.points).resolve():
         raise PstrackError("--out must differ from --points (the keyframe files would be overwritten)", out)
     seqs = find_sequences(cfg.data, split=cfg.split)
-    per_seq = {}
+    per_seq, tables = {}, {}
     for seq in seqs:
         pts = load_sequence_points(cfg.points, seq)
         if cfg.every is not None:
@@ -257,8 +258,9 @@ def run_propagate(cfg: PropagateConfig) -> dict:
         on_image = np.isin(prop.frame, seq.frame_numbers)
         if not on_image.all():
             prop = prop.select(on_image)
-        write_points(points_path(out, seq.name), prop)
+        tables[seq.name] = prop
         per_seq[seq.name] = {"keyframes": len(pts), "points": len(prop), "every": every, "max_gap": max_gap}
+    write_point_files(out, tables, overwrite)
     save_config(cfg, out / "config.yaml")
     return {"sequences": per_seq, "out": str(out)}
 
