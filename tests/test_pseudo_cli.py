@@ -149,3 +149,22 @@ def test_click_noise_flags_reach_the_config(dataset, tmp_path):
               "--out", str(out), "--denoise", "maybe"])
     assert main(["pseudo", "--data", str(dataset / "data"), "--points", str(dataset / "points"),
                  "--out", str(tmp_path / "o2"), "--click-noise-px", "-3", "--quiet"]) == 2
+
+
+def test_show_refuses_a_folder_of_labels_or_an_input_as_out(dataset, tmp_path, capsys):
+    """``show pseudo`` writes pictures only into a folder of its own, as every other writing
+    command: not into a points folder (train would read its files) nor into an input."""
+    clicks, pse = tmp_path / "clicks", tmp_path / "pse"
+    assert main(["points", "--data", str(dataset / "data"), "--out", str(clicks)]) == 0
+    assert main(["pseudo", "--data", str(dataset / "data"), "--points", str(clicks), "--out", str(pse),
+                 "--quiet"]) == 0
+    before = sorted(p.name for p in clicks.iterdir())
+    args = ["show", "pseudo", "--data", str(dataset / "data"), "--pseudo", str(pse), "--max-frames", "1", "--out"]
+    assert main(args + [str(clicks)]) == 2
+    assert "this is a points folder, not a picture folder" in capsys.readouterr().err
+    assert sorted(p.name for p in clicks.iterdir()) == before
+    assert main(args + [str(dataset / "data")]) == 2
+    assert "the output folder is the data folder" in capsys.readouterr().err
+    assert main(args + [str(tmp_path / "pictures")]) == 0
+    assert main(args + [str(tmp_path / "pictures")]) == 0              # its own folder again
+    assert main(["points", "--data", str(dataset / "data"), "--out", str(tmp_path / "pictures")]) == 2

@@ -1,7 +1,7 @@
 """What an output folder holds, so that one command never writes into another's outputs.
 
 Every command that writes a folder of per-sequence files refuses a folder of another kind
-(``points``, ``pseudo``, ``run``, ``tracks``) and marks its own in :data:`MARK` where what it
+(``points``, ``pseudo``, ``run``, ``tracks``, ``export``, ``pictures``) and marks its own in :data:`MARK` where what it
 holds does not say it (:func:`check_folder_kind`): ``pstrack track --out PSEUDO_FOLDER`` would replace pseudo
 boxes by tracks that ``pstrack train`` then learns from. Folders written before the mark
 existed are known by what they hold (a run's ``model.pt``, a pseudo folder's
@@ -22,7 +22,7 @@ from pstrack.fsutil import atomic_write_text
 MARK = ".pstrack-folder.json"
 EXPORT_LIST = ".pstrack-export.json"
 NAMES = {"points": "points folder", "pseudo": "pseudo-box folder", "run": "training run folder",
-         "tracks": "tracks folder", "export": "export folder"}
+         "tracks": "tracks folder", "export": "export folder", "pictures": "picture folder"}
 
 
 def folder_kind(folder: str | Path) -> str | None:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 
 from pstrack.errors import PstrackError
+from pstrack.folder_kind import writing_folder
 from pstrack.pseudo.show import show_pseudo
 
 
@@ -32,8 +33,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     if args.target == "pseudo":
-        written = show_pseudo(args.data, args.pseudo, args.out, args.compare, args.points,
-                              args.fmt, args.step, args.max_frames, args.sequence)
+        inputs = {"data": args.data, "pseudo": args.pseudo, "compare": args.compare, "points": args.points}
+        with writing_folder(args.out, "pictures", inputs=inputs):
+            written = show_pseudo(args.data, args.pseudo, args.out, args.compare, args.points,
+                                  args.fmt, args.step, args.max_frames, args.sequence)
         print(f"wrote {len(written)} file(s) under {args.out}")
         return 0
     raise PstrackError(f"unknown show target '{args.target}'")
