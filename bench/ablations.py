@@ -1,7 +1,7 @@
 """Ablations of PS-Track on PETS09-S2L1 (issue 6): the paper's Table 7 (a-c), Table S1, S3.
 
 Protocol and detector recipe (``RECIPE``) of bench/pets.py, but 8 epochs validated every 3
-(``--epochs``; the budget docs/ablations.md ran with): training frames 1-397 (fit on
+(``--epochs``; the budget docs/results.md's ablation rows ran with): training frames 1-397 (fit on
 1-317, checkpoint and BYTE thresholds chosen on 318-397; ``--refit``: then retrained on
 1-397 with those choices fixed), score on frames 398-795; every row is one
 point-supervised pipeline run (:func:`pstrack.pipeline.run_pipeline`) with the same
@@ -49,8 +49,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from pets import RECIPE  # the detector recipe of the headline benchmark
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "PETS09-S2L1"
-VAL_EVERY = 3            # epochs between validations, as the 8-epoch recipe docs/ablations.md ran with
-FILL_GAPS = 0            # docs/ablations.md's rows were linked without gap filling (pstrack.track.interpolate)
+VAL_EVERY = 3            # epochs between validations, as the 8-epoch recipe docs/results.md's ablation rows ran with
+FILL_GAPS = 0            # docs/results.md's ablation rows were linked without gap filling (pstrack.track.interpolate)
 WIDTH_SCALE = 1.0        # ... and their pseudo boxes made before TFP's width_scale (default 0.85 since)
 PRECISION = "fp32"       # ... and detected in float32 (precision auto, bf16 on CPUs with bf16 units, since)
 CHOICE = "argmax"        # ... and BYTE's thresholds taken as validation's argmax (association_choice smoothed since)
