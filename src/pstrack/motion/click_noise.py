@@ -153,6 +153,15 @@ def _rts_constant_velocity(frames: np.ndarray, z: np.ndarray, r, q: float,
     return out, var
 
 
+def smooth_track(frames, z, std, accel: float, observed=None) -> tuple[np.ndarray, np.ndarray]:
+    """Constant-velocity RTS smoother of one track's ``(T, 2)`` measurements ``z`` at increasing
+    ``frames`` (any unit: pixels, log sizes): ``std`` the measurement std, one or ``(T,)``;
+    ``accel`` the acceleration std (units / frame^2); rows not ``observed`` are predicted only.
+    Returns the ``(T, 2)`` smoothed values and their ``(T,)`` variances."""
+    return _rts_constant_velocity(np.asarray(frames), np.asarray(z, np.float64).reshape(-1, 2), std, accel,
+                                  None if observed is None else np.asarray(observed, bool))
+
+
 def fuse_centres(smoothed: np.ndarray, smoothed_var: np.ndarray, other: np.ndarray, ok: np.ndarray,
                  min_rows: int = 20, per_row: bool = False) -> tuple[np.ndarray, float]:
     """Inverse-variance mean of smoothed clicks and a second, independent estimate of

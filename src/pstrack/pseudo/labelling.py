@@ -3,7 +3,8 @@
 :func:`pseudo_label` ``(cfg: PseudoConfig, progress=True) -> dict[str, Path]`` is what
 ``pstrack pseudo`` runs.
 
-Reads frames and points only (never a gt file). Writes ``<out>/<sequence>.txt``
+Reads frames, points and the points folder's drawn boxes (``<points>/drawn/<sequence>.txt``,
+:mod:`pstrack.pseudo.drawn_boxes`) only (never a gt file). Writes ``<out>/<sequence>.txt``
 (``frame,id,x,y,w,h,score,s_seg,iou_prior``, see :mod:`pstrack.labels.pseudo_boxes`) per sequence,
 each atomically, and ``<out>/config.yaml`` (the resolved config). A sequence whose file
 exists is not redone, so an interrupted run resumes; ``--workers N`` splits the
@@ -45,10 +46,12 @@ from pstrack.fingerprint import (
     read_record,
     write_record,
 )
+from pstrack.labels.drawn_boxes import drawn_boxes_path, load_sequence_drawn_boxes
 from pstrack.labels.points import load_sequence_points, points_path
 from pstrack.labels.pseudo_boxes import pseudo_path, write_pseudo
 from pstrack.locks import folder_lock, refuse_input_as_output
 from pstrack.pseudo.background import clicks_on_motion, sequence_background
+from pstrack.pseudo.drawn_boxes import DrawnBoxTFP
 from pstrack.pseudo.segmenters import SEGMENTERS, build_segmenter
 from pstrack.pseudo.tfp import TFP, TFPConfig
 
@@ -212,9 +215,11 @@ def sequence_record(cfg: PseudoConfig, seq) -> dict:
         # made before they existed valid
         settings.pop("size_template", None)
         settings.pop("size_source", None)
-    return {"settings": settings,
-            "inputs": {f"points file {seq.name}.txt": file_digest(points_path(cfg.points, seq.name)),
-                       f"frames of {seq.name}": frames_digest(seq)}}
+    inputs = {f"points file {seq.name}.txt": file_digest(points_path(cfg.points, seq.name)),
+              f"frames of {seq.name}": frames_digest(seq)}
+    if drawn_boxes_path(cfg.points, seq.name).is_file():
+        inputs[f"drawn boxes {seq.name}.txt"] = file_digest(drawn_boxes_path(cfg.points, seq.name))
+    return {"settings": settings, "inputs": inputs}
 
 
 def record_path(out: str | Path, name: str) -> Path:
@@ -290,7 +295,9 @@ def run_tfp(cfg: PseudoConfig, seq, points, seg, progress=None):
                 warn(f"{seq.name}: the camera does not look static; GrabCut runs without motion cue")
             bg, on_motion = gate_background(cfg, seq.frame, points, bg)
         seg.set_background(bg)
-    tfp = TFP(seg, tfp_config(cfg), load_template(cfg))
+    drawn = load_sequence_drawn_boxes(cfg.points, seq) if cfg.points else None
+    tfp = (TFP(seg, tfp_config(cfg), load_template(cfg)) if drawn is None   # drawn boxes: <points>/drawn/
+           else DrawnBoxTFP(seg, tfp_config(cfg), load_template(cfg), drawn=drawn))
     table = tfp.run(seq.frame, points, seq.width, seq.height, progress)
     return table, tfp, bg, on_motion
 
