@@ -144,3 +144,114 @@ def test_pseudo_without_drawn_boxes_takes_todays_path_and_with_them_reruns(tmp_p
     line = [ln for ln in out.read_text().splitlines() if ln.startswith(f"{k},{tid},")][0]
     assert line == f"{k},{tid},20.00,30.00,16.00,40.00,1.0000,1.0000,1.0000"
     assert out.read_bytes() != before
+
+
+# -- CVAT: box tracks and point tracks of one object become one identity -----------------
+
+CVAT_MIXED = """<?xml version="1.0" encoding="utf-8"?>
+<annotations>
+  <version>1.1</version>
+  <meta><task><name>{name}</name><size>8</size><mode>interpolation</mode>
+    <original_size><width>160</width><height>128</height></original_size></task></meta>
+  <track id="3" label="person" group_id="1" source="manual">
+    <points frame="0" outside="0" occluded="0" keyframe="1" points="40.00,50.00" z_order="0"/>
+    <points frame="2" outside="0" occluded="0" keyframe="0" points="44.00,50.00" z_order="0"/>
+    <points frame="4" outside="0" occluded="0" keyframe="1" points="48.00,50.00" z_order="0"/>
+    <points frame="5" outside="1" occluded="0" keyframe="1" points="48.00,50.00" z_order="0"/>
+  </track>
+  <track id="5" label="person" group_id="1" source="manual">
+    <box frame="0" outside="0" occluded="0" keyframe="1" xtl="30.00" ytl="20.00" xbr="50.00" ybr="80.00" z_order="0"/>
+    <box frame="2" outside="0" occluded="0" keyframe="0" xtl="34.00" ytl="20.00" xbr="54.00" ybr="80.00" z_order="0"/>
+    <box frame="6" outside="0" occluded="0" keyframe="1" xtl="42.00" ytl="22.00" xbr="62.00" ybr="84.00" z_order="0"/>
+  </track>
+  <track id="9" label="person" source="manual">
+    <points frame="1" outside="0" occluded="0" keyframe="1" points="120.00,60.00" z_order="0">
+      <attribute name="track_id">77</attribute></points>
+  </track>
+  <track id="8" label="person" source="manual">
+    <box frame="3" outside="0" occluded="0" keyframe="1" xtl="110.00" ytl="30.00" xbr="126.00" ybr="90.00" z_order="0">
+      <attribute name="track_id">77</attribute></box>
+  </track>
+  <track id="11" label="car" group_id="1" source="manual">
+    <box frame="7" outside="0" occluded="0" keyframe="1" xtl="0.00" ytl="100.00" xbr="30.00" ybr="120.00" z_order="0"/>
+  </track>
+</annotations>
+"""
+
+
+@pytest.fixture()
+def synth(tmp_path):
+    from pstrack.data.sequence import find_sequences
+    from pstrack.data.synthetic import generate_dataset
+
+    generate_dataset(tmp_path / "data", num_seqs=1, num_frames=8, num_objects=2, seed=5, width=160, height=128)
+    return tmp_path, find_sequences(tmp_path / "data")[0]
+
+
+def test_cvat_box_and_point_tracks_of_one_object_import_as_one_identity(synth):
+    from pstrack.cli import main
+    from pstrack.labels.points import read_points
+
+    root, seq = synth
+    (root / "task.xml").write_text(CVAT_MIXED.format(name=seq.name))
+    assert main(["import", "--from", "cvat-video", str(root / "task.xml"), "--data", str(root / "data"),
+                 "--out", str(root / "points")]) == 0
+    pts = read_points(root / "points" / f"{seq.name}.txt")
+    got = {(int(f), int(i)): (round(float(x), 2), round(float(y), 2), float(c))
+           for f, i, (x, y), c in zip(pts.frame, pts.id, pts.xy, pts.conf)}
+    # group 1 (label person): the click wins on frame 1, the interpolated click on frame 3,
+    # the drawn box's centre on frame 7; track_id 77 joins tracks 9 and 8 as object 8; the car
+    # (another label) stays alone
+    assert sorted(got) == [(1, 3), (2, 8), (3, 3), (4, 8), (5, 3), (7, 3), (8, 11)]
+    assert got[(1, 3)] == (40.0, 50.0, 1.0) and got[(7, 3)] == (52.0, 53.0, 1.0) and got[(4, 8)] == (118.0, 60.0, 1.0)
+    assert got[(3, 3)][:2] == (44.0, 50.0) and got[(3, 3)][2] < 1
+    assert (root / "points" / "drawn" / f"{seq.name}.txt").read_text() == (
+        "1,3,30.00,20.00,20.00,60.00\n4,8,110.00,30.00,16.00,60.00\n7,3,42.00,22.00,20.00,62.00\n"
+        "8,11,0.00,100.00,30.00,20.00\n")
+    assert json_classes(root / "points")[seq.name] == {"3": "person", "8": "person", "11": "car"}
+
+
+def json_classes(points):
+    import json
+
+    return json.loads((points / "classes.json").read_text())
+
+
+def test_cvat_two_point_tracks_of_one_group_are_refused(synth):
+    from pstrack.formats.importing import import_points
+
+    root, seq = synth
+    xml = CVAT_MIXED.format(name=seq.name).replace('<track id="5" label="person" group_id="1" source="manual">\n'
+                                                   '    <box frame="0"', '<track id="5" label="person" group_id="1">\n'
+                                                   '    <points frame="0" points="1,1"')
+    xml = xml.replace('<box frame="2" outside="0" occluded="0" keyframe="0" xtl="34.00" ytl="20.00" xbr="54.00" '
+                      'ybr="80.00" z_order="0"/>\n    <box frame="6" outside="0" occluded="0" keyframe="1" xtl="42.00" '
+                      'ytl="22.00" xbr="62.00" ybr="84.00" z_order="0"/>', "")
+    (root / "bad.xml").write_text(xml.replace(' xtl="30.00" ytl="20.00" xbr="50.00" ybr="80.00" z_order="0"', ""))
+    with pytest.raises(PstrackError, match="second points track") as e:
+        import_points("cvat-video", [root / "bad.xml"], root / "data", root / "p")
+    assert "bad.xml:" in str(e.value)
+
+
+def test_drawn_boxes_round_trip_import_pseudo_export(synth):
+    from dagshub_annotation_converter.converters.cvat import load_cvat_from_xml_file
+
+    from pstrack.cli import main
+
+    root, seq = synth
+    (root / "task.xml").write_text(CVAT_MIXED.format(name=seq.name))
+    assert main(["import", "--from", "cvat-video", str(root / "task.xml"), "--data", str(root / "data"),
+                 "--out", str(root / "points")]) == 0
+    assert main(["pseudo", "--data", str(root / "data"), "--points", str(root / "points"), "--out",
+                 str(root / "pseudo"), "--segmenter", "grabcut", "--quiet"]) == 0
+    assert main(["export", "--pseudo", str(root / "pseudo"), "--data", str(root / "data"), "--to", "cvat-video",
+                 "--out", str(root / "cvat")]) == 0
+    back = load_cvat_from_xml_file(root / "cvat" / f"{seq.name}.xml")     # an independent reader
+    got = {}
+    for track in back.tracks:
+        for a in track.annotations:
+            a = a.denormalized() if hasattr(a, "denormalized") else a
+            got[(a.frame_number + 1, int(track.object_id))] = [a.left, a.top, a.width, a.height]
+    for key, box in {(1, 3): [30, 20, 20, 60], (7, 3): [42, 22, 20, 62], (4, 8): [110, 30, 16, 60],
+                     (8, 11): [0, 100, 30, 20]}.items():
+        np.testing.assert_allclose(got[key], box, atol=0.01)

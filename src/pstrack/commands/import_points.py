@@ -62,6 +62,8 @@ def run(args: argparse.Namespace) -> int:
                                 args.frame_offset, args.keyframes_only, args.overwrite)
     for name, s in summary.items():
         extra = f", {s['interpolated']} with conf < 1 (interpolated or occluded)" if s["interpolated"] else ""
+        if s["drawn"]:
+            extra += f", {s['drawn']} drawn boxes -> {Path(args.out) / 'drawn' / (name + '.txt')}"
         print(f"{name}: {s['points']} points, {s['tracks']} tracks, frames {s['frames'][0]}-{s['frames'][1]}, "
               f"classes {', '.join(s['classes'])}{extra} -> {Path(args.out) / (name + '.txt')}")
     return 0

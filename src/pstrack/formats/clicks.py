@@ -20,6 +20,7 @@ import numpy as np
 from pstrack.data.motio import MAX_EXACT_INT
 from pstrack.errors import PstrackError
 from pstrack.fsutil import atomic_write_text
+from pstrack.labels.drawn_boxes import DrawnBoxes
 from pstrack.labels.points import PointTable
 
 # Confidence of a click the annotator marked occluded (multiplies the row's confidence).
@@ -46,6 +47,8 @@ class ClickSet:
         size: frame size ``(width, height)`` the file declares, or ``None``.
         size_line / size_where: where the size is declared.
         source_frame: ``(N,)`` int, the frame number as written in the file (for messages).
+        boxes: drawn boxes, row dicts with keys frame, id, x, y, w, h (top-left, pixels),
+            line, where, source_frame (:func:`to_drawn_boxes`).
     """
 
     source: Path
@@ -61,6 +64,7 @@ class ClickSet:
     size_line: int | None = None
     size_where: str = ""
     source_frame: np.ndarray | None = None
+    boxes: list[dict] = field(default_factory=list)
 
     def __len__(self) -> int:
         return len(self.frame)
@@ -135,6 +139,25 @@ def to_points(clicks: ClickSet, seq) -> PointTable:
         i = int(np.setdiff1d(np.arange(len(key)), first)[0])
         raise clicks.error(i, f"track {int(clicks.id[i])} has a second click on frame {int(clicks.frame[i])}")
     return PointTable.make(clicks.frame, clicks.id, clicks.xy, clicks.conf).sorted()
+
+
+def to_drawn_boxes(clicks: ClickSet, seq):
+    """The drawn boxes of ``clicks`` (a :class:`~pstrack.labels.drawn_boxes.DrawnBoxes`, pixels,
+    1-based frames), checked against ``seq`` like its clicks, or ``None`` when it has none."""
+    if not clicks.boxes:
+        return None
+    for b in clicks.boxes:
+        where = f"{b['where']}: " if b.get("where") else ""
+        line = int(b.get("line") or 0) or None
+        if not seq.has_frame(int(b["frame"])):
+            raise PstrackError(f"{where}unknown frame {b['source_frame']} (MOT frame {b['frame']}): sequence "
+                               f"'{seq.name}' has no image there", clicks.source, line)
+        cx, cy = b["x"] + b["w"] / 2, b["y"] + b["h"] / 2
+        if not (0 <= cx <= seq.width and 0 <= cy <= seq.height):
+            raise PstrackError(f"{where}box centred at ({cx:g}, {cy:g}) lies outside the "
+                               f"{seq.width}x{seq.height} frame", clicks.source, line)
+    return DrawnBoxes.make([b["frame"] for b in clicks.boxes], [b["id"] for b in clicks.boxes],
+                           [[b["x"], b["y"], b["w"], b["h"]] for b in clicks.boxes])
 
 
 def write_classes(points_dir: str | Path, classes: dict[str, dict[int, str]], replace: bool = False) -> Path:

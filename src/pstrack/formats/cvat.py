@@ -13,6 +13,15 @@ the confidence ``pstrack propagate`` gives a linearly propagated point at that d
 from the segment's nearest keyframe (``keyframes_only`` drops those rows instead, ready for
 ``pstrack propagate``). The track's label is its class.
 
+Box tracks (``<box frame xtl ytl xbr ybr ...>``) are read too: a keyframe box (``keyframe="1"``)
+is a drawn box (:mod:`pstrack.labels.drawn_boxes`) and its centre a point of confidence 1; a
+box CVAT interpolated gives a point at its centre, with the confidence of an interpolated
+click. A box track and a points track are one object when they have the same label and the
+same ``group_id`` (CVAT: select both, Group, or ``G``), or, without a group, the same value
+of a ``track_id`` attribute on their rows; the object takes the smaller of the two track
+ids. On a frame where both tracks have a row the point is, in this order, the click, the
+drawn box's centre, the interpolated click, the interpolated box's centre.
+
 Export: one ``<track>`` per id with ``<box frame xtl ytl xbr ybr outside occluded
 keyframe>`` rows (pixels, xyxy), every row a keyframe, plus an ``outside="1"`` row on the
 frame after each segment's last frame; the score is the box attribute ``S_joint`` (pseudo
@@ -91,11 +100,12 @@ def _meta(tree: LinedTree):
 
 
 def read_cvat_points(path: str | Path, frame_offset: int = 0, keyframes_only: bool = False) -> ClickSet:
-    """Clicks of a CVAT for video 1.1 file (XML or export zip), see the module docstring.
+    """Clicks (and drawn boxes) of a CVAT for video 1.1 file (XML or export zip), see the
+    module docstring.
 
     Pixels, MOT frames (1-based). Raises :class:`PstrackError` naming the file and line
-    for a truncated file, a missing attribute, a row that is not one point, or an export
-    in another CVAT format.
+    for a truncated file, a missing attribute, a row that is not one point or one box, two
+    point (or two box) tracks of one object, or an export in another CVAT format.
     """
     from pstrack.motion.fill import propagated_confidence
 
@@ -109,37 +119,27 @@ def read_cvat_points(path: str | Path, frame_offset: int = 0, keyframes_only: bo
         raise tree.error("this is a 'CVAT for images' export; export the task as 'CVAT for video 1.1'",
                          root.find("image"))
     name, size, size_el = _meta(tree)
-    rows: list[dict] = []
     labels: dict[int, str] = {}
     ignored: dict[str, int] = {}
+    parsed = []                         # (track id, kind, items, element)
     for track in tracks:
         tid = _attr(tree, track, "id", int)
         if tid in labels:
             raise tree.error(f"a second <track id=\"{tid}\">: two tracks with one id would be merged into "
                              "one object (and one class)", track)
         labels[tid] = _attr(tree, track, "label")
-        items = []                      # (frame, outside, occluded, keyframe, x, y, element)
-        for el in track:
-            if el.tag == "attribute":
-                continue
-            if el.tag != "points":
-                ignored[el.tag] = ignored.get(el.tag, 0) + 1
-                continue
-            frame = _attr(tree, el, "frame", int)
-            outside = _attr(tree, el, "outside", bool, default=False)
-            occluded = _attr(tree, el, "occluded", bool, default=False)
-            keyframe = _attr(tree, el, "keyframe", bool, default=True)
-            pts = _attr(tree, el, "points").strip()
-            if ";" in pts:
-                raise tree.error(f"<points> holds {pts.count(';') + 1} points; pstrack wants one click "
-                                 "per object per frame", el)
-            try:
-                x, y = (float(v) for v in pts.split(","))
-            except ValueError:
-                raise tree.error(f"<points> attribute points={pts!r} is not 'x,y'", el) from None
-            if frame < 0:
-                raise tree.error(f"<points> frame {frame} is negative", el)
-            items.append((frame, outside, occluded, keyframe, x, y, el))
+        items, kinds = _track_items(tree, track, ignored)
+        if len(kinds) > 1:
+            raise tree.error(f"<track id=\"{tid}\"> mixes <points> and <box> rows; a track is one or the other",
+                             track)
+        parsed.append((tid, kinds.pop() if kinds else "points", items, track))
+    identity = _identities(tree, parsed, labels)
+    # per object and frame the best row: a click, a drawn box's centre, an interpolated
+    # click, an interpolated box's centre (in that order)
+    best: dict[tuple[int, int], tuple[int, dict]] = {}
+    boxes: list[dict] = []
+    for tid, kind, items, _ in parsed:
+        obj = identity[tid]
         items.sort(key=lambda r: r[0])
         seg, seg_of = 0, []
         for it in items:
@@ -150,7 +150,7 @@ def read_cvat_points(path: str | Path, frame_offset: int = 0, keyframes_only: bo
             if not it[1] and it[3]:
                 keys.setdefault(s, []).append(it[0])
         for it, s in zip(items, seg_of):
-            frame, outside, occluded, keyframe, x, y, el = it
+            frame, outside, occluded, keyframe, xy, box, el = it
             if outside or (keyframes_only and not keyframe):
                 continue
             conf = 1.0
@@ -160,16 +160,93 @@ def read_cvat_points(path: str | Path, frame_offset: int = 0, keyframes_only: bo
                 conf = float(propagated_confidence(np.array([d], np.float64))[0])
             if occluded:
                 conf *= OCCLUDED_CONF
-            rows.append({"frame": frame + 1 + frame_offset, "id": tid, "x": x, "y": y, "conf": conf,
-                         "line": tree.line(el) or 0, "where": f"track {tid} <points frame=\"{frame}\">",
-                         "source_frame": frame})
+            where = f"track {tid} <{kind} frame=\"{frame}\">"
+            row = {"frame": frame + 1 + frame_offset, "id": obj, "x": xy[0], "y": xy[1], "conf": conf,
+                   "line": tree.line(el) or 0, "where": where, "source_frame": frame}
+            if box is not None and keyframe:
+                boxes.append({**row, "w": box[2] - box[0], "h": box[3] - box[1], "x": box[0], "y": box[1]})
+            rank = (0 if keyframe else 2) + (box is not None)
+            key = (row["frame"], obj)
+            if key not in best or rank < best[key][0]:
+                best[key] = (rank, row)
     if ignored:
         warn(f"{path}: ignored " + ", ".join(f"{n} <{t}> rows" for t, n in sorted(ignored.items()))
-             + "; pstrack imports <points> tracks only")
+             + "; pstrack imports <points> and <box> tracks only")
+    rows = [row for _, row in best.values()]
     if not rows:
-        raise PstrackError("no visible <points> rows in any <track>", path)
-    return ClickSet.build(path, name, rows, labels, size, tree.line(size_el) if size_el is not None else None,
-                          "<original_size>" if size_el is not None else "")
+        raise PstrackError("no visible <points> or <box> rows in any <track>", path)
+    out = ClickSet.build(path, name, rows, {identity[t]: lab for t, lab in labels.items()}, size,
+                         tree.line(size_el) if size_el is not None else None,
+                         "<original_size>" if size_el is not None else "")
+    out.boxes = boxes
+    return out
+
+
+def _track_items(tree: LinedTree, track: ET.Element, ignored: dict) -> tuple[list, set]:
+    """A track's rows ``(frame, outside, occluded, keyframe, (x, y), xyxy box or None,
+    element)`` and the kinds of row it holds (``points``, ``box``)."""
+    items, kinds = [], set()
+    for el in track:
+        if el.tag == "attribute":
+            continue
+        if el.tag not in ("points", "box"):
+            ignored[el.tag] = ignored.get(el.tag, 0) + 1
+            continue
+        kinds.add(el.tag)
+        frame = _attr(tree, el, "frame", int)
+        outside = _attr(tree, el, "outside", bool, default=False)
+        occluded = _attr(tree, el, "occluded", bool, default=False)
+        keyframe = _attr(tree, el, "keyframe", bool, default=True)
+        if frame < 0:
+            raise tree.error(f"<{el.tag}> frame {frame} is negative", el)
+        if el.tag == "box":
+            box = tuple(_attr(tree, el, k, float) for k in ("xtl", "ytl", "xbr", "ybr"))
+            if not (box[2] > box[0] and box[3] > box[1]):
+                raise tree.error(f"<box> has no area (xtl {box[0]:g} ytl {box[1]:g} xbr {box[2]:g} ybr {box[3]:g})", el)
+            items.append((frame, outside, occluded, keyframe, ((box[0] + box[2]) / 2, (box[1] + box[3]) / 2), box, el))
+            continue
+        pts = _attr(tree, el, "points").strip()
+        if ";" in pts:
+            raise tree.error(f"<points> holds {pts.count(';') + 1} points; pstrack wants one click "
+                             "per object per frame", el)
+        try:
+            x, y = (float(v) for v in pts.split(","))
+        except ValueError:
+            raise tree.error(f"<points> attribute points={pts!r} is not 'x,y'", el) from None
+        items.append((frame, outside, occluded, keyframe, (x, y), None, el))
+    return items, kinds
+
+
+def _object_key(track: ET.Element, label: str):
+    """What says two tracks are one object: the track's ``group_id``, else the value of a
+    ``track_id`` attribute on its rows (with its label); ``None``: the track alone."""
+    group = track.get("group_id")
+    if group not in (None, "", "0"):
+        return (label, "group", group.strip())
+    for el in track.iter("attribute"):
+        if (el.get("name") or "").strip().lower() in ("track_id", "track id") and (el.text or "").strip():
+            return (label, "track_id", el.text.strip())
+    return None
+
+
+def _identities(tree: LinedTree, parsed: list, labels: dict[int, str]) -> dict[int, int]:
+    """CVAT track id -> object id: tracks of one :func:`_object_key` (at most one points and
+    one box track) share the smallest of their ids; a second track of one kind is an error."""
+    groups: dict = {}
+    for tid, kind, _, el in parsed:
+        key = _object_key(el, labels[tid])
+        if key is None:
+            continue
+        other = groups.setdefault(key, {})
+        if kind in other:
+            raise tree.error(f"<track id=\"{tid}\"> is a second {kind} track of the object of track "
+                             f"{other[kind]} ({key[1]} {key[2]}); one object has at most one points and one box track", el)
+        other[kind] = tid
+    out = {tid: tid for tid, *_ in parsed}
+    for members in groups.values():
+        for tid in members.values():
+            out[tid] = min(members.values())
+    return out
 
 
 def _sub(parent: ET.Element, tag: str, text=None, **attrs) -> ET.Element:

@@ -3,7 +3,8 @@
 :func:`import_points` reads CVAT for video (:mod:`.cvat`), Label Studio (:mod:`.label_studio`)
 or CSV (:mod:`.csv_points`) files, matches each click set to a sequence of the dataset,
 checks it (:func:`~pstrack.formats.clicks.to_points`) and writes ``<out>/<sequence>.txt``
-(``frame,id,x,y[,conf]``, pixels, 1-based frames), ``<out>/classes.json`` and
+(``frame,id,x,y[,conf]``, pixels, 1-based frames), the drawn boxes of CVAT box tracks to
+``<out>/drawn/<sequence>.txt`` (:mod:`pstrack.labels.drawn_boxes`), ``<out>/classes.json`` and
 ``<out>/config.yaml``.
 """
 
@@ -79,13 +80,14 @@ def import_points(fmt: str, files, data, out, sequence: str | None = None, split
     """
     from pstrack.config import save_config
     from pstrack.data.sequence import find_sequences
-    from pstrack.formats.clicks import to_points, write_classes
+    from pstrack.formats.clicks import to_drawn_boxes, to_points, write_classes
+    from pstrack.labels.drawn_boxes import drawn_boxes_path, format_drawn_boxes, write_drawn_boxes
     from pstrack.labels.points import format_points, points_path, write_points
 
     cfg = ImportConfig(fmt, [str(f) for f in files], str(data), str(out), sequence, split, frame_offset,
                        keyframes_only, overwrite)
     by_name = {s.name: s for s in find_sequences(data, split=split)}
-    tables, classes, sources = {}, {}, {}
+    tables, classes, sources, drawn = {}, {}, {}, {}
     for f in files:
         for clicks in _read(cfg, Path(f)):
             seq = _match(clicks, by_name, cfg)
@@ -93,6 +95,7 @@ def import_points(fmt: str, files, data, out, sequence: str | None = None, split
                 raise PstrackError(f"sequence '{seq.name}' is labelled twice: here and in {sources[seq.name]}",
                                    clicks.source)
             tables[seq.name] = to_points(clicks, seq)
+            drawn[seq.name] = to_drawn_boxes(clicks, seq)
             classes[seq.name] = {t: clicks.labels.get(t, "object") for t in set(tables[seq.name].id.tolist())}
             sources[seq.name] = clicks.source
     out = Path(out)
@@ -103,13 +106,23 @@ def import_points(fmt: str, files, data, out, sequence: str | None = None, split
                 raise PstrackError(f"already holds other points for sequence '{name}' (an earlier import or "
                                    "annotation); pass --overwrite to replace them, or import into another --out",
                                    path)
+            box_path = drawn_boxes_path(out, name)
+            boxes = "" if drawn[name] is None else format_drawn_boxes(drawn[name])
+            if box_path.exists() and box_path.read_text() != boxes:
+                raise PstrackError(f"already holds other drawn boxes for sequence '{name}'; pass --overwrite to "
+                                   "replace them, or import into another --out", box_path)
     summary = {}
     for name, pts in sorted(tables.items()):
         write_points(points_path(out, name), pts)
+        if drawn[name] is not None:
+            write_drawn_boxes(drawn_boxes_path(out, name), drawn[name])
+        else:                           # an earlier import's boxes must not outlive it
+            drawn_boxes_path(out, name).unlink(missing_ok=True)
         summary[name] = {"points": len(pts), "tracks": len(set(pts.id.tolist())),
                          "frames": (int(pts.frame.min()), int(pts.frame.max())),
                          "classes": sorted(set(classes[name].values())),
-                         "interpolated": int((pts.conf < 1).sum())}
+                         "interpolated": int((pts.conf < 1).sum()),
+                         "drawn": 0 if drawn[name] is None else len(drawn[name])}
     write_classes(out, classes, replace=overwrite)
     save_config(cfg, out / "config.yaml")
     return summary
