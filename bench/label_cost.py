@@ -13,7 +13,8 @@ boxes, the pseudo boxes are scored against them; no gt reaches TFP except as tho
   segment (a run of consecutive frames) are keyframes, as a CVAT track's are;
 - *clicks*, every K-th frame (``--click-every``, first and last frame keyed likewise), with 0
   and 8 px of hand error per axis (``--noise``), the frames between filled by linear
-  interpolation (``pstrack propagate``'s default), then TFP (the default ``pstrack pseudo``);
+  interpolation (``pstrack propagate``'s default), then TFP (``pstrack pseudo`` with
+  ``--segmenter grabcut``, ``--segmenter`` here);
 - *boxes + clicks*, box keyframes every K_b (``--mix-box-every``; 0: the first and last frame
   only) and clicks every K_c (``--mix-click-every``) between them (8 px of hand error), the box
   keyframes written as drawn boxes (``<points>/drawn/``) and their centres as points, filled
@@ -39,7 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from pstrack.data.groundtruth import read_gt
-from pstrack.data.sequence import open_sequence
+from pstrack.data.sequence import find_sequences, open_sequence
 from pstrack.eval.pseudo_quality import pseudo_quality
 from pstrack.labels.drawn_boxes import DrawnBoxes, drawn_boxes_path, write_drawn_boxes
 from pstrack.labels.points import SECONDS_PER_BOX, SECONDS_PER_POINT, PointTable, points_path, write_points
@@ -64,9 +65,9 @@ def track_segments(gt) -> list[np.ndarray]:
 
 def keyed(frames: np.ndarray, every: int) -> np.ndarray:
     """Keyframes of one segment: the first, the last and every ``every``-th after the first
-    (``every`` 0: the first and the last only)."""
+    (``every`` 0: the first and the last only; -1: the first only)."""
     key = np.zeros(len(frames), bool)
-    key[[0, -1]] = True
+    key[[0] if every < 0 else [0, -1]] = True
     if every > 0:
         key |= (frames - frames[0]) % every == 0
     return key
@@ -118,9 +119,10 @@ def label_set(gt, click_every: int | None, noise: float, box_every: int | None, 
     return points, drawn, len(boxes), n_click
 
 
-def run_tfp(seq, name: str, points: PointTable, drawn: DrawnBoxes | None, work: Path, threads: int
-            ) -> PseudoTable:
-    """``pstrack pseudo`` (the defaults) on one label set, cached under ``work/name``."""
+def run_tfp(seq, name: str, points: PointTable, drawn: DrawnBoxes | None, work: Path, threads: int,
+            segmenter: str = "grabcut") -> PseudoTable:
+    """``pstrack pseudo`` (the defaults but ``segmenter``) on one label set, cached under
+    ``work/name``."""
     from pstrack.pseudo.labelling import PseudoConfig, pseudo_label
 
     folder = work / name
@@ -130,7 +132,7 @@ def run_tfp(seq, name: str, points: PointTable, drawn: DrawnBoxes | None, work: 
         if drawn is not None:
             write_drawn_boxes(drawn_boxes_path(folder / "points", seq.name), drawn)
         cfg = PseudoConfig(data=str(seq.path), points=str(folder / "points"), out=str(folder / "pseudo"),
-                           segmenter_threads=threads)
+                           segmenter=segmenter, segmenter_threads=threads)
         pseudo_label(cfg, progress=False)
     return read_pseudo(out)
 
@@ -267,15 +269,15 @@ def sequence_rows(seq, args, work: Path) -> tuple[list[dict], int]:
         for noise in args.noise:
             rng = np.random.default_rng([args.seed, k, int(noise * 10)])
             pts, _, nb, nc = label_set(gt, k, noise, None, rng, size)
-            table = run_tfp(seq, f"clicks_k{k}_n{noise:g}", pts, None, work, args.threads)
+            table = run_tfp(seq, f"clicks_k{k}_n{noise:g}", pts, None, work, args.threads, args.segmenter)
             rows.append(record("clicks", f"K={k}, {noise:g} px", pseudo_quality(table, gt), nb, nc, n_gt))
             print(f"  {seq.name} clicks K={k} {noise:g} px: {rows[-1]['mean_iou']:.3f}", flush=True)
     for kb in args.mix_box_every:
         for kc in args.mix_click_every:
             rng = np.random.default_rng([args.seed, 1000 + kb, kc])
             pts, drawn, nb, nc = label_set(gt, kc, args.mix_noise, kb, rng, size)
-            table = run_tfp(seq, f"mix_b{kb}_c{kc}_n{args.mix_noise:g}", pts, drawn, work, args.threads)
-            boxes = f"boxes K_b={kb}" if kb else "boxes first + last"
+            table = run_tfp(seq, f"mix_b{kb}_c{kc}_n{args.mix_noise:g}", pts, drawn, work, args.threads, args.segmenter)
+            boxes = {0: "boxes first + last", -1: "a box on the first frame"}.get(kb, f"boxes K_b={kb}")
             rows.append(record("boxes + clicks", f"{boxes}, clicks K_c={kc}, {args.mix_noise:g} px",
                                pseudo_quality(table, gt), nb, nc, n_gt, kb))
             print(f"  {seq.name} {rows[-1]['setting']}: {rows[-1]['mean_iou']:.3f}", flush=True)
@@ -292,16 +294,20 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--synth-seed", type=int, action="append", default=[],
                     help="also a synthetic sequence of this seed (pstrack synth, 1 sequence of 300 frames)")
     ap.add_argument("--work", required=True, help="output and cache folder")
-    ap.add_argument("--box-every", type=_ints, default=[5, 10, 20, 30, 50, 100, 0],
+    ap.add_argument("--box-every", type=_ints, default=[10, 20, 25, 30, 50, 100, 0],
                     help="interpolation: box keyframe spacings K (0: first and last frame only)")
     ap.add_argument("--click-every", type=_ints, default=[1, 10, 30], help="clicks: spacings K")
     ap.add_argument("--noise", type=lambda s: [float(v) for v in s.split(",")], default=[0.0, 8.0],
                     help="clicks: hand errors, px per axis")
-    ap.add_argument("--mix-box-every", type=_ints, default=[50, 0], help="boxes + clicks: box spacings K_b")
+    ap.add_argument("--mix-box-every", type=_ints, default=[-1, 0, 50],
+                    help="boxes + clicks: box spacings K_b (0: first and last frame; -1: first frame only)")
     ap.add_argument("--mix-click-every", type=_ints, default=[10, 30], help="boxes + clicks: click spacings K_c")
     ap.add_argument("--mix-noise", type=float, default=8.0, help="boxes + clicks: the clicks' hand error, px")
     ap.add_argument("--seed", type=int, default=0, help="seed of the hand error")
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--segmenter", default="grabcut",
+                    help="TFP's segmenter (default grabcut, the offline one; auto: pstrack pseudo's default, "
+                         "which runs grabcut and blazepose and keeps one, twice the time)")
     return ap
 
 
@@ -319,7 +325,7 @@ def main(argv=None) -> int:
         root = work / f"synth{s}"
         if not root.is_dir():
             generate_dataset(root, num_seqs=1, num_frames=300, seed=s, prefix=f"synth{s}-")
-        seqs += [open_sequence(p) for p in sorted(p for p in root.iterdir() if p.is_dir())]
+        seqs += find_sequences(root)
     if not seqs:
         sys.exit("give --data and/or --synth-seed")
     results = {}

@@ -17,17 +17,26 @@ from pstrack.pseudo.tfp import TFP, TFPConfig
 W, H = 300, 200
 
 
+def true_height(k):
+    """The person's height (pixels) on frame ``k``: it grows faster and faster."""
+    return 60.0 + 0.08 * (k - 1) ** 2
+
+
 class BiasedMasks(Segmenter):
-    """Masks centred on the click, 40 % wider and 25 % shorter than the person, whose
-    true height grows by 1 px per frame from 60 px (width 0.4 of it)."""
+    """Masks centred on the click, 40 % wider and 25 % shorter than the person
+    (:func:`true_height`, width 0.4 of it); ``junk``: sizes at random instead."""
 
     name = "biased"
 
+    def __init__(self, junk: bool = False):
+        self.junk = junk
+
     def segment(self, image, prompts):
         k = int(image[0, 0, 0])
-        h = 60.0 + k
+        rng = np.random.default_rng(k)
         out = []
         for p in prompts:
+            h = rng.uniform(30, 150) if self.junk else true_height(k)
             x, y = p.point
             hw, hh = 0.4 * h * 1.4 / 2, h * 0.75 / 2
             out.append(SegResult(np.array([x - hw, y - hh, x + hw, y + hh], np.float32), 0.9))
@@ -41,7 +50,7 @@ def frames_by_number(k):
 
 
 def true_box(k, x):
-    h = 60.0 + k
+    h = true_height(k)
     return np.array([x - 0.2 * h, 100 - h / 2, x + 0.2 * h, 100 + h / 2])
 
 
@@ -50,6 +59,11 @@ def walk(n=30):
     rows = [(k, i, 40 + 3 * k + 100 * (i - 1), 100.0) for k in range(1, n + 1) for i in (1, 2)]
     r = np.array(rows, float)
     return PointTable.make(r[:, 0], r[:, 1], r[:, 2:])
+
+
+def drawn_of(frames):
+    return DrawnBoxes.make(frames, [1] * len(frames),
+                           [np.r_[true_box(k, 40 + 3 * k)[:2], 0.4 * true_height(k), true_height(k)] for k in frames])
 
 
 def test_file_round_trip_and_bad_lines(tmp_path):
@@ -71,27 +85,45 @@ def test_file_round_trip_and_bad_lines(tmp_path):
         assert "seq.txt" in str(e.value) and ":" in str(e.value)
 
 
-def test_a_drawn_box_is_written_on_its_frame_with_score_one_and_its_size_carries():
+def test_a_drawn_box_is_written_on_its_frame_with_score_one_and_the_masks_fill_between():
     pts = walk()
     cfg = TFPConfig(width_scale=1.0, size_window=2)     # a short median: the masks' growth shows
     plain = TFP(BiasedMasks(), cfg).run(frames_by_number, pts, W, H)
-    k0 = 5
-    drawn = DrawnBoxes.make([k0], [1], [np.r_[true_box(k0, 40 + 3 * k0)[:2], 0.4 * (60 + k0), 60 + k0]])
-    tab = DrawnBoxTFP(BiasedMasks(), cfg, drawn=drawn).run(frames_by_number, pts, W, H)
-    r0 = np.flatnonzero((tab.frame == k0) & (tab.id == 1))[0]
-    np.testing.assert_allclose(tab.xywh[r0], drawn.xywh[0], atol=1e-4)
-    assert tab.score[r0] == 1.0 and tab.s_seg[r0] == 1.0 and tab.iou_prior[r0] == 1.0
+    drawn = drawn_of([1, 10, 30])
+    tfp = DrawnBoxTFP(BiasedMasks(), cfg, drawn=drawn)
+    tab = tfp.run(frames_by_number, pts, W, H)
+    for k, b in zip(drawn.frame, drawn.xywh):
+        r = np.flatnonzero((tab.frame == k) & (tab.id == 1))[0]
+        np.testing.assert_allclose(tab.xywh[r], b, atol=1e-3)
+        assert tab.score[r] == 1.0 and tab.s_seg[r] == 1.0 and tab.iou_prior[r] == 1.0
     one = tab.id == 1
-    truth = np.stack([true_box(k, x) for k, x in zip(tab.frame[one], pts.sorted().xy[pts.sorted().id == 1, 0])])
-    iou_drawn = iou_pairs(tab.xyxy[one], truth.astype(np.float32))
-    iou_plain = iou_pairs(plain.xyxy[plain.id == 1], truth.astype(np.float32))
-    # the masks' bias, measured against the one drawn box, is removed on every frame;
-    # their growth between frames is kept
-    assert iou_drawn.min() > 0.95
-    assert iou_plain.mean() < 0.85
+    truth = np.stack([true_box(k, 40 + 3 * k) for k in tab.frame[one]]).astype(np.float32)
+    # the masks predict the middle drawn box from the outer two better than interpolation:
+    # their bias, measured against the drawn boxes, is removed and their growth kept
+    assert tfp.size_from_masks, tfp.size_why
+    assert iou_pairs(tab.xyxy[one], truth).min() > 0.95
+    assert iou_pairs(plain.xyxy[plain.id == 1], truth).mean() < 0.85
+    interp = np.interp(tab.frame[one], drawn.frame, drawn.xywh[:, 3])
+    assert np.abs(tab.xywh[one, 3] - interp).max() > 5          # not the interpolation's sizes
     # the other person (no drawn box) is labelled exactly as without drawn boxes
     np.testing.assert_array_equal(tab.xywh[tab.id == 2], plain.xywh[plain.id == 2])
     np.testing.assert_array_equal(tab.score[tab.id == 2], plain.score[plain.id == 2])
+
+
+def test_masks_that_do_not_predict_the_drawn_boxes_leave_cvats_interpolation():
+    pts = walk()
+    drawn = drawn_of([1, 10, 30])
+    tfp = DrawnBoxTFP(BiasedMasks(junk=True), TFPConfig(width_scale=1.0, size_window=2), drawn=drawn)
+    tab = tfp.run(frames_by_number, pts, W, H)
+    assert not tfp.size_from_masks, tfp.size_why
+    one = tab.id == 1
+    for col in (2, 3):
+        np.testing.assert_allclose(tab.xywh[one, col], np.interp(tab.frame[one], drawn.frame, drawn.xywh[:, col]),
+                                   atol=1e-3)
+    # a size drawn once carries through the track
+    tfp = DrawnBoxTFP(BiasedMasks(junk=True), TFPConfig(width_scale=1.0), drawn=drawn_of([5]))
+    tab = tfp.run(frames_by_number, pts, W, H)
+    np.testing.assert_allclose(tab.xywh[tab.id == 1, 3], true_height(5), atol=1e-3)
 
 
 def test_a_drawn_box_without_a_click_adds_a_point_at_its_centre():

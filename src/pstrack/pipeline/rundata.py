@@ -32,6 +32,8 @@ class RunData:
                      for s in find_sequences(self.data_root, split=self.cfg.split)}
             if self.cfg.points_dir:
                 parts["points_dir"] = {p.name: file_digest(p) for p in sorted(Path(self.cfg.points_dir).glob("*.txt"))}
+                drawn = sorted(Path(self.cfg.points_dir).glob("drawn/*.txt"))       # drawn boxes, if any
+                parts["points_dir"].update({f"drawn/{p.name}": file_digest(p) for p in drawn})
             self._data_digest = digest(parts)
         return self._data_digest
 

@@ -9,19 +9,21 @@ exactly as without drawn boxes, and a sequence without drawn boxes never reaches
 1. A drawn box on a frame without a click of its object adds a point at the box's centre
    (confidence 1), so that every drawn box has its pseudo box.
 2. Priors of a track with drawn boxes (:meth:`DrawnBoxTFP.track_priors`):
-   - size: per frame, the running median (``+-size_window`` frames) of the first pass's mask
-     widths and heights, in log units, corrected for the masks' bias against the drawn boxes
-     (``log drawn - log median`` at each drawn frame, linear in time between drawn frames and
-     constant beyond them), and the drawn boxes' own sizes, smoothed together by a
-     constant-velocity RTS smoother (:func:`~pstrack.motion.click_noise.smooth_track`): a
-     drawn size has std ``DRAWN_REL_STD`` (log units), a median the masks' pooled spread
-     about their track's median; a track whose masks all failed keeps the drawn sizes alone.
-     A size drawn once therefore carries through the whole track, and between drawn boxes the
-     size follows the masks' relative changes.
-   - centre: where TFP smoothed the clicks (noisy clicks), the clicks (std: the estimated
-     click noise) and the drawn boxes' centres (std ``DRAWN_REL_STD`` times the drawn height)
-     smoothed together by the same smoother (acceleration ``denoise_accel_px``); with exact
-     clicks the clicks themselves, and the drawn centre on a drawn frame.
+   - size: CVAT's linear interpolation of the drawn widths and heights (constant before the
+     first and after the last drawn box), so a size drawn once carries through the track;
+     or, where the masks' size changes are found to help (:meth:`_masks_predict_sizes`: they
+     predict held-out drawn boxes better than interpolation does; without such boxes, where
+     the masks' heights follow the scene line), the running median (``+-size_window`` frames)
+     of the first pass's mask sizes in log units, corrected for the masks' bias against the
+     drawn boxes (``log drawn - log median`` at each drawn frame, linear in time between them),
+     smoothed together with the drawn sizes by a constant-velocity RTS smoother
+     (:func:`~pstrack.motion.click_noise.smooth_track`; a drawn size has std ``DRAWN_REL_STD``
+     in log units, a median the masks' pooled spread).
+   - centre: the clicks (std: TFP's estimate of their noise; where it has none, the spread of
+     the clicks about the line joining the drawn centres, :meth:`_click_noise_for_centres`) and
+     the drawn boxes' centres (std ``DRAWN_REL_STD`` times the box height) smoothed together
+     by the same smoother (acceleration ``denoise_accel_px``); with no noise figure at all,
+     the clicks themselves and the drawn centre on a drawn frame.
    The second segmentation pass is prompted with these priors, as without drawn boxes.
 3. Written boxes (:meth:`DrawnBoxTFP._finish`): on a drawn frame the drawn box itself with
    ``S_joint = S_seg = IoU_prior = 1``; on the track's other frames its prior (already in the
@@ -96,6 +98,9 @@ class DrawnBoxTFP(TFP):
         self.drawn = drawn
         self._box_of = {(int(f), int(i)): b for f, i, b in zip(drawn.frame, drawn.id, drawn.xyxy)}
         self._ids = set(drawn.id.tolist())
+        self.size_from_masks: bool = False       # of the last run: masks' size changes used between drawn boxes
+        self.size_why: str = ""                  # of the last run: why (or why not)
+        self.centre_noise: float = float("nan")  # of the last run: click noise the centres were smoothed with
 
     def run(self, frame, points: PointTable, width: int, height: int, progress=None) -> PseudoTable:
         """As :meth:`TFP.run`, the points completed by :func:`with_box_points`."""
@@ -109,45 +114,95 @@ class DrawnBoxTFP(TFP):
 
     def track_priors(self, pts: PointTable, boxes: np.ndarray) -> np.ndarray:
         """:meth:`TFP.track_priors`, the tracks with drawn boxes replaced by the fusion of
-        their drawn boxes, masks and clicks (xyxy pixels)."""
+        their drawn boxes, masks and clicks (xyxy pixels); sets :attr:`size_from_masks`,
+        :attr:`size_why` and :attr:`centre_noise`."""
         priors = super().track_priors(pts, boxes)
         d_rows, d_boxes = self._drawn_rows(pts)
         drawn = np.full((len(pts), 4), np.nan)
         drawn[d_rows] = d_boxes
         ok = np.all(np.isfinite(boxes), axis=1)
-        mask_std = np.sqrt(np.pi / 2 * self._mask_log_var(pts, boxes)) if ok.any() else np.inf
-        for tid, rows in pts.tracks().items():
-            if tid in self._ids and np.isfinite(drawn[rows, 0]).any():
-                priors[rows] = self._track_prior(pts, rows, boxes[rows], ok[rows], drawn[rows], mask_std)
+        tracks = {tid: rows for tid, rows in pts.tracks().items()
+                  if tid in self._ids and np.isfinite(drawn[rows, 0]).any()}
+        med = {tid: np.log(running_median_sizes(pts.frame[rows], boxes[rows, 2:] - boxes[rows, :2], ok[rows],
+                                                self.cfg.size_window)) for tid, rows in tracks.items()}
+        self.size_from_masks, self.size_why = self._masks_predict_sizes(pts, tracks, drawn, med)
+        mask_std = np.sqrt(np.pi / 2 * self._mask_log_var(pts, boxes)) if self.size_from_masks else None
+        self.centre_noise = self._click_noise_for_centres(pts, tracks, drawn)
+        for tid, rows in tracks.items():
+            priors[rows] = self._track_prior(pts, rows, med[tid], drawn[rows], mask_std, self.centre_noise)
         return priors
 
-    def _track_prior(self, pts, rows, boxes, ok, drawn, mask_std) -> np.ndarray:
+    def _masks_predict_sizes(self, pts, tracks, drawn, med) -> tuple[bool, str]:
+        """Whether the masks' size changes are used between drawn boxes: where the sequence
+        has drawn boxes between two others of their track, when the masks predict those
+        boxes' log sizes (from the two neighbours) better than linear interpolation does;
+        else where the masks' heights follow the scene line (:attr:`ScenePrior.holds`)."""
+        err_i, err_m = [], []
+        for tid, rows in tracks.items():
+            fr = pts.frame[rows]
+            idx = np.flatnonzero(np.isfinite(drawn[rows, 0]))
+            d = np.log(drawn[rows[idx], 2:] - drawn[rows[idx], :2])
+            m = med[tid][idx]
+            for j in range(1, len(idx) - 1):
+                if not np.all(np.isfinite(m[j - 1:j + 2])):
+                    continue
+                a = (fr[idx[j]] - fr[idx[j - 1]]) / (fr[idx[j + 1]] - fr[idx[j - 1]])
+                err_i.append(np.sum(((1 - a) * d[j - 1] + a * d[j + 1] - d[j]) ** 2))
+                pred = m[j] + (1 - a) * (d[j - 1] - m[j - 1]) + a * (d[j + 1] - m[j + 1])
+                err_m.append(np.sum((pred - d[j]) ** 2))
+        if err_i:
+            use = float(np.mean(err_m)) < float(np.mean(err_i))
+            return use, (f"{len(err_i)} drawn boxes predicted from their neighbours: rms log size error "
+                         f"{np.sqrt(np.mean(err_m)):.3f} with the masks, {np.sqrt(np.mean(err_i)):.3f} interpolated")
+        holds = bool(self.scene is not None and self.scene.holds)
+        return holds, f"no drawn box between two others; the masks' heights {'follow' if holds else 'do not follow'} the scene line"
+
+    def _click_noise_for_centres(self, pts, tracks, drawn) -> float:
+        """The clicks' noise std (pixels) the centres are smoothed with: TFP's estimate where it
+        has one; else an upper bound, the robust spread of the clicks between two drawn boxes
+        about the line joining the boxes' centres; NaN (not smoothed) where neither exists."""
+        if np.isfinite(self.click_noise) and self.click_noise > 0:
+            return float(self.click_noise)
+        res = []
+        for rows in tracks.values():
+            has = np.isfinite(drawn[rows, 0])
+            if has.sum() < 2:
+                continue
+            fr = pts.frame[rows]
+            c = (drawn[rows[has], :2] + drawn[rows[has], 2:]) / 2
+            inside = ~has & (pts.conf[rows] >= 1.0) & (fr > fr[has][0]) & (fr < fr[has][-1])
+            if inside.any():
+                res.append((pts.xy[rows[inside]] - interpolate_between(fr[inside], fr[has], c)).ravel())
+        res = np.concatenate(res) if res else np.zeros(0)
+        return float(1.4826 * np.median(np.abs(res))) if len(res) >= 4 else float("nan")
+
+    def _track_prior(self, pts, rows, med, drawn, mask_std, noise) -> np.ndarray:
         cfg = self.cfg
         fr = pts.frame[rows]
         has = np.isfinite(drawn[:, 0])
-        d_wh = np.log(drawn[has, 2:] - drawn[has, :2])
-        # size: drawn sizes and bias-corrected running medians of the masks, smoothed together
-        med = np.log(running_median_sizes(fr, boxes[:, 2:] - boxes[:, :2], ok, cfg.size_window))
-        z = np.where(has[:, None], 0.0, med)
-        std = np.full(len(rows), DRAWN_REL_STD)
-        pairs = has & np.isfinite(med[:, 0])
-        if pairs.any() and np.isfinite(mask_std):
-            bias = interpolate_between(fr, fr[pairs], d_wh[pairs[has]] - med[pairs])
-            z = np.where(has[:, None], z, med + bias)
-        obs = has | np.isfinite(z[:, 0])
-        z[has] = d_wh
-        std[~has] = mask_std
-        log_wh, _ = smooth_track(fr, np.nan_to_num(z), std, cfg.kalman_std_velocity, obs)
-        wh = np.exp(log_wh)
-        # centre: the clicks (smoothed with the drawn centres when TFP smoothed them)
+        d_wh = drawn[has, 2:] - drawn[has, :2]
+        if mask_std is None:
+            # size: CVAT's linear interpolation of the drawn sizes
+            wh = interpolate_between(fr, fr[has], d_wh)
+        else:
+            # size: drawn sizes and bias-corrected running medians of the masks, smoothed together
+            d_log = np.log(d_wh)
+            pairs = has & np.isfinite(med[:, 0])
+            z = np.full_like(med, np.nan)
+            if pairs.any():
+                z = med + interpolate_between(fr, fr[pairs], d_log[pairs[has]] - med[pairs])
+            z[has] = d_log
+            std = np.where(has, DRAWN_REL_STD, mask_std)
+            log_wh, _ = smooth_track(fr, np.nan_to_num(z), std, cfg.kalman_std_velocity, np.isfinite(z[:, 0]))
+            wh = np.exp(log_wh)
+        # centre: the clicks and the drawn boxes' centres smoothed together
+        src = self._raw if self.denoised else pts
         d_c = (drawn[has, :2] + drawn[has, 2:]) / 2
-        if self.denoised:
-            raw = self._raw.xy[rows].astype(np.float64)
-            clicks = self._raw.conf[rows] >= 1.0
-            zc = np.where(has[:, None], np.nan, raw)
+        if np.isfinite(noise):
+            zc = src.xy[rows].astype(np.float64)
             zc[has] = d_c
-            c_std = np.where(has, DRAWN_REL_STD * np.exp(z[:, 1]), self.click_noise)
-            centre, _ = smooth_track(fr, zc, c_std, cfg.denoise_accel_px, clicks | has)
+            c_std = np.where(has, DRAWN_REL_STD * wh[:, 1], noise)
+            centre, _ = smooth_track(fr, zc, c_std, cfg.denoise_accel_px, (src.conf[rows] >= 1.0) | has)
         else:
             centre = pts.xy[rows].astype(np.float64)
             centre[has] = d_c
