@@ -287,3 +287,21 @@ def test_drawn_boxes_round_trip_import_pseudo_export(synth):
     for key, box in {(1, 3): [30, 20, 20, 60], (7, 3): [42, 22, 20, 62], (4, 8): [110, 30, 16, 60],
                      (8, 11): [0, 100, 30, 20]}.items():
         np.testing.assert_allclose(got[key], box, atol=0.01)
+
+
+def test_keyframes_only_import_then_propagate_keeps_the_drawn_boxes(synth):
+    from pstrack.cli import main
+    from pstrack.labels.points import read_points
+
+    root, seq = synth
+    (root / "task.xml").write_text(CVAT_MIXED.format(name=seq.name))
+    assert main(["import", "--from", "cvat-video", str(root / "task.xml"), "--data", str(root / "data"),
+                 "--out", str(root / "keys"), "--keyframes-only"]) == 0
+    keys = read_points(root / "keys" / f"{seq.name}.txt")
+    assert (3, 3) not in set(zip(keys.frame.tolist(), keys.id.tolist()))      # CVAT's interpolation dropped
+    assert main(["propagate", "--data", str(root / "data"), "--points", str(root / "keys"),
+                 "--out", str(root / "filled")]) == 0
+    assert (root / "filled" / "drawn" / f"{seq.name}.txt").read_text() == (
+        root / "keys" / "drawn" / f"{seq.name}.txt").read_text()
+    filled = read_points(root / "filled" / f"{seq.name}.txt")
+    assert {(2, 3), (3, 3), (6, 3)} <= set(zip(filled.frame.tolist(), filled.id.tolist()))

@@ -16,6 +16,9 @@ Rules (every method):
   always < 1 for a propagated point. ``tau`` is in frames (default 10: 0.90 at d = 1,
   0.61 at d = 5). TFP multiplies its ``S_joint`` by this value.
 
+A sequence's drawn boxes (``<points>/drawn/<sequence>.txt``) are copied beside its
+propagated points.
+
 Methods:
 - ``linear``: linear interpolation between the two keyframes (exact for linear motion).
 - ``kalman``: the project's :class:`~pstrack.motion.kalman.KalmanBoxFilter` RTS smoother
@@ -48,6 +51,7 @@ import numpy as np
 from pstrack.config import save_config
 from pstrack.data.sequence import find_sequences
 from pstrack.errors import PstrackError, warn
+from pstrack.labels.drawn_boxes import drawn_boxes_path, load_sequence_drawn_boxes, write_drawn_boxes
 from pstrack.labels.points import (
     PointTable,
     load_sequence_points,
@@ -258,9 +262,21 @@ def run_propagate(cfg: PropagateConfig) -> dict:
         if not on_image.all():
             prop = prop.select(on_image)
         write_points(points_path(out, seq.name), prop)
+        carry_drawn_boxes(cfg.points, out, seq)
         per_seq[seq.name] = {"keyframes": len(pts), "points": len(prop), "every": every, "max_gap": max_gap}
     save_config(cfg, out / "config.yaml")
     return {"sequences": per_seq, "out": str(out)}
+
+
+def carry_drawn_boxes(points_dir: str | Path, out: str | Path, seq) -> Path | None:
+    """The drawn boxes of ``seq`` beside the keyframe clicks (checked), copied beside the
+    propagated points (:mod:`pstrack.labels.drawn_boxes`); ``None`` where it has none (an
+    older copy in ``out`` is removed)."""
+    boxes = load_sequence_drawn_boxes(points_dir, seq)
+    if boxes is None:
+        drawn_boxes_path(out, seq.name).unlink(missing_ok=True)
+        return None
+    return write_drawn_boxes(drawn_boxes_path(out, seq.name), boxes)
 
 
 def propagate_dataset(data: str | Path, points_dir: str | Path, out: str | Path, method: str = "linear",
