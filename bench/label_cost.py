@@ -149,12 +149,15 @@ def share_at(r: dict, n_gt: int, box_s: float, click_s: float) -> float:
     return (r["boxes"] * box_s + r["clicks"] * click_s) / (n_gt * box_s)
 
 
-def frontier(rows: list[dict], n_gt: int, box_s: float = BOX_S, click_s: float = CLICK_S) -> list[dict]:
+def frontier(rows: list[dict], n_gt: int, box_s: float = BOX_S, click_s: float = CLICK_S,
+             hand_error_only: bool = False) -> list[dict]:
     """Per budget: the best interpolation and the best pstrack label set of no more seconds
-    (interpolation below its floor: its cheapest set, marked ``floor``)."""
+    (interpolation below its floor: its cheapest set, marked ``floor``); ``hand_error_only``:
+    among the pstrack sets whose clicks have hand error (not the exact ones)."""
     out = []
     interp = [r for r in rows if r["family"] == "interpolation"]
-    ours = [r for r in rows if r["family"] != "interpolation"]
+    ours = [r for r in rows if r["family"] != "interpolation"
+            and not (hand_error_only and r["setting"].endswith(" 0 px"))]
     cheapest = min(interp, key=lambda r: share_at(r, n_gt, box_s, click_s))
     for b in BUDGETS:
         fit_i = [r for r in interp if share_at(r, n_gt, box_s, click_s) <= b]
@@ -337,6 +340,9 @@ def main(argv=None) -> int:
         print(format_rows(res["rows"]))
         print(f"\nFrontier (box {BOX_S:g} s, click {CLICK_S:g} s):\n")
         print(format_frontier(res["frontier"]))
+        res["frontier_hand_error"] = frontier(res["rows"], res["n_gt"], hand_error_only=True)
+        print("\nThe same, pstrack's clicks with hand error only:\n")
+        print(format_frontier(res["frontier_hand_error"]))
         for box_s, click_s in ((SECONDS_PER_BOX[0], SECONDS_PER_POINT[1]), (SECONDS_PER_BOX[1], SECONDS_PER_POINT[0])):
             front = frontier(res["rows"], res["n_gt"], box_s, click_s)
             print(f"\nBox {box_s:g} s, click {click_s:g} s: at each budget interpolation / pstrack: " + "; ".join(

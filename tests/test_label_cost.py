@@ -54,14 +54,17 @@ def test_frontier_takes_the_best_set_within_each_budget_and_marks_the_floor(lc):
     n_gt = 1000
     rows = [dict(family="interpolation", setting="K=10", mean_iou=0.9, boxes=100, clicks=0, share=0.1),
             dict(family="interpolation", setting="K=50", mean_iou=0.5, boxes=30, clicks=0, share=0.03),
-            dict(family="clicks", setting="K=1", mean_iou=0.7, boxes=0, clicks=1000, share=0.094),
-            dict(family="clicks", setting="K=10", mean_iou=0.6, boxes=0, clicks=100, share=0.0094)]
+            dict(family="clicks", setting="K=1, 8 px", mean_iou=0.7, boxes=0, clicks=1000, share=0.094),
+            dict(family="clicks", setting="K=10, 8 px", mean_iou=0.6, boxes=0, clicks=100, share=0.0094),
+            dict(family="clicks", setting="K=10, 0 px", mean_iou=0.65, boxes=0, clicks=100, share=0.0094)]
     front = {f["budget"]: f for f in lc.frontier(rows, n_gt)}
     assert front[0.01]["interp"]["setting"] == "K=50" and front[0.01]["interp_floor"]
-    assert front[0.01]["pstrack"]["setting"] == "K=10"
+    assert front[0.01]["pstrack"]["setting"] == "K=10, 0 px"
     assert front[0.05]["interp"]["setting"] == "K=50" and not front[0.05]["interp_floor"]
-    assert front[0.1]["interp"]["setting"] == "K=10" and front[0.1]["pstrack"]["setting"] == "K=1"
+    assert front[0.1]["interp"]["setting"] == "K=10" and front[0.1]["pstrack"]["setting"] == "K=1, 8 px"
     assert front[0.005]["pstrack"] is None
+    noisy = {f["budget"]: f for f in lc.frontier(rows, n_gt, hand_error_only=True)}
+    assert noisy[0.01]["pstrack"]["setting"] == "K=10, 8 px"
 
 
 def test_end_to_end_on_a_tiny_synthetic_sequence(lc, tmp_path):
