@@ -616,3 +616,41 @@ def test_path_and_query_numbers_are_checked(data, tmp_path, path):
         assert r.status_code == 422 and isinstance(r.json()["detail"], str), (path, r.status_code, r.text)
     finally:
         session.close()
+
+
+def test_a_dragged_box_is_a_drawn_box_the_preview_writes_and_undo_removes(data, tmp_path):
+    from pstrack.labels.drawn_boxes import read_drawn_boxes
+
+    pts = tmp_path / "pts"
+    session, c = open_client(data, pts, window=N_FRAMES)
+    try:
+        gt = gt_centres(data)
+        for (f, i), (x, y) in sorted(gt.items()):
+            if f <= 6:
+                post(c, "point", frame=f, id=i, x=round(x, 2), y=round(y, 2))
+        cx, cy = gt[(4, 1)]
+        box = [round(cx - 10, 2), round(cy - 25, 2), 20.0, 50.0]
+        assert post(c, "box", frame=4, id=1, box=box).status_code == 200
+        drawn = read_drawn_boxes(pts / "drawn" / f"{SEQ}.txt", 320, 256)       # pstrack's own reader
+        assert drawn.frame.tolist() == [4] and drawn.id.tolist() == [1]
+        np.testing.assert_allclose(drawn.xywh[0], box, atol=0.01)
+        assert (4, 1, round(cx, 2), round(cy, 2), 1.0) in rows(pts)                # its point: the centre
+        state = c.get(f"/api/seqs/{SEQ}/frame/4").json()
+        assert state["boxes"] == [{"id": 1, "x": box[0], "y": box[1], "w": 20.0, "h": 50.0}]
+        shown = {b["id"]: b for b in c.get(f"/api/seqs/{SEQ}/preview/4").json()["boxes"]}
+        assert [shown[1]["x"], shown[1]["y"], shown[1]["w"], shown[1]["h"]] == pytest.approx(box, abs=0.01)
+        assert shown[1]["score"] == 1.0
+        # a restart reads it back; undo takes box and point away together
+        session.close()
+        session, c = open_client(data, pts, window=N_FRAMES)
+        assert c.get(f"/api/seqs/{SEQ}/frame/4").json()["boxes"][0]["w"] == 20.0
+        session.close()
+        session, c = open_client(data, pts, window=N_FRAMES)
+        assert post(c, "box", frame=5, id=1, box=[10, 10, 20, 40]).status_code == 200
+        assert post(c, "undo").json()["undone"] is True
+        assert read_drawn_boxes(pts / "drawn" / f"{SEQ}.txt").frame.tolist() == [4]
+        post(c, "delete", frame=4, id=1)
+        assert not (pts / "drawn" / f"{SEQ}.txt").exists()
+        assert post(c, "box", frame=4, id=1, box=[10, 10, 0, 40]).status_code == 422
+    finally:
+        session.close()

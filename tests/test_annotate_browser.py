@@ -150,3 +150,50 @@ def test_click_three_objects_over_five_frames(tmp_path):
     if os.environ.get("PSTRACK_DOCS_SCREENSHOT"):
         (REPO / "docs").mkdir(exist_ok=True)
         shutil.copyfile(shot, REPO / "docs" / "annotate.png")
+
+
+def test_drag_draws_a_box_the_preview_writes(tmp_path):
+    from pstrack.annotate.app import Session
+    from pstrack.labels.drawn_boxes import drawn_boxes_path, read_drawn_boxes
+
+    generate_dataset(tmp_path / "data", num_seqs=1, num_frames=30, num_objects=3, seed=3)
+    gt = {}
+    for line in (tmp_path / "data" / SEQ / "gt" / "gt.txt").read_text().splitlines():
+        f, i, x, y, w, h = (float(v) for v in line.split(",")[:6])
+        gt[(int(f), int(i))] = (x, y, w, h)
+    pts = tmp_path / "points"
+    session = Session(tmp_path / "data", pts)
+    session.previews[SEQ].warm()
+    try:
+        with Server(session) as url, sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS, timeout=30_000)
+            try:
+                page = browser.new_page(viewport={"width": 1280, "height": 760})
+                page.set_default_timeout(15_000)
+                errors = []
+                page.on("pageerror", lambda e: errors.append(str(e)))
+                page.goto(url)
+                page.wait_for_function("window.annotator && window.annotator.idle()")
+                page.keyboard.press("n")
+                x, y, w, h = gt[(1, 1)]
+                a = page.evaluate("([x, y]) => window.annotator.toPage(x, y)", [x, y])
+                b = page.evaluate("([x, y]) => window.annotator.toPage(x, y)", [x + w, y + h])
+                page.mouse.move(a["x"], a["y"])
+                page.mouse.down()
+                page.mouse.move((a["x"] + b["x"]) / 2, (a["y"] + b["y"]) / 2, steps=4)
+                page.mouse.move(b["x"], b["y"], steps=4)
+                page.mouse.up()
+                page.wait_for_function("window.annotator.idle() && window.annotator.state.boxes.length === 1")
+                page.wait_for_function("window.annotator.boxes.length === 1 && window.annotator.boxes[0].score === 1")
+                shown = page.evaluate("window.annotator.boxes[0]")
+                assert not errors, errors
+            finally:
+                browser.close()
+    finally:
+        session.close()
+    drawn = read_drawn_boxes(drawn_boxes_path(pts, SEQ), 320, 256)
+    assert drawn.frame.tolist() == [1] and drawn.id.tolist() == [1]
+    assert abs(drawn.xywh[0] - [x, y, w, h]).max() < 1.0             # within a screen pixel
+    assert abs(shown["w"] - drawn.xywh[0, 2]) < 0.01 and abs(shown["h"] - drawn.xywh[0, 3]) < 0.01
+    table = read_points(points_path(pts, SEQ), 320, 256)
+    assert table.frame.tolist() == [1] and abs(table.xy[0, 0] - (x + w / 2)) < 1.0

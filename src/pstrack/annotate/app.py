@@ -166,7 +166,7 @@ def create_app(session: Session, hosts=(), port: int | None = None, token: str |
         store.check_frame(k)
         if name not in session.previews:
             return {"frame": k, "boxes": [], "ms": 0.0, "segmented": 0, "off": True}
-        out = session.previews[name].boxes(store.table(), k)
+        out = session.previews[name].boxes(store.table(), k, store.drawn())
         flagged = {i for f, i in store.flags if f == k}
         for b in out["boxes"]:
             b["flagged"] = b["id"] in flagged
@@ -184,6 +184,10 @@ def create_app(session: Session, hosts=(), port: int | None = None, token: str |
     @app.post("/api/seqs/{name}/point")
     def point(name: str, body: bodies.PointBody):
         return session.store(name).set_point(body.frame, body.id, body.x, body.y, body.client)
+
+    @app.post("/api/seqs/{name}/box")
+    def box(name: str, body: bodies.BoxBody):
+        return session.store(name).set_box(body.frame, body.id, body.box, body.client)
 
     @app.post("/api/seqs/{name}/delete")
     def delete(name: str, body: bodies.TrackBody):

@@ -48,6 +48,18 @@ class PointBody(TrackBody):
     y: Pixel
 
 
+class BoxBody(TrackBody):
+    """``{frame, id, box}``: a drawn box, top-left x, y, width, height (pixels)."""
+
+    box: Annotated[list[Pixel], Field(min_length=4, max_length=4)]
+
+    @model_validator(mode="after")
+    def _box_size(self):
+        if self.box[2] <= 0 or self.box[3] <= 0:
+            raise ValueError("box: width and height must be > 0 pixels")
+        return self
+
+
 class HiddenBody(TrackBody):
     """``{frame, id, hidden}``: the not-visible mark set or cleared."""
 

@@ -189,8 +189,10 @@ class FramePreview:
         self.segmenter.set_background(bg)
         self._background_ready = True
 
-    def boxes(self, points: PointTable, k: int) -> dict:
-        """Pseudo boxes of frame ``k`` from ``points`` (the sequence's points, pixels).
+    def boxes(self, points: PointTable, k: int, drawn=None) -> dict:
+        """Pseudo boxes of frame ``k`` from ``points`` (the sequence's points, pixels) and
+        ``drawn``, the sequence's drawn boxes (:class:`~pstrack.labels.drawn_boxes.DrawnBoxes`
+        or ``None``; those in the window make TFP :class:`~pstrack.pseudo.drawn_boxes.DrawnBoxTFP`).
 
         Returns ``{"frame", "boxes": [{"id", "x", "y", "w", "h", "score", "s_seg",
         "iou_prior"}], "ms", "segmented"}``: top-left xywh pixels, ``score`` is ``S_joint``
@@ -217,8 +219,18 @@ class FramePreview:
             if cfg.denoise != "off" and cfg.click_noise_px is None:
                 noise = sequence_click_noise(points, cfg)
                 cfg = dataclasses.replace(cfg, click_noise_px=noise if np.isfinite(noise) else 0.0)
+            if drawn is not None:
+                from pstrack.labels.drawn_boxes import DrawnBoxes
+
+                keep = np.abs(drawn.frame - k) <= self.window
+                drawn = DrawnBoxes.make(drawn.frame[keep], drawn.id[keep], drawn.xywh[keep]) if keep.any() else None
             try:
-                table = TFP(seg, cfg).run(frame, near, self.seq.width, self.seq.height)
+                if drawn is None:
+                    table = TFP(seg, cfg).run(frame, near, self.seq.width, self.seq.height)
+                else:
+                    from pstrack.pseudo.drawn_boxes import DrawnBoxTFP
+
+                    table = DrawnBoxTFP(seg, cfg, drawn=drawn).run(frame, near, self.seq.width, self.seq.height)
             finally:
                 seg.target = None
             rows = np.flatnonzero(table.frame == k)

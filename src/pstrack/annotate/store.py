@@ -9,7 +9,9 @@ What the store holds (pixels, 1-based frames, integer track ids >= 1):
   recomputed whenever an anchor of that track changes;
 - **not-visible marks** ``(frame, id)``: the object is not on that frame; a mark removes
   the point there and cuts the track: no fill and no pre-placement crosses it;
-- **flags** ``(frame, id)``: a pseudo box the user found wrong (the box as shown).
+- **flags** ``(frame, id)``: a pseudo box the user found wrong (the box as shown);
+- **drawn boxes** ``(frame, id)``: a box the user dragged on the frame (top-left xywh pixels),
+  with a click at its centre; TFP writes it as it is (:mod:`pstrack.pseudo.drawn_boxes`).
 
 Files, all written atomically (temporary file, fsync, rename) on every change, before the
 change is acknowledged:
@@ -22,7 +24,9 @@ change is acknowledged:
   ``conf < 1`` rows are pre-placed rather than filled, the not-visible marks, the flags, the
   counters) and the hash of the points file it goes with;
 - ``<points>/annotate/<seq>.flags.txt``: ``frame,id,x,y,w,h,score`` of the flagged pseudo
-  boxes (top-left xywh pixels, ``score`` the ``S_joint`` shown).
+  boxes (top-left xywh pixels, ``score`` the ``S_joint`` shown);
+- ``<points>/drawn/<seq>.txt``: the drawn boxes, ``frame,id,x,y,w,h`` (the file ``pstrack
+  pseudo`` reads, :mod:`pstrack.labels.drawn_boxes`), read back on opening.
 
 On opening, a points file whose hash is the one the state file names is read back exactly
 (fills recomputed, the same values). A points file that differs (changed by someone else, or
@@ -53,6 +57,7 @@ import numpy as np
 from pstrack.data.motio import MAX_EXACT_INT
 from pstrack.errors import PstrackError, warn
 from pstrack.fsutil import atomic_write_text, check_name
+from pstrack.labels.drawn_boxes import DrawnBoxes, drawn_boxes_path, format_drawn_boxes, read_drawn_boxes
 from pstrack.labels.points import (
     PointTable,
     annotation_cost,
@@ -156,6 +161,7 @@ class SequenceStore:
         self.anchors: dict[tuple[int, int], Anchor] = {}
         self.hidden: set[tuple[int, int]] = set()
         self.flags: dict[tuple[int, int], dict] = {}
+        self.boxes: dict[tuple[int, int], list[float]] = {}   # drawn boxes, top-left xywh pixels
         self.versions: dict[tuple[str, int, int], int] = {}   # (what, frame, id) -> rev of its last write
         self.fills: dict[int, dict[int, tuple[float, float, float]]] = {}   # id -> frame -> (x, y, conf)
         self.frame_rev: dict[int, int] = {}
@@ -183,6 +189,18 @@ class SequenceStore:
     def flags_file(self) -> Path:
         return flags_path(self.points_dir, self.name)
 
+    @property
+    def drawn_file(self) -> Path:
+        return drawn_boxes_path(self.points_dir, self.name)
+
+    def drawn(self) -> DrawnBoxes | None:
+        """The drawn boxes (pixels), or ``None`` when there are none."""
+        with self.lock:
+            items = sorted(self.boxes.items())
+        if not items:
+            return None
+        return DrawnBoxes.make([f for (f, _), _ in items], [i for (_, i), _ in items], [b for _, b in items])
+
     # ------------------------------------------------------------------------------
     # reading
     def table(self) -> PointTable:
@@ -198,7 +216,7 @@ class SequenceStore:
     def ids(self) -> list[int]:
         """Every track id that has an anchor, a mark or a flag, sorted."""
         with self.lock:
-            keys = set(self.anchors) | self.hidden | set(self.flags)
+            keys = set(self.anchors) | self.hidden | set(self.flags) | set(self.boxes)
             return sorted({i for _, i in keys})
 
     def frame_points(self, k: int) -> list[dict]:
@@ -233,6 +251,8 @@ class SequenceStore:
             return {"frame": k, "rev": self.rev, "points": self.frame_points(k),
                     "hidden": sorted(i for f, i in self.hidden if f == k),
                     "flags": sorted(i for f, i in self.flags if f == k),
+                    "boxes": [{"id": i, "x": b[0], "y": b[1], "w": b[2], "h": b[3]}
+                              for (f, i), b in sorted(self.boxes.items()) if f == k],
                     "trails": {str(i): v for i, v in self.trails(k, trail).items()},
                     "ids": self.ids(), "stats": self.stats()}
 
@@ -267,6 +287,23 @@ class SequenceStore:
             before = self.clicks
             self.clicks += 1
             return self._apply(client, [(frame, tid, Anchor(x, y, 1.0, "click"), False)], before)
+
+    def set_box(self, frame: int, tid: int, box, client: str = "") -> dict:
+        """A drawn box: ``tid``'s box on ``frame`` is ``box`` (top-left x, y, width, height,
+        pixels; centre inside the image), and its point a click at the box's centre. Deleting
+        the point (or marking it not visible) removes the box too."""
+        self.check_frame(frame)
+        self._check_id(tid)
+        b = [float(v) for v in box]
+        if len(b) != 4 or not all(math.isfinite(v) for v in b) or b[2] <= 0 or b[3] <= 0:
+            raise PstrackError("a drawn box is 4 numbers x, y, w, h (pixels) with w, h > 0", frame=frame)
+        x, y = self._check_xy(b[0] + b[2] / 2, b[1] + b[3] / 2)
+        b = [round(v, 2) for v in b]
+        with self.lock:
+            before = self.clicks
+            self.clicks += 1
+            return self._apply(client, [(frame, tid, Anchor(round(x, 2), round(y, 2), 1.0, "click"), False)], before,
+                               boxes={(frame, tid): b})
 
     def delete_point(self, frame: int, tid: int, client: str = "") -> dict:
         """Remove the point of ``tid`` on ``frame``: an anchor is deleted; a filled point,
@@ -377,6 +414,11 @@ class SequenceStore:
                         self.anchors[(f, i)] = Anchor(**before)
                 elif what == "hid":
                     (self.hidden.add if before else self.hidden.discard)((f, i))
+                elif what == "box":
+                    if before is None:
+                        self.boxes.pop((f, i), None)
+                    else:
+                        self.boxes[(f, i)] = list(before)
                 else:
                     if before is None:
                         self.flags.pop((f, i), None)
@@ -425,20 +467,31 @@ class SequenceStore:
         self._last_change = now
         return self.rev
 
-    def _apply(self, client: str, changes, clicks_before: int | None = None) -> dict:
+    def _apply(self, client: str, changes, clicks_before: int | None = None, boxes: dict | None = None) -> dict:
         """Apply ``[(frame, id, Anchor or None, hidden)]`` as one undo step and save;
-        ``clicks_before`` is the click count an undo restores."""
+        ``clicks_before`` is the click count an undo restores; ``boxes``: ``{(frame, id): xywh}``
+        drawn boxes set by the step (a point removed takes its drawn box with it)."""
+        boxes = boxes or {}
         clicks_before = self.clicks if clicks_before is None else clicks_before
         before: dict = {}
         rev = self._next_rev()
         touched = set()
         self._prev_versions = {}
         for f, i, anchor, hide in changes:
-            for what in ("pt", "hid"):
+            box_changes = (f, i) in boxes or (anchor is None and (f, i) in self.boxes)
+            for what in ("pt", "hid") + (("box",) if box_changes else ()):
                 self._prev_versions[(what, f, i)] = self.versions.get((what, f, i), 0)
             a_old = self.anchors.get((f, i))
             before[("pt", f, i)] = None if a_old is None else dict(vars(a_old))
             before[("hid", f, i)] = (f, i) in self.hidden
+            if box_changes:
+                old_box = self.boxes.get((f, i))
+                before[("box", f, i)] = None if old_box is None else list(old_box)
+                if (f, i) in boxes:
+                    self.boxes[(f, i)] = boxes[(f, i)]
+                else:
+                    self.boxes.pop((f, i), None)
+                self.versions[("box", f, i)] = rev
             if anchor is None:
                 self.anchors.pop((f, i), None)
             else:
@@ -585,8 +638,17 @@ class SequenceStore:
         flags_text = self._flags_text()
         if flags_text or self.flags_file.is_file():
             atomic_write_text(self.flags_file, flags_text)
+        drawn = self.drawn()
+        if drawn is not None:
+            atomic_write_text(self.drawn_file, format_drawn_boxes(drawn))
+        elif self.drawn_file.is_file():
+            self.drawn_file.unlink()
 
     def _load(self) -> None:
+        if self.drawn_file.is_file():
+            b = read_drawn_boxes(self.drawn_file, self.width, self.height)
+            self.boxes = {(int(f), int(i)): [round(float(v), 2) for v in row]
+                          for f, i, row in zip(b.frame, b.id, b.xywh)}
         state = None
         if self.state_file.is_file():
             try:

@@ -5,7 +5,7 @@
 const A = {
   seqs: [], seq: null, frame: 1, step: 1,
   state: null, boxes: [], previewMs: null, sel: null, localIds: new Set(),
-  view: { scale: 1, ox: 0, oy: 0 }, mouse: null, drag: null, pan: null,
+  view: { scale: 1, ox: 0, oy: 0 }, mouse: null, drag: null, pan: null, box: null,
   client: Math.random().toString(36).slice(2, 10),
   img: new Image(), imgFrame: null, imgLoading: false,
   queue: Promise.resolve(), pending: 0, previewBusy: 0, previewSeq: 0, rev: 0,
@@ -204,6 +204,18 @@ function draw() {
     ctx.fillStyle = "rgba(0,0,0,0.6)"; ctx.fillRect(p.x, p.y - 15, w, 15);
     ctx.fillStyle = c; ctx.fillText(label, p.x + 3, p.y - 3);
   }
+  // drawn boxes (and the one being drawn)
+  const drawnBoxes = [...(A.state.boxes || [])];
+  if (A.box && A.box.moved) {
+    const s0 = A.box.start, s1 = A.box.end;
+    drawnBoxes.push({ id: A.sel === null ? 0 : A.sel, x: Math.min(s0.x, s1.x), y: Math.min(s0.y, s1.y),
+                      w: Math.abs(s1.x - s0.x), h: Math.abs(s1.y - s0.y) });
+  }
+  for (const b of drawnBoxes) {
+    const p = toCanvas(b.x, b.y);
+    ctx.strokeStyle = color(b.id); ctx.lineWidth = 3;
+    ctx.strokeRect(p.x, p.y, b.w * v.scale, b.h * v.scale);
+  }
   // points
   for (const p of A.state.points) {
     let { x, y } = p;
@@ -332,10 +344,10 @@ canvas.addEventListener("mousedown", (ev) => {
   if (ev.button !== 0 || ev.shiftKey) { A.pan = { cx, cy, ox: A.view.ox, oy: A.view.oy }; return; }
   const hit = nearestPoint(cx, cy, 8);
   if (hit) { A.drag = { id: hit.id, cx, cy, moved: false, pos: toImage(cx, cy) }; return; }
-  const id = A.sel === null ? newId() : A.sel;
   const p = toImage(cx, cy);
   if (p.x < 0 || p.y < 0 || p.x > A.seq.width || p.y > A.seq.height) return;
-  place(p.x, p.y, id);
+  // a click places the point (on mouseup); a drag draws a box for the selected identity
+  A.box = { cx, cy, start: p, end: p, moved: false };
 });
 canvas.addEventListener("mousemove", (ev) => {
   const { cx, cy } = eventPos(ev);
@@ -345,12 +357,27 @@ canvas.addEventListener("mousemove", (ev) => {
     if (Math.hypot(cx - A.drag.cx, cy - A.drag.cy) > 3) A.drag.moved = true;
     A.drag.pos = toImage(cx, cy); draw();
   }
+  else if (A.box) {
+    if (Math.hypot(cx - A.box.cx, cy - A.box.cy) > 5) A.box.moved = true;
+    A.box.end = toImage(cx, cy); draw();
+  }
 });
 window.addEventListener("mouseup", () => {
   if (A.drag) {
     const d = A.drag; A.drag = null;
     if (d.moved) { A.sel = d.id; place(d.pos.x, d.pos.y, d.id); }   // a dragged point moves
     else { const p = toImage(d.cx, d.cy); place(p.x, p.y, A.sel === null ? newId() : A.sel); }  // a click
+  }
+  if (A.box) {
+    const b = A.box; A.box = null;
+    const id = A.sel === null ? newId() : A.sel;
+    if (!b.moved) place(b.start.x, b.start.y, id);
+    else {
+      const x0 = Math.max(0, Math.min(b.start.x, b.end.x)), y0 = Math.max(0, Math.min(b.start.y, b.end.y));
+      const x1 = Math.min(A.seq.width, Math.max(b.start.x, b.end.x)), y1 = Math.min(A.seq.height, Math.max(b.start.y, b.end.y));
+      if (x1 - x0 >= 2 && y1 - y0 >= 2) change("box", { frame: A.frame, id, box: [x0, y0, x1 - x0, y1 - y0] });
+      draw();
+    }
   }
   A.pan = null;
 });
