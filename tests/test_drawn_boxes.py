@@ -305,3 +305,42 @@ def test_keyframes_only_import_then_propagate_keeps_the_drawn_boxes(synth):
         root / "keys" / "drawn" / f"{seq.name}.txt").read_text()
     filled = read_points(root / "filled" / f"{seq.name}.txt")
     assert {(2, 3), (3, 3), (6, 3)} <= set(zip(filled.frame.tolist(), filled.id.tolist()))
+
+
+def test_label_studio_rectangles_and_keypoints_of_one_track_id_import_as_one_identity(synth):
+    import json
+
+    from pstrack.cli import main
+    from pstrack.labels.points import read_points
+
+    root, seq = synth
+
+    def region(rid, kind, value, tid):
+        return [{"id": rid, "type": kind, "from_name": "x", "to_name": "image", "original_width": 160,
+                 "original_height": 128, "value": value},
+                {"id": rid, "type": "number", "from_name": "track", "to_name": "image", "value": {"number": tid}}]
+
+    tasks = []
+    for k in (1, 2, 3):
+        result = []
+        if k != 2:                                      # keypoints of track 4 on frames 1 and 3
+            result += region(f"k{k}", "keypointlabels", {"x": 25.0, "y": 50.0, "keypointlabels": ["person"]}, 4)
+        if k in (1, 2):                                 # its drawn box on frames 1 and 2
+            result += region(f"b{k}", "rectanglelabels", {"x": 20.0, "y": 25.0, "width": 10.0, "height": 50.0,
+                                                          "rotation": 0, "rectanglelabels": ["person"]}, 4)
+        tasks.append({"id": k, "data": {"image": f"/data/local-files/?d=mot/{seq.name}/img1/{k:06d}.jpg"},
+                      "annotations": [{"id": k, "result": result}]})
+    (root / "ls.json").write_text(json.dumps(tasks))
+    assert main(["import", "--from", "label-studio", str(root / "ls.json"), "--data", str(root / "data"),
+                 "--out", str(root / "points")]) == 0
+    pts = read_points(root / "points" / f"{seq.name}.txt")
+    assert [(int(f), int(i), round(float(x), 2), round(float(y), 2)) for f, i, (x, y) in
+            zip(pts.frame, pts.id, pts.xy)] == [(1, 4, 40.0, 64.0), (2, 4, 40.0, 64.0), (3, 4, 40.0, 64.0)]
+    assert (root / "points" / "drawn" / f"{seq.name}.txt").read_text() == (
+        "1,4,32.00,32.00,16.00,64.00\n2,4,32.00,32.00,16.00,64.00\n")
+    tasks[0]["annotations"][0]["result"][2]["value"]["rotation"] = 30
+    (root / "bad.json").write_text(json.dumps(tasks))
+    with pytest.raises(PstrackError, match="rotated rectangle"):
+        from pstrack.formats.importing import import_points
+
+        import_points("label-studio", [root / "bad.json"], root / "data", root / "p2")

@@ -9,7 +9,10 @@ one task per frame::
           "value": {"x": 41.2, "y": 60.5, "keypointlabels": ["person"]}},
          {"id": "r1", "type": "number", "value": {"number": 3}}]}]}]
 
-``x`` / ``y`` are percent of the image. The **track id** is a per-region ``Number`` (or
+``x`` / ``y`` are percent of the image. A ``rectanglelabels`` region (a box drawn with
+``RectangleLabels``, ``x, y, width, height`` percent, no rotation) is a drawn box
+(:mod:`pstrack.labels.drawn_boxes`) of its track, its centre the track's point on that frame
+unless a keypoint of the track is there. The **track id** is a per-region ``Number`` (or
 ``TextArea``) result sharing the keypoint's region ``id`` (labelling config:
 ``<Number name="track" toName="image" perRegion="true"/>``); without one, a label ending in a
 number is read as class and id (``person-3``, ``person 3``, ``3``). The **frame** is
@@ -115,7 +118,8 @@ def _frame_and_sequence(task: dict, where: str, path: Path) -> tuple[int, str | 
 
 
 def _track_id(region: dict, extras: list[dict], where: str, path: Path) -> tuple[int, str]:
-    labels = region["value"].get("keypointlabels") or region["value"].get("labels") or []
+    value = region["value"]
+    labels = value.get("keypointlabels") or value.get("rectanglelabels") or value.get("labels") or []
     if not isinstance(labels, list) or not all(isinstance(s, str) for s in labels):
         raise PstrackError(f"{where}: keypointlabels {labels!r} is not a list of label names", path)
     if len(set(labels)) > 1:
@@ -139,6 +143,24 @@ def _track_id(region: dict, extras: list[dict], where: str, path: Path) -> tuple
         raise PstrackError(f"{where}: keypoint has no track id: add a per-region Number named e.g. 'track', "
                            "or use labels ending in the id ('person-3')", path)
     return int(m.group(2)), m.group(1).strip() or DEFAULT_CLASS
+
+
+_REGIONS = ("keypointlabels", "keypoint", "rectanglelabels", "rectangle")
+
+
+def _box_row(r: dict, value: dict, frame: int, tid: int, size, where: str, path: Path) -> dict:
+    """A drawn box (top-left xywh pixels) from a rectangle result (percent of the image)."""
+    for key in ("width", "height"):
+        if not _is_number(value.get(key)) or value[key] <= 0:
+            raise PstrackError(f"{where}: rectangle '{key}' {value.get(key)!r} is not a positive percent "
+                               "of the image", path)
+    if _is_number(value.get("rotation")) and value["rotation"] != 0:
+        raise PstrackError(f"{where}: a rotated rectangle ({value['rotation']} degrees); pstrack boxes are upright",
+                           path)
+    w, h = size
+    return {"frame": frame, "id": tid, "x": value["x"] / 100 * w, "y": value["y"] / 100 * h,
+            "w": value["width"] / 100 * w, "h": value["height"] / 100 * h, "conf": 1.0, "line": 0,
+            "where": where, "source_frame": frame}
 
 
 def read_label_studio_points(path: str | Path) -> list[ClickSet]:
@@ -171,11 +193,11 @@ def read_label_studio_points(path: str | Path) -> list[ClickSet]:
             raise PstrackError(f"{where}: 'result' is not a list of objects", path)
         extras: dict[str, list[dict]] = {}
         for r in results:
-            if r.get("type") not in ("keypointlabels", "keypoint"):
+            if r.get("type") not in _REGIONS:
                 extras.setdefault(str(r.get("id")), []).append(r)
-        group = by_seq.setdefault(seq, {"rows": [], "labels": {}, "size": None, "size_where": ""})
+        group = by_seq.setdefault(seq, {"rows": [], "labels": {}, "size": None, "size_where": "", "boxes": []})
         for r in results:
-            if r.get("type") not in ("keypointlabels", "keypoint"):
+            if r.get("type") not in _REGIONS:
                 continue
             rw = f"{where} result '{r.get('id')}'"
             value = r.get("value")
@@ -202,10 +224,19 @@ def read_label_studio_points(path: str | Path) -> list[ClickSet]:
             previous = group["labels"].setdefault(tid, cls)
             if previous != cls:
                 raise PstrackError(f"{rw}: track {tid} is '{cls}' here but '{previous}' elsewhere", path)
+            if r["type"] in ("rectanglelabels", "rectangle"):
+                group["boxes"].append(_box_row(r, value, frame, tid, size, rw, path))
+                continue
             group["rows"].append({"frame": frame, "id": tid, "x": value["x"] / 100 * size[0],
                                   "y": value["y"] / 100 * size[1], "conf": 1.0, "line": 0, "where": rw})
-    sets = [ClickSet.build(path, seq, g["rows"], g["labels"], g["size"], None, g["size_where"])
-            for seq, g in by_seq.items() if g["rows"]]
+    sets = []
+    for seq, g in by_seq.items():
+        clicked = {(r["frame"], r["id"]) for r in g["rows"]}
+        g["rows"] += [{**b, "x": b["x"] + b["w"] / 2, "y": b["y"] + b["h"] / 2} for b in g["boxes"]
+                      if (b["frame"], b["id"]) not in clicked]
+        if g["rows"]:
+            sets.append(ClickSet.build(path, seq, g["rows"], g["labels"], g["size"], None, g["size_where"]))
+            sets[-1].boxes = g["boxes"]
     if not sets:
         raise PstrackError("no keypoint results in any annotation", path)
     return sets
