@@ -5,6 +5,7 @@ the points file are checked. A screenshot goes to the test's folder, and to
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import socket
@@ -67,6 +68,22 @@ class Server:
         assert not self.thread.is_alive(), "uvicorn did not stop within 10 s"
 
 
+@contextlib.contextmanager
+def browser_page(session):
+    """``(page, page errors)``: Chromium on the page a :class:`Server` of ``session`` serves."""
+    with Server(session) as url, sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS, timeout=30_000)
+        try:
+            page = browser.new_page(viewport={"width": 1280, "height": 760})
+            page.set_default_timeout(15_000)
+            errors: list[str] = []
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(url)
+            yield page, errors
+        finally:
+            browser.close()
+
+
 def test_click_three_objects_over_five_frames(tmp_path):
     from pstrack.annotate.app import Session
 
@@ -80,59 +97,49 @@ def test_click_three_objects_over_five_frames(tmp_path):
     session.previews[SEQ].warm()
     shot = tmp_path / "annotate.png"
     try:
-        with Server(session) as url, sync_playwright() as pw:
-            browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS, timeout=30_000)
-            try:
-                page = browser.new_page(viewport={"width": 1280, "height": 760})
-                page.set_default_timeout(15_000)
-                errors = []
-                page.on("pageerror", lambda e: errors.append(str(e)))
-                page.goto(url)
+        with browser_page(session) as (page, errors):
+            def idle():
+                page.wait_for_function("window.annotator && window.annotator.idle()")
 
-                def idle():
-                    page.wait_for_function("window.annotator && window.annotator.idle()")
-
-                def click(k, tid):
-                    q = page.evaluate("([x, y]) => window.annotator.toPage(x, y)", list(gt[(k, tid)]))
-                    page.mouse.click(q["x"], q["y"])
-                    idle()
-
+            def click(k, tid):
+                q = page.evaluate("([x, y]) => window.annotator.toPage(x, y)", list(gt[(k, tid)]))
+                page.mouse.click(q["x"], q["y"])
                 idle()
-                for tid in (1, 2, 3):                       # frame 1: three new identities
-                    page.keyboard.press("n")
-                    click(1, tid)
-                for k in (2, 3, 4, 5):
-                    page.keyboard.press("ArrowRight")       # steps on, pre-placing from motion
-                    idle()
-                    assert page.evaluate("window.annotator.frame") == k
-                    kinds = {p["id"]: p["kind"] for p in page.evaluate("window.annotator.state.points")}
-                    if k in (2, 3):
-                        assert kinds == {1: "motion", 2: "motion", 3: "motion"}
-                    for tid in (1, 2, 3):
-                        page.keyboard.press(str(tid))
-                        if k == 4 and tid == 3:
-                            page.keyboard.press("o")        # not visible on frame 4
-                            idle()
-                            continue
-                        if k == 3 and tid == 2:             # a wrong click, undone
-                            q = page.evaluate("() => window.annotator.toPage(20, 20)")
-                            page.mouse.click(q["x"], q["y"])
-                            idle()
-                            page.keyboard.press("u")
-                            idle()
+
+            idle()
+            for tid in (1, 2, 3):                       # frame 1: three new identities
+                page.keyboard.press("n")
+                click(1, tid)
+            for k in (2, 3, 4, 5):
+                page.keyboard.press("ArrowRight")       # steps on, pre-placing from motion
+                idle()
+                assert page.evaluate("window.annotator.frame") == k
+                kinds = {p["id"]: p["kind"] for p in page.evaluate("window.annotator.state.points")}
+                if k in (2, 3):
+                    assert kinds == {1: "motion", 2: "motion", 3: "motion"}
+                for tid in (1, 2, 3):
+                    page.keyboard.press(str(tid))
+                    if k == 4 and tid == 3:
+                        page.keyboard.press("o")        # not visible on frame 4
+                        idle()
+                        continue
+                    if k == 3 and tid == 2:             # a wrong click, undone
+                        q = page.evaluate("() => window.annotator.toPage(20, 20)")
+                        page.mouse.click(q["x"], q["y"])
+                        idle()
+                        page.keyboard.press("u")
+                        idle()
+                    click(k, tid)
+                    if k == 2 and tid == 1:             # delete the point under the cursor, click again
+                        page.keyboard.press("d")
+                        idle()
+                        assert 1 not in {p["id"] for p in page.evaluate("window.annotator.state.points")}
                         click(k, tid)
-                        if k == 2 and tid == 1:             # delete the point under the cursor, click again
-                            page.keyboard.press("d")
-                            idle()
-                            assert 1 not in {p["id"] for p in page.evaluate("window.annotator.state.points")}
-                            click(k, tid)
-                page.wait_for_function("window.annotator.boxes.length === 3")
-                boxes = page.evaluate("window.annotator.boxes")
-                side = page.inner_text("#side")
-                page.screenshot(path=str(shot))
-                assert not errors, errors
-            finally:
-                browser.close()
+            page.wait_for_function("window.annotator.boxes.length === 3")
+            boxes = page.evaluate("window.annotator.boxes")
+            side = page.inner_text("#side")
+            page.screenshot(path=str(shot))
+            assert not errors, errors
     finally:
         session.close()
 
@@ -165,30 +172,21 @@ def test_drag_draws_a_box_the_preview_writes(tmp_path):
     session = Session(tmp_path / "data", pts)
     session.previews[SEQ].warm()
     try:
-        with Server(session) as url, sync_playwright() as pw:
-            browser = pw.chromium.launch(executable_path=CHROMIUM, args=ARGS, timeout=30_000)
-            try:
-                page = browser.new_page(viewport={"width": 1280, "height": 760})
-                page.set_default_timeout(15_000)
-                errors = []
-                page.on("pageerror", lambda e: errors.append(str(e)))
-                page.goto(url)
-                page.wait_for_function("window.annotator && window.annotator.idle()")
-                page.keyboard.press("n")
-                x, y, w, h = gt[(1, 1)]
-                a = page.evaluate("([x, y]) => window.annotator.toPage(x, y)", [x, y])
-                b = page.evaluate("([x, y]) => window.annotator.toPage(x, y)", [x + w, y + h])
-                page.mouse.move(a["x"], a["y"])
-                page.mouse.down()
-                page.mouse.move((a["x"] + b["x"]) / 2, (a["y"] + b["y"]) / 2, steps=4)
-                page.mouse.move(b["x"], b["y"], steps=4)
-                page.mouse.up()
-                page.wait_for_function("window.annotator.idle() && window.annotator.state.boxes.length === 1")
-                page.wait_for_function("window.annotator.boxes.length === 1 && window.annotator.boxes[0].score === 1")
-                shown = page.evaluate("window.annotator.boxes[0]")
-                assert not errors, errors
-            finally:
-                browser.close()
+        with browser_page(session) as (page, errors):
+            page.wait_for_function("window.annotator && window.annotator.idle()")
+            page.keyboard.press("n")
+            x, y, w, h = gt[(1, 1)]
+            a = page.evaluate("([x, y]) => window.annotator.toPage(x, y)", [x, y])
+            b = page.evaluate("([x, y]) => window.annotator.toPage(x, y)", [x + w, y + h])
+            page.mouse.move(a["x"], a["y"])
+            page.mouse.down()
+            page.mouse.move((a["x"] + b["x"]) / 2, (a["y"] + b["y"]) / 2, steps=4)
+            page.mouse.move(b["x"], b["y"], steps=4)
+            page.mouse.up()
+            page.wait_for_function("window.annotator.idle() && window.annotator.state.boxes.length === 1")
+            page.wait_for_function("window.annotator.boxes.length === 1 && window.annotator.boxes[0].score === 1")
+            shown = page.evaluate("window.annotator.boxes[0]")
+            assert not errors, errors
     finally:
         session.close()
     drawn = read_drawn_boxes(drawn_boxes_path(pts, SEQ), 320, 256)

@@ -3,7 +3,7 @@
 :func:`import_points` reads CVAT for video (:mod:`.cvat`), Label Studio (:mod:`.label_studio`)
 or CSV (:mod:`.csv_points`) files, matches each click set to a sequence of the dataset,
 checks it (:func:`~pstrack.formats.clicks.to_points`) and writes ``<out>/<sequence>.txt``
-(``frame,id,x,y[,conf]``, pixels, 1-based frames), the drawn boxes of CVAT box tracks to
+(``frame,id,x,y[,conf]``, pixels, 1-based frames), the drawn boxes (CVAT box tracks, Label Studio rectangles) to
 ``<out>/drawn/<sequence>.txt`` (:mod:`pstrack.labels.drawn_boxes`), ``<out>/classes.json`` and
 ``<out>/config.yaml``.
 """
