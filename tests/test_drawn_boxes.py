@@ -344,3 +344,23 @@ def test_label_studio_rectangles_and_keypoints_of_one_track_id_import_as_one_ide
         from pstrack.formats.importing import import_points
 
         import_points("label-studio", [root / "bad.json"], root / "data", root / "p2")
+
+
+def test_a_pipeline_run_notices_a_change_of_its_drawn_boxes(synth):
+    from pstrack.data.groundtruth import read_gt
+    from pstrack.labels.points import synthesize_points, write_points
+    from pstrack.pipeline.config import PipelineConfig
+    from pstrack.pipeline.rundata import RunData
+
+    root, seq = synth
+    write_points(root / "points" / f"{seq.name}.txt", synthesize_points(read_gt(seq), seq.width, seq.height))
+
+    def digest():
+        return RunData(PipelineConfig(work=str(root / "w"), data=str(root / "data"),
+                                      points_dir=str(root / "points"))).data_digest()
+
+    plain = digest()
+    write_drawn_boxes(drawn_boxes_path(root / "points", seq.name), DrawnBoxes.make([1], [1], [[10, 10, 20, 40]]))
+    boxed = digest()
+    write_drawn_boxes(drawn_boxes_path(root / "points", seq.name), DrawnBoxes.make([1], [1], [[10, 10, 20, 41]]))
+    assert len({plain, boxed, digest()}) == 3
