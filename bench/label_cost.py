@@ -115,8 +115,22 @@ def label_set(gt, click_every: int | None, noise: float, box_every: int | None, 
     spacing = max(k for k in (click_every, box_every, 1) if k is not None)
     gap = spacing if spacing > 0 else int(gt.frame.max())
     points = propagate_points(keys, "linear", max_gap=gap, image_size=size)
-    drawn = DrawnBoxes.make(gt.frame[boxes], gt.id[boxes], gt.xywh[boxes]) if boxes else None
+    drawn = DrawnBoxes.make(gt.frame[boxes], gt.id[boxes], inside(gt.xywh[boxes], size)) if boxes else None
     return points, drawn, len(boxes), n_click
+
+
+def inside(xywh: np.ndarray, size) -> np.ndarray:
+    """Boxes (top-left xywh pixels) as drawn: one whose centre lies outside the image is
+    clipped to it (a labeller draws the visible part); the others as they are."""
+    out = np.array(xywh, np.float64, copy=True)
+    c = out[:, :2] + out[:, 2:] / 2
+    off = (c[:, 0] < 0) | (c[:, 1] < 0) | (c[:, 0] > size[0]) | (c[:, 1] > size[1])
+    if off.any():
+        xyxy = np.concatenate([out[off, :2], out[off, :2] + out[off, 2:]], axis=1)
+        xyxy[:, [0, 2]] = np.clip(xyxy[:, [0, 2]], 0, size[0])
+        xyxy[:, [1, 3]] = np.clip(xyxy[:, [1, 3]], 0, size[1])
+        out[off] = np.concatenate([xyxy[:, :2], xyxy[:, 2:] - xyxy[:, :2]], axis=1)
+    return out
 
 
 def run_tfp(seq, name: str, points: PointTable, drawn: DrawnBoxes | None, work: Path, threads: int,

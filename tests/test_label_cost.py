@@ -83,3 +83,8 @@ def test_end_to_end_on_a_tiny_synthetic_sequence(lc, tmp_path):
     first = (tmp_path / "w" / seq.name / "mix_b-1_c4_n8" / "points" / "drawn" / f"{seq.name}.txt").read_text()
     assert run_bench(lc, argv) == 0       # the rerun reads the cache
     assert (tmp_path / "w" / seq.name / "mix_b-1_c4_n8" / "points" / "drawn" / f"{seq.name}.txt").read_text() == first
+
+
+def test_a_box_centred_outside_the_image_is_drawn_clipped_and_others_kept(lc):
+    boxes = np.array([[-30.0, 10, 40, 20], [-5, 10, 40, 20], [90, 90, 30, 30]])
+    np.testing.assert_allclose(lc.inside(boxes, (100, 100)), [[0, 10, 10, 20], [-5, 10, 40, 20], [90, 90, 10, 10]])
