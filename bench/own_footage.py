@@ -33,25 +33,23 @@ import numpy as np
 import torch
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
+sys.path.insert(0, str(Path(__file__).resolve().parent))        # label_cost's keying
 KEYS = ("HOTA", "DetA", "AssA", "MOTA", "IDF1")
 
 
 def track_keyframes(frames: np.ndarray, ids: np.ndarray, every: int) -> np.ndarray:
     """Which rows a labelling team keys in CVAT (a bool mask over the rows): per identity,
     each run of consecutive frames (1-based) it is visible in is one track, keyed at its
-    first frame, every ``every`` frames after it and at its last frame."""
+    first frame, every ``every`` frames after it and at its last frame
+    (``label_cost.track_segments`` / ``label_cost.keyed``, as the cost frontier keys boxes)."""
+    from label_cost import keyed, track_segments
+
+    class Rows:
+        frame, id = np.asarray(frames), np.asarray(ids)
+
     keep = np.zeros(len(frames), bool)
-    for i in np.unique(ids):
-        rows = np.flatnonzero(ids == i)
-        rows = rows[np.argsort(frames[rows], kind="stable")]
-        f = frames[rows]
-        starts = np.r_[0, np.flatnonzero(np.diff(f) > 1) + 1]
-        ends = np.r_[starts[1:], len(f)]
-        for a, b in zip(starts, ends):
-            run = rows[a:b]
-            offset = f[a:b] - f[a]
-            keep[run[offset % every == 0]] = True
-            keep[run[-1]] = True
+    for seg in track_segments(Rows):
+        keep[seg[keyed(Rows.frame[seg], every)]] = True
     return keep
 
 
