@@ -55,7 +55,7 @@ def run_eval(cfg: EvalConfig) -> dict:
     """Evaluate as ``cfg`` says, print the table to stdout, write ``cfg.out`` (JSON)."""
     if not cfg.gt or not cfg.pred:
         raise PstrackError("both --data (the gt) and --tracks are needed")
-    if cfg.ospa_cutoff <= 0 or cfg.ospa_order < 1:
+    if not (0 < cfg.ospa_cutoff < float("inf")) or not (1 <= cfg.ospa_order < float("inf")):   # NaN too
         raise PstrackError(f"OSPA needs cutoff > 0 and order >= 1 (got c={cfg.ospa_cutoff}, "
                            f"p={cfg.ospa_order})")
     if cfg.out:

@@ -32,8 +32,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     if args.target == "pseudo":
+        _check_out(args)
         written = show_pseudo(args.data, args.pseudo, args.out, args.compare, args.points,
                               args.fmt, args.step, args.max_frames, args.sequence)
         print(f"wrote {len(written)} file(s) under {args.out}")
         return 0
     raise PstrackError(f"unknown show target '{args.target}'")
+
+
+def _check_out(args: argparse.Namespace) -> None:
+    """The pictures go into a folder of their own: not an input folder, not one holding
+    another command's outputs (its commands would read the pictures' folders as theirs)."""
+    from pstrack.folder_kind import NAMES, folder_kind
+    from pstrack.locks import refuse_input_as_output
+
+    refuse_input_as_output(args.out, {"data": args.data, "pseudo": args.pseudo, "compare": args.compare,
+                                      "points": args.points})
+    kind = folder_kind(args.out)
+    if kind is not None:
+        raise PstrackError(f"this is a {NAMES[kind]}: the pictures would mix with its files; choose another "
+                           "--out", args.out)

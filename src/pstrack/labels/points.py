@@ -134,11 +134,14 @@ def synthesize_points(gt: MotTable, width: int, height: int, noise_sigma: float 
                       rng: np.random.Generator | None = None) -> PointTable:
     """Points from gt boxes (the paper's protocol, appendix B).
 
-    Each gt row with conf != 0 gives the centre of its box (xywh pixels) plus
-    ``N(0, noise_sigma^2)`` pixels per axis, clipped into ``[0, width-1] x [0, height-1]``.
-    Keeps the row's frame and track id.
+    Each gt row with conf != 0 whose box overlaps the frame gives the centre of its box
+    (xywh pixels) plus ``N(0, noise_sigma^2)`` pixels per axis, clipped into
+    ``[0, width-1] x [0, height-1]`` (a box wholly off the frame is no one a person could
+    click: it gives no point). Keeps the row's frame and track id.
     """
-    keep = gt.select(gt.score != 0)
+    b = gt.xywh.astype(np.float64)
+    inside = (b[:, 0] <= width) & (b[:, 1] <= height) & (b[:, 0] + b[:, 2] >= 0) & (b[:, 1] + b[:, 3] >= 0)
+    keep = gt.select((gt.score != 0) & inside)
     centre = keep.xywh[:, :2].astype(np.float64) + keep.xywh[:, 2:4] / 2.0
     if noise_sigma > 0:
         rng = rng if rng is not None else np.random.default_rng(0)

@@ -139,8 +139,9 @@ def read_state_dict(path: Path) -> dict[str, torch.Tensor]:
     try:
         obj = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:
-        raise PstrackError(f"cannot read a state dict ({type(exc).__name__}: {exc})",
-                           path) from None
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""     # torch's message runs on for lines
+        raise PstrackError(f"cannot read a state dict: not a tensors-only file torch.save wrote "
+                           f"({type(exc).__name__}: {first[:120]})", path) from None
     for key in ("model", "state_dict"):
         if isinstance(obj, Mapping) and isinstance(obj.get(key), Mapping):
             obj = obj[key]

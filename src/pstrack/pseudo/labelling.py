@@ -134,7 +134,7 @@ class PseudoConfig(TFPConfig):
             problems.append(f"workers must be at least 1, not {self.workers!r}")
         for key in ("tau_dist", "max_negatives", "size_window", "max_gap", "min_box_area",
                     "motion_threshold", "denoise_min_px", "denoise_accel_px"):
-            if getattr(self, key) < 0:
+            if not getattr(self, key) >= 0:                 # NaN too
                 problems.append(f"{key} must be >= 0, not {getattr(self, key)!r}")
         for key in ("negative_core", "max_box_fraction", "fail_score", "no_prior_iou"):
             if not 0 <= getattr(self, key) <= 1:

@@ -28,8 +28,8 @@ def show_pseudo(data, pseudo, out, compare=None, points=None, fmt: str = "png", 
         path = pseudo_path(pseudo, seq.name)
         if not path.is_file():
             continue
-        green = read_pseudo(path)
-        red = read_pseudo(pseudo_path(compare, seq.name)) if compare else None
+        green = _checked(path, seq)
+        red = _checked(pseudo_path(compare, seq.name), seq) if compare else None
         pts = load_sequence_points(points, seq) if points else None
         frames = sorted(set(green.frame.tolist()))[::step][:max_frames]
         target = out / seq.name if fmt == "png" else out / f"{seq.name}.mp4"
@@ -48,3 +48,11 @@ def show_pseudo(data, pseudo, out, compare=None, points=None, fmt: str = "png", 
     if not written:
         raise PstrackError("no sequence has a pseudo-box file here", pseudo)
     return written
+
+
+def _checked(path: Path, seq):
+    """A pseudo-box file read and checked against ``seq``'s frames (a box wholly off the
+    frame, or on a frame without image, is refused naming its line)."""
+    table = read_pseudo(path)
+    seq.check_labelled_boxes(table.frame, table.xywh, table.line, path, "pseudo-box")
+    return table

@@ -121,8 +121,9 @@ class TrainConfig:
             problems.append(f"device must be auto, cpu or cuda, got {self.device!r}")
         if self.epochs < 1 or self.batch_size < 1:
             problems.append("epochs and batch_size must be >= 1")
-        if self.lr <= 0 or self.backbone_lr_mult < 0 or self.weight_decay < 0 or self.grad_clip < 0:
-            problems.append("lr must be > 0; backbone_lr_mult, weight_decay, grad_clip >= 0")
+        if not (0 < self.lr < float("inf")) or not all(v >= 0 for v in (self.backbone_lr_mult, self.weight_decay,
+                                                                          self.grad_clip)):    # NaN fails both
+            problems.append("lr must be a finite number > 0; backbone_lr_mult, weight_decay, grad_clip >= 0")
         if not 0 <= self.warmup < 1 or any(not 0 < d <= 1 for d in self.lr_drops):
             problems.append("warmup must be in [0, 1) and lr_drops in (0, 1] (fractions of all steps)")
         if self.num_workers < 0 or self.threads < 0:

@@ -211,7 +211,9 @@ def fuse_boxes(tfp_xyxy, tfp_score, pred_xyxy, pred_conf, recentre: bool = True,
 # -- a dataset --------------------------------------------------------------------------
 def refine_sequence(cfg: RefineConfig, seq, model, input_size, device: str) -> PseudoTable:
     """One sequence's refined pseudo boxes (nothing is written)."""
-    table = read_pseudo(pseudo_path(cfg.pseudo, seq.name)).sorted()
+    table = read_pseudo(pseudo_path(cfg.pseudo, seq.name))
+    seq.check_labelled_boxes(table.frame, table.xywh, table.line, table.path, "pseudo-box")
+    table = table.sorted()
     points = load_sequence_points(cfg.points, seq)
     key_p = set(zip(points.frame.tolist(), points.id.tolist()))
     missing = [i for i, k in enumerate(zip(table.frame.tolist(), table.id.tolist())) if k not in key_p]
