@@ -26,14 +26,16 @@ leaves a sequence without a pseudo-box file out and says so.
 
 Usage::
 
-    python bench/cli_probe.py [--work DIR] [--only SUBSTRING ...] [--keep] [--in-process]
+    python bench/cli_probe.py [--work DIR] [--only SUBSTRING ...] [--keep] [--in-process] [--verbose]
 
 ``--work``: build everything there (default: a temporary folder, removed afterwards);
 ``--only``: run only the cases whose name holds one of the substrings; ``--keep``: keep
 each case's folder (by default only failed ones are kept, under ``--work``);
 ``--in-process``: call ``pstrack.cli.main`` in this process instead of a subprocess
-(faster, less faithful: the fast test uses it). Tiny data, one thread: about 10 minutes
-on a loaded 2-core machine, most of it torch's start-up in the training and tracking cases.
+(faster, less faithful: the fast test uses it); ``--verbose``: print each refusal's line
+under its row; ``--list``: the cases and their expected outcomes. Tiny data, one thread:
+about 15 minutes on a shared, loaded 2-core machine, most of it torch's start-up in the
+training and tracking cases.
 """
 
 from __future__ import annotations
