@@ -40,3 +40,4 @@ def run(args: argparse.Namespace) -> int:
         print(f"wrote {len(written)} file(s) under {args.out}")
         return 0
     raise PstrackError(f"unknown show target '{args.target}'")
+
