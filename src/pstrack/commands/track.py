@@ -14,6 +14,10 @@ half the detector's frames per second, for a little more accuracy (docs/results.
 ``--precision auto`` (the default) runs a dense detector in bf16 on a CPU with bf16 units and
 in float32 elsewhere; ``bf16`` / ``fp32`` force one.
 
+A folder holding tracks of another run, other data or other settings is refused by name
+(``--overwrite`` replaces them; :mod:`pstrack.track.record`); the same command again, or
+another shard of the same job, writes beside them.
+
 Python: :func:`pstrack.track.dataset.track_dataset`.
 """
 
@@ -32,6 +36,7 @@ from pstrack.model.decode import DEFAULT_NMS_IOU, check_nms_iou
 from pstrack.runs import read_run_config, run_arch
 from pstrack.track.dataset import ASSOCIATORS, MOTIP_THRESHOLDS, track_dataset
 from pstrack.track.interpolate import DEFAULT_MAX_GAP
+from pstrack.track.record import check_tracks_folder, start_tracks_folder, tracks_record
 from pstrack.track.smoothing import DEFAULT_SMOOTH_SECONDS, check_smooth_seconds
 from pstrack.commands import add_renamed
 
@@ -52,6 +57,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--frames", default=None, help="only frames A-B (1-based, inclusive)")
     p.add_argument("--split", default=None, help="dataset split (e.g. val)")
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the tracks --out holds from another run, data or settings")
     p.add_argument("--shard", default=None,
                    help="I/N (0 <= I < N) or auto (Slurm array / torchrun env): track only this "
                         "shard's sequences (whole sequences, balanced by length) into --out")
@@ -151,7 +158,19 @@ def run(args: argparse.Namespace) -> int:
     precision = args.precision                        # resolved once (a warning says it once)
     if arch == "dense":
         precision = "bf16" if inference_bf16(precision, resolve_device(args.device)) else "fp32"
+    settings = {"frames": args.frames, "split": args.split, "precision": precision,
+                "embeddings": args.embeddings, "motip_thresholds": thresholds,
+                "association": parse_association(getattr(args, "association", [])),
+                "associator": getattr(args, "associator", "byte"),
+                "fill_gaps": getattr(args, "fill_gaps", DEFAULT_MAX_GAP),
+                "smooth_seconds": getattr(args, "smooth_seconds", DEFAULT_SMOOTH_SECONDS),
+                "flip_test": getattr(args, "flip_test", False),
+                "nms_iou": getattr(args, "nms_iou", DEFAULT_NMS_IOU)}
+    record = tracks_record(settings, args.model, getattr(args, "weights", None),
+                           find_sequences(args.data, split=args.split))
     with writing_folder(args.out, "tracks"):
+        replace = check_tracks_folder(args.out, record, getattr(args, "overwrite", False))
+        start_tracks_folder(args.out, record, replace)
         results = track_dataset(
             args.model, args.data, args.out, args.device, args.split, frames, args.render,
             use_embeddings=args.embeddings, motip_thresholds=thresholds, sequences=seqs, precision=precision,
