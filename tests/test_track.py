@@ -400,3 +400,24 @@ def test_track_command_flip_test(tmp_path, run_dir, capsys):
     with pytest.raises(SystemExit):
         main(["track", "--run", str(run_dir), "--data", str(data), "--out", str(out), "--nms-iou", "1"])
     assert "NMS IoU must be a number in [0, 1)" in capsys.readouterr().err
+
+
+def test_a_traced_detector_leaves_no_graph_in_torchs_process_wide_compilation_unit():
+    """torch keeps traced / frozen graphs (frozen weights inside) in one process-wide unit
+    forever unless told otherwise: a DenseInference per validation or sequence would add
+    ~60 MB each to the process."""
+    import torch.jit._state as jit_state
+
+    from pstrack.model.detector import DetectorConfig, PointDetector
+
+    model = PointDetector(DetectorConfig(head_channels=16, embed_dim=8)).eval()
+    images = torch.rand(2, 3, *INPUT)
+    before = len(jit_state._python_cu.get_functions())
+    first = DenseInference(model, INPUT, "cpu", batch_size=2)
+    second = DenseInference(model, INPUT, "cpu", batch_size=2, bf16=True)
+    assert first.optimized and second.optimized
+    assert len(jit_state._python_cu.get_functions()) == before
+    eager = DenseInference(model, INPUT, "cpu", optimize=False)(images)
+    del second
+    for w, g in zip(eager, first(images)):            # the first still runs with the second gone
+        assert torch.allclose(w["scores"], g["scores"], atol=1e-4)

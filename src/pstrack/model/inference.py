@@ -27,6 +27,7 @@ frames of any size and returns, per frame, ``{'boxes' (N, 4) float32 xyxy frame 
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import inspect
 import warnings
@@ -69,6 +70,27 @@ class _DenseMaps(torch.nn.Module):
 def _bf16_copy(model: torch.nn.Module) -> torch.nn.Module:
     """A bf16, channels-last copy of ``model`` (oneDNN's preferred layout for bf16)."""
     return copy.deepcopy(model).to(torch.bfloat16).to(memory_format=torch.channels_last)
+
+
+@contextlib.contextmanager
+def _own_compilation_unit():
+    """TorchScript work inside this block goes into a fresh compilation unit that lives as
+    long as the modules made in it. By default torch registers every traced and frozen
+    module's graphs, with the frozen weights as constants, in one process-wide compilation
+    unit that never lets them go (pytorch/pytorch#96726): each :class:`DenseInference`
+    would keep its traced network (~60 MB for the ResNet-18 detector) to the end of the
+    process, one per validation and tracked sequence. Not thread-safe (swaps a global)."""
+    import torch.jit._state as jit_state
+
+    if not hasattr(jit_state, "_python_cu"):          # another torch layout: the default unit
+        yield
+        return
+    shared = jit_state._python_cu
+    jit_state._python_cu = torch._C.CompilationUnit()
+    try:
+        yield
+    finally:
+        jit_state._python_cu = shared
 
 
 def _numpy_detections(out: dict, meta) -> dict:
@@ -129,7 +151,7 @@ class DenseInference:
             try:
                 net = _DenseMaps(_bf16_copy(self.model) if self.bf16 else self.model, self.embeddings)
                 example = self._network_input(torch.zeros(batch_size, 3, *self.letterbox.input_size))
-                with warnings.catch_warnings(), torch.no_grad():
+                with warnings.catch_warnings(), torch.no_grad(), _own_compilation_unit():
                     warnings.simplefilter("ignore")
                     traced = torch.jit.trace(net.eval(), example)
                     self.maps = torch.jit.optimize_for_inference(traced)
