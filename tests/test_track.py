@@ -421,3 +421,23 @@ def test_a_traced_detector_leaves_no_graph_in_torchs_process_wide_compilation_un
     del second
     for w, g in zip(eager, first(images)):            # the first still runs with the second gone
         assert torch.allclose(w["scores"], g["scores"], atol=1e-4)
+
+
+def test_one_validation_traces_the_detector_once_for_all_its_sequences(tmp_path, monkeypatch):
+    from pstrack.eval import validation
+    from pstrack.model import inference
+    from pstrack.model.detector import DetectorConfig, PointDetector
+
+    made = []
+
+    class Counted(inference.DenseInference):
+        def __init__(self, *a, **k):
+            made.append(1)
+            super().__init__(*a, **k)
+
+    monkeypatch.setattr(inference, "DenseInference", Counted)
+    seqs = [open_sequence(make_sequence(tmp_path, name, frames=4)) for name in ("seqa", "seqb")]
+    model = PointDetector(DetectorConfig(head_channels=16, embed_dim=8)).eval()
+    v = validation.validate(model, [(s, read_gt(s)) for s in seqs], INPUT, (2, 4),
+                            grid=[dict(DETECTOR_BYTE_DEFAULTS)])
+    assert made == [1] and v.frames == (2, 4)

@@ -66,6 +66,19 @@ class Validation:
                 "associator": self.associator}
 
 
+def dense_detector(model, input_size, device: str = "cpu", batch_size: int = 8, flip_test: bool = False,
+                   bf16: bool = False, nms_iou: float = 0.0):
+    """``model`` ready to detect: itself when it is one already (has ``detect_frames``), else
+    a :class:`~pstrack.model.inference.DenseInference` of it with these options (its CPU
+    trace costs seconds: make one per model and reuse it over the sequences)."""
+    from pstrack.model.inference import DenseInference
+
+    if hasattr(model, "detect_frames"):
+        return model
+    return DenseInference(model, tuple(input_size), device, batch_size=batch_size, bf16=bf16,
+                          flip_test=flip_test, nms_iou=nms_iou)
+
+
 def detect_frames_of(model, seq, input_size, frames: tuple[int, int], device: str = "cpu",
                      batch_size: int = 8, step: int = 1, flip_test: bool = False,
                      bf16: bool = False, nms_iou: float = 0.0) -> dict[int, dict]:
@@ -76,11 +89,7 @@ def detect_frames_of(model, seq, input_size, frames: tuple[int, int], device: st
     CPU's bf16 path; ``nms_iou``: box NMS after decoding, 0: none;
     :class:`~pstrack.model.inference.DenseInference`) or a
     ``DenseInference`` of one."""
-    from pstrack.model.inference import DenseInference
-
-    detector = model if hasattr(model, "detect_frames") else DenseInference(
-        model, tuple(input_size), device, batch_size=batch_size, bf16=bf16, flip_test=flip_test,
-        nms_iou=nms_iou)
+    detector = dense_detector(model, input_size, device, batch_size, flip_test, bf16, nms_iou)
     numbers = [k for k in seq.frame_numbers if frames[0] <= k <= frames[1]][::max(1, int(step))]
     out = {}
     for start in range(0, len(numbers), batch_size):
@@ -299,7 +308,8 @@ def validate(model, seq_gts: list[tuple], input_size, frames: tuple[int, int], d
     combined HOTA (ties: the first in grid order) with the detector's recall. Reads frames
     ``first..last`` only."""
     grid = grid or association_grid(associator)
-    cached = [(seq, gt, detect_frames_of(model, seq, input_size, frames, device)) for seq, gt in seq_gts]
+    detector = dense_detector(model, input_size, device)
+    cached = [(seq, gt, detect_frames_of(detector, seq, input_size, frames, device)) for seq, gt in seq_gts]
     chosen, summary, rows = sweep(cached, frames, grid, associator, base_params)
     recall = {}
     for thr in recall_thresholds:

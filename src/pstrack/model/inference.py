@@ -153,7 +153,9 @@ class DenseInference:
                 example = self._network_input(torch.zeros(batch_size, 3, *self.letterbox.input_size))
                 with warnings.catch_warnings(), torch.no_grad(), _own_compilation_unit():
                     warnings.simplefilter("ignore")
-                    traced = torch.jit.trace(net.eval(), example)
+                    # no check_trace (a second trace, compared: ~2/3 of the tracing time);
+                    # the tests compare the traced outputs with eager mode
+                    traced = torch.jit.trace(net.eval(), example, check_trace=False)
                     self.maps = torch.jit.optimize_for_inference(traced)
             except Exception as exc:  # noqa: BLE001  (tracing is an optimisation: fall back to eager)
                 warn(f"could not optimise the detector for CPU inference ({exc}); using eager mode")

@@ -16,7 +16,7 @@ from pstrack.data.motio import MotTable
 from pstrack.eval.metrics import combine_scores, score_sequence, summarise
 from pstrack.eval.pseudo_quality import pseudo_quality
 from pstrack.eval.pseudo_quality import summarise as summarise_pseudo
-from pstrack.eval.validation import detect_frames_of, detection_recall
+from pstrack.eval.validation import dense_detector, detect_frames_of, detection_recall
 from pstrack.labels.pseudo_boxes import read_pseudo
 
 
@@ -80,6 +80,7 @@ def fit_recall(model, input_size, seqs, fit, threshold: float, device, step: int
     generalisation gap, read after training; ``None``: none has gt). ``detect``: the
     :func:`~pstrack.eval.validation.detect_frames_of` options (flip test, bf16, NMS)."""
     scored = with_gt(seqs)
-    dets = {s.name: detect_frames_of(model, s, input_size, fit or (1, s.length), device, step=step, **detect)
+    detector = dense_detector(model, input_size, device, **detect) if scored else None
+    dets = {s.name: detect_frames_of(detector, s, input_size, fit or (1, s.length), device, step=step)
             for s in scored}
     return recall_on(scored, dets, threshold)

@@ -19,7 +19,8 @@ from pstrack.data.splits import range_text
 from pstrack.data.synthetic import generate_dataset
 from pstrack.devices import resolve_device
 from pstrack.errors import PstrackError, PstrackWarning
-from pstrack.eval.validation import choose_associator, choose_in_sweep, detect_frames_of, validate, validation_labels
+from pstrack.eval.validation import (choose_associator, choose_in_sweep, dense_detector, detect_frames_of, validate,
+                                     validation_labels)
 from pstrack.formats.exporting import export_boxes
 from pstrack.fsutil import atomic_save
 from pstrack.labels.points import annotation_cost, points_path, synthesize_points, write_points
@@ -207,8 +208,9 @@ def choose_association(pipe, mode: str, trained: dict, pseudo: str = "pseudo") -
                            f"{mode} run's validated checkpoint (val_every, val_frames)", pipe.work)
     device = resolve_device(c.device)
     model, run_cfg = load_model(Path(trained["run"]), device, weights=trained["weights"])
-    cached = [(seq, ref, detect_frames_of(model, seq, run_cfg["input_size"], frames, device,
-                                          flip_test=c.flip_test, bf16=pipe.bf16, nms_iou=c.nms_iou))
+    detector = dense_detector(model, run_cfg["input_size"], device, flip_test=c.flip_test, bf16=pipe.bf16,
+                              nms_iou=c.nms_iou)
+    cached = [(seq, ref, detect_frames_of(detector, seq, run_cfg["input_size"], frames, device))
               for seq, ref in validation_reference(pipe, mode, pseudo)]
     best, candidates = choose_associator(cached, frames, c.associators, c.fill_gaps,
                                          c.association_choice, c.smooth_seconds)
