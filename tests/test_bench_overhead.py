@@ -6,6 +6,7 @@ prefetching loop's equal tracks."""
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 from helpers import load_bench, run_bench
@@ -45,3 +46,16 @@ def test_track_speed_smoke(tmp_path, capsys):
                                           "bf16 + prefetch + flip test", "default (no embedding head)"}
     text = capsys.readouterr().out
     assert "identical to fp32" in text and "(with the embedding head): yes" in text
+
+
+def test_suite_cost_prints_the_duration_and_the_peak_memory(capsys):
+    from helpers import load_bench
+
+    suite_cost = load_bench("suite_cost")
+    assert suite_cost.main(["--", "tests/test_progress.py", "-k", "each_bar_is_one_line"]) == 0
+    pytest_out, out = capsys.readouterr().out.split("== suite cost", 1)
+    assert "1 passed" in pytest_out and "peak memory raised by (MB)" in pytest_out
+    seconds = float(re.search(r"wall time: (\d+) s", out).group(1))
+    peak = float(re.search(r"peak resident memory: (\d+) MB", out).group(1))
+    assert 0 < seconds < 600 and peak > 50      # MB: a Python process with pytest loaded
+    assert re.search(r"load average \(1 min\) before / after: [\d.]+ / [\d.]+", out)

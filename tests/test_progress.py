@@ -46,3 +46,44 @@ def test_a_terminal_gets_tqdm_and_disabled_bars_stay_silent(monkeypatch, capsys,
     assert isinstance(quiet, tqdm)
     list(quiet)
     assert capsys.readouterr().err == ""
+
+
+def test_step_clock_scales_the_reference_by_this_machines_pace():
+    from pstrack.pipeline.eta import StepClock
+
+    lines = []
+    clock = StepClock({"synth": 10.0, "train": 30.0, "track": 20.0}, "a 2-core CPU", log=lines.append)
+    assert clock.expected == 60.0 and clock.left() == 60.0
+    clock.announce()
+    assert lines[-1].startswith("expected runtime: about 1.0 min (a 2-core CPU)")
+    clock("synth", 0.0, True)                 # skipped: done, but no pace from it
+    assert clock.left() == 50.0
+    clock("train", 60.0, False)               # twice the reference's time here
+    assert clock.left() == 40.0
+    assert lines[-1].startswith("[train] step 2/3 after ") and lines[-1].endswith("about 40 s left")
+
+
+def test_the_step_cache_reports_each_step_run_or_skipped(tmp_path):
+    from pstrack.pipeline.cache import StepCache
+
+    seen = []
+    record = {"schema": 2, "settings": {}, "inputs": {}}
+    for _ in range(2):
+        cache = StepCache(tmp_path, lambda line: None, on_step=lambda *a: seen.append(a))
+        cache.start_pass(checking=False)
+        assert cache.run("a", lambda: 1, lambda: record) == 1
+    assert [(name, skipped) for name, _, skipped in seen] == [("a", False), ("a", True)]
+    assert seen[1][1] == seen[0][1]            # the skipped step reports its recorded time
+
+
+def test_the_synthetic_demo_has_a_clock_and_your_data_none():
+    import argparse
+
+    from pstrack.commands.demo import REFERENCE_STEPS, demo_clock
+
+    args = argparse.Namespace(data=None, epochs=12, seed=0)
+    clock = demo_clock(args)
+    assert set(clock.reference) == set(REFERENCE_STEPS)
+    assert clock.reference["train_box"] == 2 * REFERENCE_STEPS["train_box"]     # twice the epochs
+    assert clock.reference["track_box"] == REFERENCE_STEPS["track_box"]
+    assert demo_clock(argparse.Namespace(data="videos", epochs=None, seed=0)) is None

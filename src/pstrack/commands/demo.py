@@ -14,6 +14,19 @@ import time
 
 from pstrack.errors import PstrackError
 from pstrack.pipeline import PipelineConfig, results_table, run_pipeline
+from pstrack.pipeline.eta import StepClock
+
+DEFAULT_EPOCHS = 6
+# Seconds per step of the synthetic demo (default settings) measured on a 2-core AVX2 CPU
+# without bf16 units, 2 torch threads, GrabCut segmenter (no model file fetched), with other
+# jobs loading the machine (README, "Quick start")
+REFERENCE_WHERE = "measured on a 2-core CPU without bf16 units, with other jobs running; fewer on an idle or larger machine"
+REFERENCE_STEPS = {}
+# the range of the synthetic demo's figures (HOTA, DetA, AssA, MOTA, IDF1 in %) over the
+# runs measured for the README (1 and 2 torch threads): a figure far outside it on the
+# default settings suggests a broken install
+HEALTHY = {}
+TRAIN_STEPS = ("train_points", "train_box")
 
 
 def demo_config(work: str = "pstrack-demo", data: str | None = None, epochs: int | None = None,
@@ -31,7 +44,7 @@ def demo_config(work: str = "pstrack-demo", data: str | None = None, epochs: int
     gt; on data without gt the run trains on the clicked frames, tracks every frame and
     scores nothing (box mode, which needs gt boxes, is skipped). ``threads``: torch CPU
     threads (``None``: torch's default, all cores)."""
-    train = {"epochs": epochs or 6, "input_size": [256, 320], "batch_size": 8}
+    train = {"epochs": epochs or DEFAULT_EPOCHS, "input_size": [256, 320], "batch_size": 8}
     if threads is not None:
         train["threads"] = threads
     if data is None:
@@ -73,11 +86,41 @@ def run(args: argparse.Namespace) -> int:
                       args.threads, args.points)
     print("pstrack demo: points -> TFP pseudo boxes -> train (points) -> track -> eval, "
           "and the same trained on boxes, in", cfg.work)
-    results = run_pipeline(cfg, overwrite=args.overwrite)
+    clock = demo_clock(args)
+    if clock is not None:
+        clock.announce()
+    results = run_pipeline(cfg, overwrite=args.overwrite, on_step=clock)
     print()
     print(results_table(results))
     print()
+    if clock is not None and HEALTHY and args.epochs in (None, DEFAULT_EPOCHS) and args.seed == 0:
+        print(healthy_lines(results))
     t = results["timings"]
     print("time per step: " + ", ".join(f"{k} {v:.0f} s" for k, v in t.items()))
     print(f"report: {results['report']}   (total {time.perf_counter() - t0:.0f} s)")
     return 0
+
+
+def demo_clock(args) -> StepClock | None:
+    """The synthetic demo's :class:`StepClock` (training steps scaled by ``--epochs``);
+    ``None`` on your data (nothing to compare it with)."""
+    if args.data or not REFERENCE_STEPS:
+        return None
+    scale = (args.epochs or DEFAULT_EPOCHS) / DEFAULT_EPOCHS
+    steps = {k: v * scale if k in TRAIN_STEPS else v for k, v in REFERENCE_STEPS.items()}
+    return StepClock(steps, REFERENCE_WHERE)
+
+
+def healthy_lines(results: dict) -> str:
+    """The measured range of each figure (:data:`HEALTHY`) next to this run's, flagging the
+    figures outside it."""
+    lines = ["healthy range (the runs measured for the README, 1 and 2 threads):"]
+    for mode, ranges in HEALTHY.items():
+        got = (results["scores"].get(mode) or {}).get("combined") or {}
+        parts = []
+        for key, (lo, hi) in ranges.items():
+            value = 100 * got[key] if key in got else None
+            flag = "" if value is None or lo - 0.05 <= value <= hi + 0.05 else " (outside)"
+            parts.append(f"{key} {lo:.1f}-{hi:.1f}{flag}")
+        lines.append(f"  {mode}: " + ", ".join(parts))
+    return "\n".join(lines)

@@ -50,11 +50,13 @@ __all__ = ["METRIC_KEYS", "RUN_ONLY", "Pipeline", "PipelineConfig", "pseudo_defa
            "run_pipeline", "write_pipeline_report"]
 
 
-def run_pipeline(cfg: PipelineConfig, log=None, overwrite: bool = False) -> dict:
+def run_pipeline(cfg: PipelineConfig, log=None, overwrite: bool = False, on_step=None) -> dict:
     """Run (or resume) the pipeline of ``cfg``; write ``results.json`` and ``report.html``
     into ``cfg.work`` and return the results (with the report's path under ``report``).
-    ``overwrite``: redo the steps made from other settings or inputs instead of stopping."""
-    pipe = Pipeline(cfg, log, overwrite)
+    ``overwrite``: redo the steps made from other settings or inputs instead of stopping.
+    ``on_step(name, seconds, skipped)``: called after each step (e.g. a
+    :class:`~pstrack.pipeline.eta.StepClock`)."""
+    pipe = Pipeline(cfg, log, overwrite, on_step)
     results = pipe.run()
     results["report"] = str(write_pipeline_report(pipe, results))
     return results

@@ -32,10 +32,12 @@ RESTART = "rerun with --overwrite to redo what changed, or use a new work folder
 class StepCache:
     """The finished steps of ``folder`` (module doc). ``log``: one line per step event."""
 
-    def __init__(self, folder: str | Path, log: Callable[[str], Any], overwrite: bool = False):
+    def __init__(self, folder: str | Path, log: Callable[[str], Any], overwrite: bool = False,
+                 on_step: Callable[[str, float, bool], Any] | None = None):
         self.folder = Path(folder)
         self.log = log
         self.overwrite = overwrite
+        self.on_step = on_step                      # (name, seconds, skipped) after each step of the run pass
         self.checking = False
         self.records: dict[str, dict] = {}          # this pass: step -> its record
         self.timings: dict[str, float] = {}         # step -> seconds (as recorded when skipped)
@@ -71,6 +73,8 @@ class StepCache:
                 self.timings[name] = info.get("seconds", 0.0)
                 if not self.checking:
                     self.log(f"[{name}] done before, skipped ({marker})")
+                    if self.on_step:
+                        self.on_step(name, self.timings[name], True)
                 return info.get("result")
             if not self.overwrite:
                 self._refuse(name, found, record, marker)
@@ -86,6 +90,8 @@ class StepCache:
         atomic_write_text(marker, json.dumps({"seconds": seconds, "result": result, "record": record},
                                              indent=1))
         self.log(f"[{name}] finished in {seconds:.1f} s")
+        if self.on_step:
+            self.on_step(name, seconds, False)
         return result
 
     @staticmethod

@@ -40,11 +40,12 @@ class Pipeline(RunData):
     make: a difference stops the run with one line naming it, unless ``overwrite`` (the
     steps that differ, and those after them, are redone; matching work is kept)."""
 
-    def __init__(self, cfg: PipelineConfig, log=None, overwrite: bool = False):
+    def __init__(self, cfg: PipelineConfig, log=None, overwrite: bool = False, on_step=None):
         super().__init__(cfg)
         self.log = log or logger.info          # progress lines: the "pstrack" logger by default
         self.overwrite = overwrite
-        self.cache = StepCache(self.work / "steps", self.log, overwrite)
+        # on_step(name, seconds, skipped): called after each step of the run (a clock's hook)
+        self.cache = StepCache(self.work / "steps", self.log, overwrite, on_step)
 
     @property
     def timings(self) -> dict[str, float]:
