@@ -117,6 +117,25 @@ def test_video_cache_is_bounded(tmp_path, monkeypatch):
     assert seq.frame(1).shape == (48, 64, 3)     # evicted frame decodes again
 
 
+def test_a_sequence_gone_takes_its_frames_out_of_the_shared_cache(tmp_path, monkeypatch):
+    import gc
+
+    import pstrack.data.sequence as sequence
+
+    monkeypatch.setattr(sequence, "_SHARED_CACHE", None)
+    keep = open_sequence(make_sequence(tmp_path, "keep", frames=3))
+    gone = open_sequence(make_sequence(tmp_path, "gone", frames=3))
+    for k in (1, 2, 3):
+        keep.frame(k), gone.frame(k)
+    cache = sequence.shared_frame_cache()
+    assert cache.nbytes == 6 * 48 * 64 * 3
+    del gone
+    gc.collect()
+    # nothing could read them again (a sequence opened anew gets a new key)
+    assert cache.nbytes == 3 * 48 * 64 * 3 and len(cache._items) == 3
+    assert keep.frame(2) is cache.get((keep._key, 2))
+
+
 # -- points -----------------------------------------------------------------------------
 def test_points_are_exact_centres(tmp_path):
     gt = read_mot(make_sequence(tmp_path) / "gt" / "gt.txt")

@@ -19,6 +19,7 @@ import functools
 import itertools
 import math
 import os
+import weakref
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -66,6 +67,11 @@ class FrameCache:
         while self._bytes > self.max_bytes:
             _, old = self._items.popitem(last=False)
             self._bytes -= old.nbytes
+
+    def drop_owner(self, owner) -> None:
+        """Forget the frames under keys ``(owner, frame)`` (a closed sequence's)."""
+        for k in [k for k in self._items if isinstance(k, tuple) and k and k[0] == owner]:
+            self._bytes -= self._items.pop(k).nbytes
 
 
 _SHARED_CACHE: FrameCache | None = None
@@ -227,6 +233,8 @@ class Sequence:
         # this object's part of the shared cache: a fresh key per opened sequence, so a
         # folder rewritten and opened again never gets the old frames
         self._key = (str(self.path), next(_OPENED))
+        # nothing reads those frames once this object is gone: they leave the cache with it
+        weakref.finalize(self, self._cache.drop_owner, self._key)
 
     # -- frames -----------------------------------------------------------------------
     @property
