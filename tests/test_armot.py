@@ -270,6 +270,7 @@ def matched(model, clip, clip_t):
     return (out["embeddings"][rows, q], out["pred_boxes"][rows, q], index >= 0, out["fmap"], ids)
 
 
+@pytest.mark.slow
 def test_overfit_loss_falls_and_the_decoder_gives_the_identities_back():
     torch.manual_seed(0)
     cfg = tiny_config(traj_occlusion_p=0.0, traj_switch_p=0.0, id_groups=8, grad_frames=2, memory_frames=2,
@@ -321,6 +322,7 @@ def test_overfit_loss_falls_and_the_decoder_gives_the_identities_back():
             assert len(set(seen.values())) == len(seen) == len(ids)
 
 
+@pytest.mark.slow
 def test_cli_train_then_track_without_gt(tmp_path, capsys):
     import yaml
     from test_train import _labelled_dataset

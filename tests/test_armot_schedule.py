@@ -59,6 +59,7 @@ def first_steps(changes: dict | None = None, steps: int = STEPS, verbose: bool =
     return model.eval(), losses, clips, targets, cfg
 
 
+@pytest.mark.slow
 @pytest.mark.usefixtures("one_torch_thread")
 def test_tiny_schedule_first_steps_loss_falls_id_below_chance_and_detections_appear():
     model, losses, clips, targets, cfg = first_steps()

@@ -30,6 +30,7 @@ STEPS = 60
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode", ["box"])     # points mode: the same loop (kept out for time)
 def test_tiny_schedule_first_steps_loss_falls_and_detections_appear(mode):
     schedule = yaml.safe_load(TINY.read_text())

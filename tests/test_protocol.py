@@ -205,6 +205,7 @@ def test_overlapping_ranges_refused_by_the_pipeline_and_the_commands(tmp_path, c
     assert "leave no frames to score" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_refit_retrains_on_fit_and_validation_frames_with_the_choices_fixed(tmp_path):
     from pstrack.pipeline import Pipeline, PipelineConfig
 
@@ -234,6 +235,7 @@ def test_refit_retrains_on_fit_and_validation_frames_with_the_choices_fixed(tmp_
     assert again["scores"]["box"]["combined"] == results["scores"]["box"]["combined"]
 
 
+@pytest.mark.slow
 def test_validation_chooses_the_associator_before_the_scored_frames_are_read(tmp_path):
     from pstrack.pipeline import Pipeline, PipelineConfig
 

@@ -189,6 +189,7 @@ def test_two_fresh_processes_train_bit_identical_weights(dataset, straight_run, 
     assert (again / "losses.csv").read_text() == (straight_run / "losses.csv").read_text()
 
 
+@pytest.mark.slow
 def test_interrupted_run_resumes_exactly(dataset, straight_run, tmp_path, monkeypatch):
     _no_gt(monkeypatch)
     out = tmp_path / "resumed"
@@ -280,6 +281,7 @@ def test_training_amp_auto_is_bf16_only_on_a_cpu_with_bf16_units(monkeypatch, ha
         amp_dtype("float8", "cpu")
 
 
+@pytest.mark.slow
 def test_ddp_two_processes_on_cpu(dataset, tmp_path):
     out = tmp_path / "ddp"
     cfg_file = tmp_path / "tiny.yaml"
@@ -381,6 +383,7 @@ def test_motip_thresholds_refused_for_dense_runs():
         TrainConfig(arch="detr")
 
 
+@pytest.mark.slow
 def test_motip_interrupted_run_resumes_exactly(motip_data, tmp_path, monkeypatch):
     _no_gt(monkeypatch)
     over = dict(data=str(motip_data / "nogt"), points=str(motip_data / "points"),
