@@ -60,7 +60,8 @@ def test_step_clock_scales_the_reference_by_this_machines_pace():
     assert clock.left() == 50.0
     clock("train", 60.0, False)               # twice the reference's time here
     assert clock.left() == 40.0
-    assert lines[-1].startswith("[train] step 2/3 after ") and lines[-1].endswith("about 40 s left")
+    assert lines[-1].startswith("[train] CPU ") and lines[-1].endswith("step 2/3, about 40 s left")
+    assert set(clock.cpu) == {"train"} and clock.cpu["train"] >= 0
 
 
 def test_the_step_cache_reports_each_step_run_or_skipped(tmp_path):

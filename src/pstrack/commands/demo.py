@@ -22,10 +22,6 @@ DEFAULT_EPOCHS = 6
 # jobs loading the machine (README, "Quick start")
 REFERENCE_WHERE = "measured on a 2-core CPU without bf16 units, with other jobs running; fewer on an idle or larger machine"
 REFERENCE_STEPS = {}
-# the range of the synthetic demo's figures (HOTA, DetA, AssA, MOTA, IDF1 in %) over the
-# runs measured for the README (1 and 2 torch threads): a figure far outside it on the
-# default settings suggests a broken install
-HEALTHY = {}
 TRAIN_STEPS = ("train_points", "train_box")
 
 
@@ -87,16 +83,16 @@ def run(args: argparse.Namespace) -> int:
     print("pstrack demo: points -> TFP pseudo boxes -> train (points) -> track -> eval, "
           "and the same trained on boxes, in", cfg.work)
     clock = demo_clock(args)
-    if clock is not None:
+    if clock is not None and clock.reference:
         clock.announce()
     results = run_pipeline(cfg, overwrite=args.overwrite, on_step=clock)
     print()
     print(results_table(results))
     print()
-    if clock is not None and HEALTHY and args.epochs in (None, DEFAULT_EPOCHS) and args.seed == 0:
-        print(healthy_lines(results))
     t = results["timings"]
     print("time per step: " + ", ".join(f"{k} {v:.0f} s" for k, v in t.items()))
+    if clock is not None and clock.cpu:
+        print("CPU time per step: " + ", ".join(f"{k} {v:.0f} s" for k, v in clock.cpu.items()))
     print(f"report: {results['report']}   (total {time.perf_counter() - t0:.0f} s)")
     return 0
 
@@ -104,23 +100,9 @@ def run(args: argparse.Namespace) -> int:
 def demo_clock(args) -> StepClock | None:
     """The synthetic demo's :class:`StepClock` (training steps scaled by ``--epochs``);
     ``None`` on your data (nothing to compare it with)."""
-    if args.data or not REFERENCE_STEPS:
+    if args.data:
         return None
     scale = (args.epochs or DEFAULT_EPOCHS) / DEFAULT_EPOCHS
     steps = {k: v * scale if k in TRAIN_STEPS else v for k, v in REFERENCE_STEPS.items()}
     return StepClock(steps, REFERENCE_WHERE)
 
-
-def healthy_lines(results: dict) -> str:
-    """The measured range of each figure (:data:`HEALTHY`) next to this run's, flagging the
-    figures outside it."""
-    lines = ["healthy range (the runs measured for the README, 1 and 2 threads):"]
-    for mode, ranges in HEALTHY.items():
-        got = (results["scores"].get(mode) or {}).get("combined") or {}
-        parts = []
-        for key, (lo, hi) in ranges.items():
-            value = 100 * got[key] if key in got else None
-            flag = "" if value is None or lo - 0.05 <= value <= hi + 0.05 else " (outside)"
-            parts.append(f"{key} {lo:.1f}-{hi:.1f}{flag}")
-        lines.append(f"  {mode}: " + ", ".join(parts))
-    return "\n".join(lines)

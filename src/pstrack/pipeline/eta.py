@@ -1,13 +1,21 @@
 """How long a pipeline run should take, and how long it has left, from a reference run's
 step times: :class:`StepClock` prints the expected total before the run and, after each
 step, the time left, the reference's remaining steps scaled by how this machine compares
-with the reference on the steps run so far.
+with the reference on the steps run so far, and the step's CPU time (on a busy machine a
+better guide to an idle machine's time than the wall clock).
 """
 
 from __future__ import annotations
 
+import os
 import time
 from typing import Callable
+
+
+def cpu_seconds() -> float:
+    """CPU seconds (user + system) of this process and its finished children so far."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
 
 
 def minutes(seconds: float) -> str:
@@ -26,7 +34,9 @@ class StepClock:
         self.log = log
         self.done: dict[str, float] = {}           # step -> seconds here (run, not skipped)
         self.finished: set[str] = set()
+        self.cpu: dict[str, float] = {}            # step -> CPU seconds here (run, not skipped)
         self.t0 = time.perf_counter()
+        self._cpu0 = cpu_seconds()
 
     @property
     def expected(self) -> float:
@@ -48,9 +58,14 @@ class StepClock:
 
     def __call__(self, name: str, seconds: float, skipped: bool) -> None:
         self.finished.add(name)
+        now = cpu_seconds()
         if not skipped:
             self.done[name] = seconds
-        total = len(self.reference)
-        k = len(self.finished & set(self.reference))
-        self.log(f"[{name}] step {k}/{total} after {minutes(time.perf_counter() - self.t0)}; "
-                 f"about {minutes(self.left())} left")
+            self.cpu[name] = now - self._cpu0
+        self._cpu0 = now
+        parts = [f"CPU {minutes(self.cpu[name])}"] if name in self.cpu else ["done before"]
+        parts.append(f"{minutes(time.perf_counter() - self.t0)} since the start")
+        if name in self.reference:
+            k = len(self.finished & set(self.reference))
+            parts.append(f"step {k}/{len(self.reference)}, about {minutes(self.left())} left")
+        self.log(f"[{name}] " + "; ".join(parts))
