@@ -80,9 +80,9 @@ def test_the_step_cache_reports_each_step_run_or_skipped(tmp_path):
 def test_the_synthetic_demo_has_a_clock_and_your_data_none():
     import argparse
 
-    from pstrack.commands.demo import REFERENCE_STEPS, demo_clock
+    from pstrack.commands.demo import REFERENCE_EPOCHS, REFERENCE_STEPS, demo_clock
 
-    args = argparse.Namespace(data=None, epochs=12, seed=0)
+    args = argparse.Namespace(data=None, epochs=2 * REFERENCE_EPOCHS, seed=0)
     clock = demo_clock(args)
     assert set(clock.reference) == set(REFERENCE_STEPS)
     assert clock.reference["train_box"] == 2 * REFERENCE_STEPS["train_box"]     # twice the epochs

@@ -17,11 +17,15 @@ from pstrack.pipeline import PipelineConfig, results_table, run_pipeline
 from pstrack.pipeline.eta import StepClock
 
 DEFAULT_EPOCHS = 6
-# Seconds per step of the synthetic demo (default settings) measured on a 2-core AVX2 CPU
-# without bf16 units, 2 torch threads, GrabCut segmenter (no model file fetched), with other
-# jobs loading the machine (README, "Quick start")
-REFERENCE_WHERE = "measured on a 2-core CPU without bf16 units, with other jobs running; fewer on an idle or larger machine"
-REFERENCE_STEPS = {}
+# Wall seconds per step of the synthetic demo at --epochs 1 (REFERENCE_EPOCHS), default
+# threads, GrabCut segmenter (no model file fetched), on a 2-core AVX2 CPU without bf16 units
+# while other jobs loaded it (load 5-7; README, "Quick start"); the training steps are scaled
+# by the epochs asked for
+REFERENCE_WHERE = ("measured on a 2-core CPU without bf16 units while other jobs ran; "
+                   "less on an idle machine, one with bf16 units or more cores")
+REFERENCE_EPOCHS = 1
+REFERENCE_STEPS = {"synth": 7.0, "points": 0.1, "pseudo": 11.0, "pseudo_picture": 7.0, "train_points": 467.0,
+                   "track_points": 45.0, "train_box": 295.0, "track_box": 46.0}
 TRAIN_STEPS = ("train_points", "train_box")
 
 
@@ -102,7 +106,7 @@ def demo_clock(args) -> StepClock | None:
     ``None`` on your data (nothing to compare it with)."""
     if args.data:
         return None
-    scale = (args.epochs or DEFAULT_EPOCHS) / DEFAULT_EPOCHS
+    scale = (args.epochs or DEFAULT_EPOCHS) / REFERENCE_EPOCHS
     steps = {k: v * scale if k in TRAIN_STEPS else v for k, v in REFERENCE_STEPS.items()}
     return StepClock(steps, REFERENCE_WHERE)
 
