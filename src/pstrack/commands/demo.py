@@ -14,6 +14,19 @@ import time
 
 from pstrack.errors import PstrackError
 from pstrack.pipeline import PipelineConfig, results_table, run_pipeline
+from pstrack.pipeline.eta import StepClock
+
+DEFAULT_EPOCHS = 6
+# Wall seconds per step of the synthetic demo at --epochs 1 (REFERENCE_EPOCHS), default
+# threads, GrabCut segmenter (no model file fetched), on a 2-core AVX2 CPU without bf16 units
+# while other jobs loaded it (load 5-7; README, "Quick start"); the training steps are scaled
+# by the epochs asked for
+REFERENCE_WHERE = ("measured on a 2-core CPU without bf16 units while other jobs ran; "
+                   "less on an idle machine, one with bf16 units or more cores")
+REFERENCE_EPOCHS = 1
+REFERENCE_STEPS = {"synth": 7.0, "points": 0.1, "pseudo": 11.0, "pseudo_picture": 7.0, "train_points": 467.0,
+                   "track_points": 45.0, "train_box": 295.0, "track_box": 46.0}
+TRAIN_STEPS = ("train_points", "train_box")
 
 
 def demo_config(work: str = "pstrack-demo", data: str | None = None, epochs: int | None = None,
@@ -31,7 +44,7 @@ def demo_config(work: str = "pstrack-demo", data: str | None = None, epochs: int
     gt; on data without gt the run trains on the clicked frames, tracks every frame and
     scores nothing (box mode, which needs gt boxes, is skipped). ``threads``: torch CPU
     threads (``None``: torch's default, all cores)."""
-    train = {"epochs": epochs or 6, "input_size": [256, 320], "batch_size": 8}
+    train = {"epochs": epochs or DEFAULT_EPOCHS, "input_size": [256, 320], "batch_size": 8}
     if threads is not None:
         train["threads"] = threads
     if data is None:
@@ -73,11 +86,27 @@ def run(args: argparse.Namespace) -> int:
                       args.threads, args.points)
     print("pstrack demo: points -> TFP pseudo boxes -> train (points) -> track -> eval, "
           "and the same trained on boxes, in", cfg.work)
-    results = run_pipeline(cfg, overwrite=args.overwrite)
+    clock = demo_clock(args)
+    if clock is not None and clock.reference:
+        clock.announce()
+    results = run_pipeline(cfg, overwrite=args.overwrite, on_step=clock)
     print()
     print(results_table(results))
     print()
     t = results["timings"]
     print("time per step: " + ", ".join(f"{k} {v:.0f} s" for k, v in t.items()))
+    if clock is not None and clock.cpu:
+        print("CPU time per step: " + ", ".join(f"{k} {v:.0f} s" for k, v in clock.cpu.items()))
     print(f"report: {results['report']}   (total {time.perf_counter() - t0:.0f} s)")
     return 0
+
+
+def demo_clock(args) -> StepClock | None:
+    """The synthetic demo's :class:`StepClock` (training steps scaled by ``--epochs``);
+    ``None`` on your data (nothing to compare it with)."""
+    if args.data:
+        return None
+    scale = (args.epochs or DEFAULT_EPOCHS) / REFERENCE_EPOCHS
+    steps = {k: v * scale if k in TRAIN_STEPS else v for k, v in REFERENCE_STEPS.items()}
+    return StepClock(steps, REFERENCE_WHERE)
+

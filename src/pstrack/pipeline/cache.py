@@ -38,7 +38,8 @@ class StepCache:
     """The finished steps of ``folder`` (module doc). ``log``: one line per step event."""
 
     def __init__(self, folder: str | Path, log: Callable[[str], Any], overwrite: bool = False,
-                 outputs_root: str | Path | None = None, ignore: tuple[str, ...] = ()):
+                 outputs_root: str | Path | None = None, ignore: tuple[str, ...] = (),
+                 on_step: Callable[[str, float, bool], Any] | None = None):
         self.folder = Path(folder)
         self.log = log
         self.overwrite = overwrite
@@ -46,6 +47,7 @@ class StepCache:
         # entries named in ``ignore`` (and this cache's own folder) are no step's output
         self.root = Path(outputs_root) if outputs_root is not None else None
         self.ignore = frozenset(ignore) | ({self.folder.name} if self.root is not None else frozenset())
+        self.on_step = on_step                      # (name, seconds, skipped) after each step of the run pass
         self.checking = False
         self.records: dict[str, dict] = {}          # this pass: step -> its record
         self.timings: dict[str, float] = {}         # step -> seconds (as recorded when skipped)
@@ -82,6 +84,8 @@ class StepCache:
                 self.timings[name] = info.get("seconds", 0.0)
                 if not self.checking:
                     self.log(f"[{name}] done before, skipped ({marker})")
+                    if self.on_step:
+                        self.on_step(name, self.timings[name], True)
                 return info.get("result")
             if not self.overwrite:
                 if changed is not None:
@@ -105,6 +109,8 @@ class StepCache:
             self._reseal_others(name, info["outputs"], removed)
         atomic_write_text(marker, json.dumps(info, indent=1))
         self.log(f"[{name}] finished in {seconds:.1f} s")
+        if self.on_step:
+            self.on_step(name, seconds, False)
         return result
 
     def _changed_output(self, info: dict) -> str | None:
