@@ -47,7 +47,7 @@ from pstrack.data.groundtruth import read_gt
 from pstrack.data.sequence import open_sequence
 from pstrack.eval.pseudo_quality import pseudo_quality
 from pstrack.labels.points import synthesize_points
-from pstrack.pseudo.background import sequence_background
+from pstrack.pseudo.background import background_model
 from pstrack.pseudo.labelling import (
     PseudoConfig,
     gate_background,
@@ -118,14 +118,15 @@ def run_tfp(seq, pts, over: dict, template=None):
     cfg = PseudoConfig(**{k: v for k, v in over.items() if not k.startswith("_")})
     key = (str(seq.path), cfg.background_samples, cfg.motion_threshold)
     if cfg.motion == "off":
-        bg = None
+        bg, threshold = None, None
     else:
         if key not in _BACKGROUNDS:
-            _BACKGROUNDS[key] = sequence_background(seq, cfg.background_samples, cfg.motion_threshold)
-        bg = _BACKGROUNDS[key]
-    bg, _ = gate_background(cfg, seq.frame, pts, bg)
+            _BACKGROUNDS[key] = background_model(seq, cfg.background_samples, cfg.motion_threshold)
+        model = _BACKGROUNDS[key]
+        bg, threshold = (model.image if model.static else None), model.threshold
+    bg, _ = gate_background(cfg, seq.frame, pts, bg, threshold)
     seg = make_segmenter(cfg)
-    seg.set_background(bg)
+    seg.set_background(bg, threshold)
     tfp = TFP(seg, tfp_config(cfg), template)
     return tfp.run(seq.frame, pts, seq.width, seq.height), tfp
 
@@ -413,12 +414,13 @@ def main(argv=None) -> int:
         pts = synthesize_points(gt, seq.width, seq.height, args.noise, np.random.default_rng(0))
         t0 = time.perf_counter()
         base = PseudoConfig()
-        bg = sequence_background(seq, base.background_samples, base.motion_threshold)
+        model = background_model(seq, base.background_samples, base.motion_threshold)
+        bg = model.image if model.static else None
         t_bg = time.perf_counter() - t0
         for label, over in VARIANTS.items():
             cfg = PseudoConfig(**over)
             seg = make_segmenter(cfg)
-            seg.set_background(bg)
+            seg.set_background(bg, model.threshold)
             t1 = time.perf_counter()
             tfp = TFP(seg, tfp_config(cfg))
             table = tfp.run(seq.frame, pts, seq.width, seq.height)

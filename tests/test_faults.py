@@ -196,7 +196,7 @@ def test_2_changed_points_are_noticed(ds, tmp_path, capsys):
     assert (out / "synth-002.txt").read_bytes() == (ds / "pseudo" / "synth-002.txt").read_bytes()
     assert (out / "synth-001.txt").read_bytes() != (ds / "pseudo" / "synth-001.txt").read_bytes()
     # settings changed: named with old and new value
-    fails(capsys, pseudo_args(ds, out, pts, "--tau-dist", "12"), "tau_dist: 80.0 -> 12.0", unchanged=[out])
+    fails(capsys, pseudo_args(ds, out, pts, "--tau-dist", "12"), "tau_dist: None -> 12.0", unchanged=[out])
 
 
 def test_2b_a_file_without_record_is_not_taken_as_done(ds, tmp_path, capsys):

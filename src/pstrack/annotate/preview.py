@@ -74,11 +74,14 @@ class CachingSegmenter(Segmenter):
         self._cache: OrderedDict = OrderedDict()
         self._recent: dict[int, list] = {}   # frame -> [(point, negatives, (box, score))] without box
 
-    def set_background(self, background) -> None:
+    def set_background(self, background, threshold: float | None = None) -> None:
         if hasattr(self.inner, "set_background"):
-            self.inner.set_background(background)
+            self.inner.set_background(background, threshold)
         self._cache.clear()
         self._recent.clear()
+
+    def expected_height(self, point, image_height: int) -> float:
+        return self.inner.expected_height(point, image_height)
 
     def _near(self, p: Prompt):
         """A cached first-pass result of this frame whose point and negatives lie within
@@ -179,14 +182,16 @@ class FramePreview:
     def _ensure_background(self) -> None:
         if self._background_ready:
             return
-        from pstrack.pseudo.background import sequence_background
+        from pstrack.pseudo.background import background_model
 
-        bg = None
+        bg = threshold = None
         if self.cfg.motion != "off":
-            bg = sequence_background(self.seq, self.cfg.background_samples, self.cfg.motion_threshold)
+            model = background_model(self.seq, self.cfg.background_samples, self.cfg.motion_threshold,
+                                     noise_factor=self.cfg.motion_noise_factor)
+            bg, threshold = (model.image if model.static else None), model.threshold
             if bg is None and self.cfg.motion == "on":
                 warn(f"{self.seq.name}: the camera does not look static; GrabCut runs without motion cue")
-        self.segmenter.set_background(bg)
+        self.segmenter.set_background(bg, threshold)
         self._background_ready = True
 
     def boxes(self, points: PointTable, k: int) -> dict:

@@ -50,7 +50,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="do not prompt with neighbours' points")
     adv.add_argument("--no-prior", dest="prior", action="store_const", const=False, default=None,
                    help="no Kalman motion prior")
-    adv.add_argument("--tau-dist", type=float, default=None, help="negatives: neighbours nearer than this (pixels)")
+    adv.add_argument("--tau-dist", type=float, default=None,
+                     help="negatives: neighbours nearer than this (pixels; default: one person height, "
+                          "the prompt's prior box or the segmenter's size at the click)")
+    adv.add_argument("--motion-threshold", dest="motion_threshold", type=float, default=None,
+                     help="GrabCut's motion cue: grey levels that count as moving (default: 22 times "
+                          "the background's noise level)")
     adv.add_argument("--max-negatives", type=int, default=None, help="negatives: at most this many (0: all)")
     adv.add_argument("--motion", choices=("auto", "on", "off"), default=None, help="GrabCut's motion cue")
     adv.add_argument("--denoise", choices=("auto", "on", "off"), default=None,
@@ -94,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
         return run_fixed(args)
     overrides = {k: getattr(args, k, None) for k in
                  ("data", "points", "out", "segmenter", "segmenter_weights", "segmenter_threads", "checkpoint", "workers", "mode", "negatives",
-                  "prior", "tau_dist", "max_negatives", "motion", "denoise", "click_noise_px", "scene_prior",
+                  "prior", "tau_dist", "max_negatives", "motion", "motion_threshold", "denoise", "click_noise_px", "scene_prior",
                   "size_template", "device")}
     cfg = resolve_config(PseudoConfig, args.config, overrides)
     shard = parse_shard(getattr(args, "shard", None))

@@ -48,7 +48,7 @@ from pstrack.fingerprint import (
 from pstrack.labels.points import load_sequence_points, points_path
 from pstrack.labels.pseudo_boxes import pseudo_path, write_pseudo
 from pstrack.locks import folder_lock, refuse_input_as_output
-from pstrack.pseudo.background import clicks_on_motion, sequence_background
+from pstrack.pseudo.background import NOISE_FACTOR, background_model, clicks_on_motion
 from pstrack.pseudo.segmenters import SEGMENTERS, build_segmenter
 from pstrack.pseudo.tfp import TFP, TFPConfig
 
@@ -80,7 +80,9 @@ class PseudoConfig(TFPConfig):
         workers: processes (sequences are split across them).
         motion: GrabCut's motion cue from a median background: ``auto`` (when the camera
             looks static), ``on`` (warn when it does not) or ``off``.
-        motion_threshold: grey levels (0-255) that count as moving.
+        motion_threshold: grey levels (0-255) that count as moving; ``None`` (default; 30
+            before): ``motion_noise_factor`` (22) times the background's noise level
+            (:func:`~pstrack.pseudo.background.background_model`).
         motion_min_clicks: with ``motion: auto``, the background is used only when at least
             this share of the clicks falls on moving pixels
             (:func:`~pstrack.pseudo.background.clicks_on_motion`; 0: no check).
@@ -104,7 +106,8 @@ class PseudoConfig(TFPConfig):
     device: str = "auto"
     workers: int = 1
     motion: str = "auto"
-    motion_threshold: float = 30.0
+    motion_threshold: float | None = None
+    motion_noise_factor: float = NOISE_FACTOR
     motion_min_clicks: float = 0.25
     background_samples: int = 30
     grabcut_iterations: int = 3
@@ -129,8 +132,8 @@ class PseudoConfig(TFPConfig):
             problems.append(f"segmenter_threads must be at least 1, not {self.segmenter_threads!r}")
         if self.workers < 1:
             problems.append(f"workers must be at least 1, not {self.workers!r}")
-        for key in ("tau_dist", "max_negatives", "size_window", "max_gap", "min_box_area",
-                    "motion_threshold", "denoise_min_px", "denoise_accel_px"):
+        for key in ("max_negatives", "size_window", "max_gap", "motion_noise_factor",
+                    "denoise_min_px", "denoise_accel_px"):
             if getattr(self, key) < 0:
                 problems.append(f"{key} must be >= 0, not {getattr(self, key)!r}")
         for key in ("negative_core", "max_box_fraction", "fail_score", "no_prior_iou"):
@@ -138,6 +141,9 @@ class PseudoConfig(TFPConfig):
                 problems.append(f"{key} must be in [0, 1], not {getattr(self, key)!r}")
         if self.background_samples < 1 or self.grabcut_iterations < 1 or self.grabcut_max_side < 8:
             problems.append("background_samples and grabcut_iterations must be >= 1, grabcut_max_side >= 8")
+        if self.motion_threshold is not None and not self.motion_threshold >= 0:
+            problems.append(f"motion_threshold must be >= 0 grey levels (or null: from the noise), "
+                            f"not {self.motion_threshold!r}")
         if problems:
             raise ValueError("; ".join(problems))
 
@@ -167,11 +173,12 @@ def make_segmenter(cfg: PseudoConfig, name: str | None = None):
     if name == "blazepose":
         return build_segmenter("blazepose", cfg.segmenter_weights, threads=cfg.segmenter_threads)
     if name == "grabcut":
+        fixed = {} if cfg.motion_threshold is None else {"motion_threshold": cfg.motion_threshold}
         return build_segmenter("grabcut", iterations=cfg.grabcut_iterations,
                                motion_iterations=cfg.grabcut_motion_iterations,
                                max_side=cfg.grabcut_max_side, default_height=cfg.grabcut_default_height,
                                default_aspect=cfg.grabcut_default_aspect, box_mode=cfg.grabcut_box_mode,
-                               motion_threshold=cfg.motion_threshold, motion_gate=cfg.grabcut_motion_gate)
+                               motion_gate=cfg.grabcut_motion_gate, **fixed)
     options = {}
     if cfg.segmenter == "sam" and cfg.sam_model_type:
         options["model_type"] = cfg.sam_model_type
@@ -236,6 +243,7 @@ def process_sequence(cfg: PseudoConfig, seq, segmenter=None, progress=None) -> P
     table, tfp, bg, on_motion = runs[name]
     path = write_pseudo(pseudo_path(cfg.out, seq.name), table)
     summary = tfp_summary(tfp, bg, on_motion)
+    summary.update(motion_summary(runs))
     summary.update(segmenter=name, segmenter_why=why)
     logger.info(f"pseudo {seq.name}: " + summary_line(summary))
     return path
@@ -278,21 +286,40 @@ def choose_table(tables: dict) -> tuple[str, str]:
 
 def run_tfp(cfg: PseudoConfig, seq, points, seg, progress=None):
     """One TFP run of a sequence with segmenter ``seg`` (GrabCut gets the background of the
-    labelled frames when the config and the camera allow). Returns ``(table, tfp,
-    background or None, share of clicks on motion)``."""
-    bg, on_motion = None, float("nan")
+    labelled frames when the config and the camera allow, and the motion threshold derived
+    from its noise, :func:`~pstrack.pseudo.background.background_model`; kept in
+    ``tfp.background``). Returns ``(table, tfp, background or None, share of clicks on motion)``."""
+    bg, on_motion, model = None, float("nan"), None
     if hasattr(seg, "set_background"):
+        threshold = None
         if cfg.motion != "off":
             # only the frames being labelled: never frames the user holds out (e.g. to score)
-            bg = sequence_background(seq, cfg.background_samples, cfg.motion_threshold,
-                                     frames=np.unique(points.frame))
+            model = background_model(seq, cfg.background_samples, cfg.motion_threshold,
+                                     frames=np.unique(points.frame), noise_factor=cfg.motion_noise_factor)
+            bg, threshold = (model.image if model.static else None), model.threshold
             if bg is None and cfg.motion == "on":
                 warn(f"{seq.name}: the camera does not look static; GrabCut runs without motion cue")
-            bg, on_motion = gate_background(cfg, seq.frame, points, bg)
-        seg.set_background(bg)
+            bg, on_motion = gate_background(cfg, seq.frame, points, bg, threshold)
+        seg.set_background(bg, threshold)
     tfp = TFP(seg, tfp_config(cfg), load_template(cfg))
+    tfp.background = model
     table = tfp.run(seq.frame, points, seq.width, seq.height, progress)
     return table, tfp, bg, on_motion
+
+
+def motion_summary(runs: dict) -> dict:
+    """What the GrabCut run of :func:`process_sequence`'s ``runs`` took as moving (plain
+    types): the background's noise level and the threshold (grey levels), and whether it
+    was derived from the noise."""
+    for table, tfp, _, _ in runs.values():
+        model = getattr(tfp, "background", None)
+        if model is not None:
+            return {"motion_threshold": round(model.threshold, 2), "motion_derived": bool(model.derived),
+                    "motion_factor": round(model.threshold / model.noise, 3)
+                    if model.derived and model.noise > 0 else None,
+                    "background_noise": None if not np.isfinite(model.noise) else round(model.noise, 3),
+                    "background_moving": None if not np.isfinite(model.moving) else round(model.moving, 3)}
+    return {}
 
 
 def load_template(cfg: PseudoConfig):
@@ -308,13 +335,16 @@ def load_template(cfg: PseudoConfig):
         raise PstrackError(str(e), cfg.size_template) from None
 
 
-def gate_background(cfg: PseudoConfig, frame, points, bg):
+def gate_background(cfg: PseudoConfig, frame, points, bg, threshold: float | None = None):
     """``(background or None, share of clicks on motion)``: with ``motion: auto`` a
     background on which fewer than ``motion_min_clicks`` of the clicks move is dropped
-    (it still holds the people; see :func:`~pstrack.pseudo.background.clicks_on_motion`)."""
+    (it still holds the people; see :func:`~pstrack.pseudo.background.clicks_on_motion`).
+    ``threshold``: grey levels that count as moving (default: the config's, else 30)."""
     if bg is None:
         return None, float("nan")
-    share = clicks_on_motion(frame, bg, points, cfg.motion_threshold)
+    if threshold is None:
+        threshold = cfg.motion_threshold if cfg.motion_threshold is not None else 30.0
+    share = clicks_on_motion(frame, bg, points, threshold)
     if cfg.motion == "auto" and cfg.motion_min_clicks > 0 and not share >= cfg.motion_min_clicks:
         return None, share
     return bg, share
@@ -339,8 +369,27 @@ def summary_line(summary: dict) -> str:
             f"background: {summary['background']}"
             + (f" ({summary['clicks_on_motion']:.2f} of the clicks on motion)"
                if summary.get("clicks_on_motion") is not None else "")
+            + (f"; moving: over {summary['motion_threshold']:.1f} grey levels"
+               + (f" (the background's noise {summary['background_noise']:.2f} x "
+                  f"{summary['motion_factor']:g})" if summary.get("motion_derived")
+                  and summary.get("background_noise") is not None else " (fixed)")
+               if summary.get("motion_threshold") is not None else "")
+            + "".join(f"; {label} {_scale_text(summary['scales'][key], unit)}"
+                      for key, label, unit in (("tau_dist", "negatives within", "px"),
+                                               ("min_box_area", "least mask box", "px^2"))
+                      if summary.get("scales") and key in summary["scales"])
             + f"; scene prior {scene}"
             + (f"; box sizes from the {summary['size_source']}" if summary.get("size_source") else ""))
+
+
+def _scale_text(scale, unit: str) -> str:
+    """``("fixed", v)`` or ``(rule, {"median", "min", "max"})`` of :attr:`TFP.scales` as text."""
+    how, v = scale
+    if how == "fixed":
+        return f"{v:g} {unit} (fixed)"
+    if v is None:
+        return how
+    return f"{how} (median {v['median']:g}, {v['min']:g}-{v['max']:g} {unit})"
 
 
 def tfp_summary(tfp: TFP, background=None, clicks_on_motion_share: float = float("nan")) -> dict:
@@ -356,6 +405,7 @@ def tfp_summary(tfp: TFP, background=None, clicks_on_motion_share: float = float
             "scene_prior": tfp.scene.to_dict() if tfp.scene is not None else None,
             "size_source": (getattr(tfp, "size_source_used", "mask")
                             if getattr(tfp, "size_template", None) is not None else None),
+            "scales": getattr(tfp, "scales", None) or None,
             "height_model": (tfp.segmenter.height_model.to_dict()
                              if getattr(tfp.segmenter, "height_model", None) is not None else None)}
 

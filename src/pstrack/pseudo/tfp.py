@@ -24,11 +24,22 @@ Two variants of the temporal feedback (``mode``):
     4. the written box is the prior (``fuse="prior"``), the pass-3 mask box
        (``"segment"``) or their mean (``"mean"``).
 
-Negatives (``choose_negatives``): the other objects' points of the frame within
-``tau_dist`` pixels, nearest first, at most ``max_negatives``; when the target has a prior
+Negatives (``choose_negatives``): the other objects' points of the frame within the
+negatives' distance, nearest first, at most ``max_negatives``; when the target has a prior
 box, a neighbour whose point lies inside the central ``negative_core`` part of that box
 (it is on the target's own body, in front of or behind it) is not used, so that it
 cannot cut the target.
+
+Sizes from the sequence, not pixels: each prompt has a *reference height* ``h_ref`` (pixels):
+its prior box's height, or without a prior the height the segmenter itself assumes at the
+click (:meth:`~pstrack.pseudo.segmenters.base.Segmenter.expected_height`: BlazePose's height
+model fitted on the sequence, GrabCut's default region). The negatives' distance is
+``tau_height * h_ref`` (default 1.0: a neighbour within one person height may overlap the
+target's box). A mask box under ``min_box_share`` times the squared reference height
+(pixels^2) counts as failed; for a prompt without prior the reference is the median height
+of that pass's masks (the person size the pass shows). ``tau_dist`` / ``min_box_area``
+(pixels) fix them instead. The same scene filmed twice as
+large gives the same negatives and failures. :attr:`TFP.scales` reports what was used.
 
 Boxes are centred on the point when ``recentre`` (points are box centres in the paper's
 protocol). Noisy clicks (offline mode): the click noise of the sequence is estimated from
@@ -67,7 +78,7 @@ template, width ``template.aspect`` times it) instead of the masks; the smoother
 scene prior and the second pass then run as usual. :attr:`TFP.size_source_used` says which.
 
 Score: ``S_joint = S_seg * (alpha * IoU(B_seg, B_prior) + beta)``; without prior the
-IoU term is ``no_prior_iou``. Failures (no mask, a box under ``min_box_area`` pixels^2
+IoU term is ``no_prior_iou``. Failures (no mask, a box under the least area above
 or wider/taller than ``max_box_fraction`` of the image): with a prior the prior box is
 written with ``s_seg = 0`` and ``score = fail_score``; without one, a zero-size box at
 the point with score 0 (the trainer skips its box regression). A ground-truth box is
@@ -110,10 +121,11 @@ class TFPConfig:
 
     Attributes:
         mode: ``offline`` (smoother, two passes; default) or ``causal`` (the paper's loop).
-        negatives: prompt with neighbours' points; ``tau_dist`` (default 80 px) is the
-            neighbourhood radius, ``max_negatives`` (default 4, 0 = all) the cap,
-            ``negative_core`` (0.5) the central part of the prior box whose points are
-            not negatives.
+        negatives: prompt with neighbours' points; the neighbourhood radius is
+            ``tau_height`` (default 1.0) times the prompt's reference height (module
+            docstring), or ``tau_dist`` pixels when set (default ``None``; 80 before);
+            ``max_negatives`` (default 4, 0 = all) the cap, ``negative_core`` (0.5) the
+            central part of the prior box whose points are not negatives.
         prior: use the Kalman motion prior (``--no-prior`` turns it off).
         recentre: centre boxes on the point.
         size_window: +- frames of the running median of mask size (offline).
@@ -121,7 +133,10 @@ class TFPConfig:
         alpha, beta: ``S_joint = S_seg * (alpha * IoU + beta)`` (defaults 0.8, 0.2, so
             ``S_joint`` is in [0, 1]); ``no_prior_iou`` (0.5) is the IoU term without prior.
         fail_score: score of a failed mask replaced by its prior.
-        min_box_area, max_box_fraction: masks outside these limits count as failed.
+        min_box_share, min_box_area, max_box_fraction: masks whose box is under
+            ``min_box_share`` (default 0.01) times the squared reference height, or under
+            ``min_box_area`` pixels^2 when that is set (default ``None``; 16 before), or wider
+            / taller than ``max_box_fraction`` of the image count as failed.
         max_gap: frames a track may be unseen before its filter (causal mode) or its
             click smoother restarts.
         kalman_std_position, kalman_std_velocity: the filter's noise (ByteTrack's).
@@ -165,7 +180,8 @@ class TFPConfig:
 
     mode: str = "offline"
     negatives: bool = True
-    tau_dist: float = 80.0
+    tau_dist: float | None = None
+    tau_height: float = 1.0
     max_negatives: int = 4
     negative_core: float = 0.5
     prior: bool = True
@@ -176,7 +192,8 @@ class TFPConfig:
     beta: float = 0.2
     no_prior_iou: float = 0.5
     fail_score: float = 0.05
-    min_box_area: float = 16.0
+    min_box_area: float | None = None
+    min_box_share: float = 0.01
     max_box_fraction: float = 0.9
     max_gap: int = 30
     kalman_std_position: float = 1.0 / 20
@@ -196,6 +213,13 @@ class TFPConfig:
     width_scale: float = 0.85
 
     def __post_init__(self):
+        for key in ("tau_dist", "min_box_area"):
+            v = getattr(self, key)
+            if v is not None and not v >= 0:
+                raise ValueError(f"{key} must be >= 0 pixels (or null: from the sequence), not {v!r}")
+        if not self.tau_height >= 0 or not self.min_box_share >= 0:
+            raise ValueError(f"tau_height and min_box_share must be >= 0, not {self.tau_height!r}, "
+                             f"{self.min_box_share!r}")
         if not 0.0 < self.width_scale <= 2.0:
             raise ValueError(f"width_scale must be in (0, 2], not {self.width_scale!r}")
         if self.size_source not in SIZE_SOURCES:
@@ -286,6 +310,9 @@ class TFP:
         self.click_weight: float = 1.0           # of the last run: smoothed clicks' weight against masks
         self.scene = None                        # of the last run: the fitted ScenePrior (or None)
         self.scene_used: bool = False            # of the last run: was the scene prior applied
+        self.scales: dict = {}                   # of the last run: negatives' distance, least box area
+        self._tau_log: list[np.ndarray] = []
+        self._area_log: list[np.ndarray] = []
 
     # -- public ---------------------------------------------------------------------
     def run(self, frame: Callable[[int], np.ndarray], points: PointTable, width: int, height: int,
@@ -304,6 +331,7 @@ class TFP:
         pts = points.sorted()
         self._size = (width, height)
         self.scene, self.scene_used = None, False
+        self._tau_log, self._area_log = [], []
         if len(pts) == 0:
             return PseudoTable.make([], [], np.zeros((0, 4)), [], [], [])
         prepare = getattr(self.segmenter, "prepare", None)
@@ -311,8 +339,26 @@ class TFP:
             # a segmenter that learns from the sequence itself (e.g. its people's sizes)
             prepare(frame, pts, width, height)
         if self.cfg.mode == "causal":
-            return self._causal(frame, pts, progress)
-        return self._offline(frame, self._denoise(pts), progress)
+            table = self._causal(frame, pts, progress)
+        else:
+            table = self._offline(frame, self._denoise(pts), progress)
+        self.scales = self._scales_used()
+        return table
+
+    def _scales_used(self) -> dict:
+        """What the last run's negatives' distance and least box area were (pixels): fixed,
+        or their median and range over the prompts when set from the reference heights."""
+        def stats(log):
+            v = np.concatenate(log) if log else np.zeros(0)
+            v = v[np.isfinite(v)]
+            return ({"median": round(float(np.median(v)), 1), "min": round(float(v.min()), 1),
+                     "max": round(float(v.max()), 1)} if len(v) else None)
+
+        cfg = self.cfg
+        return {"tau_dist": ("fixed", cfg.tau_dist) if cfg.tau_dist is not None
+                else (f"{cfg.tau_height:g} x the person height", stats(self._tau_log)),
+                "min_box_area": ("fixed", cfg.min_box_area) if cfg.min_box_area is not None
+                else (f"{cfg.min_box_share:g} x the person height^2", stats(self._area_log))}
 
     def _denoise(self, pts: PointTable) -> PointTable:
         """``pts`` with smoothed positions when the clicks look noisy (see the module
@@ -344,36 +390,68 @@ class TFP:
         return PointTable(pts.frame, pts.id, xy, pts.conf, pts.line, pts.path)
 
     # -- pieces ---------------------------------------------------------------------
-    def _usable(self, box) -> bool:
+    def _fits_image(self, box) -> bool:
+        """A finite box no wider / taller than ``max_box_fraction`` of the image."""
         if box is None or not np.all(np.isfinite(box)):
             return False
-        w, h = float(box[2] - box[0]), float(box[3] - box[1])
         W, H = self._size
-        return (w * h >= self.cfg.min_box_area and w <= self.cfg.max_box_fraction * W
-                and h <= self.cfg.max_box_fraction * H)
+        return (float(box[2] - box[0]) <= self.cfg.max_box_fraction * W
+                and float(box[3] - box[1]) <= self.cfg.max_box_fraction * H)
 
-    def _prompts(self, pts: PointTable, rows: np.ndarray, priors: np.ndarray | None) -> list[Prompt]:
+    def _least_areas(self, h_ref: np.ndarray, has_prior: np.ndarray, heights: np.ndarray) -> np.ndarray:
+        """``(N,)`` least usable box area (pixels^2) per prompt: ``min_box_area`` when set;
+        else ``min_box_share`` times the squared reference height of a prompt with a prior,
+        and of one without, the squared median height of this pass's masks (``heights``,
+        NaN: none; the person size the pass itself shows)."""
+        cfg = self.cfg
+        if cfg.min_box_area is not None:
+            return np.full(len(h_ref), float(cfg.min_box_area))
+        seen = heights[np.isfinite(heights)]
+        h_seen = float(np.median(seen)) if len(seen) else np.nan
+        ref = np.where(has_prior, h_ref, h_seen)
+        return np.where(np.isfinite(ref), cfg.min_box_share * ref ** 2, 0.0)
+
+    def reference_heights(self, xy: np.ndarray, priors: list) -> np.ndarray:
+        """``(N,)`` reference height (pixels) of each prompt: its prior box's height (a row of
+        ``priors``, or ``None``), else the segmenter's expected height at its point ``xy``."""
+        H = self._size[1]
+        return np.array([float(p[3] - p[1]) if p is not None else
+                         float(self.segmenter.expected_height(q, H)) for q, p in zip(xy, priors)], np.float64)
+
+    def _prompts(self, pts: PointTable, rows: np.ndarray, priors: np.ndarray | None):
+        """``(prompts, reference heights px, has prior)`` of one frame's ``rows``."""
+        cfg = self.cfg
         xy = pts.xy[rows]
+        prior_rows = [None if priors is None or not np.all(np.isfinite(priors[r])) else priors[r] for r in rows]
+        h_ref = self.reference_heights(xy, prior_rows)
+        tau = np.full(len(rows), cfg.tau_dist) if cfg.tau_dist is not None else cfg.tau_height * h_ref
+        self._tau_log.append(tau)
         out = []
-        for n, r in enumerate(rows):
-            prior = None if priors is None or not np.all(np.isfinite(priors[r])) else priors[r]
-            neg = (choose_negatives(xy, n, self.cfg.tau_dist, self.cfg.max_negatives, prior,
-                                    self.cfg.negative_core)
-                   if self.cfg.negatives else np.zeros((0, 2), np.float32))
-            out.append(Prompt(xy[n], neg, prior if self.cfg.prior else None))
-        return out
+        for n, prior in enumerate(prior_rows):
+            neg = (choose_negatives(xy, n, float(tau[n]), cfg.max_negatives, prior, cfg.negative_core)
+                   if cfg.negatives else np.zeros((0, 2), np.float32))
+            out.append(Prompt(xy[n], neg, prior if cfg.prior else None))
+        return out, h_ref, np.array([p is not None for p in prior_rows], bool)
 
     def _segment_all(self, frame, pts, groups, priors, progress):
         boxes = np.full((len(pts), 4), np.nan, np.float32)
         scores = np.zeros(len(pts), np.float32)
+        h_ref = np.full(len(pts), np.nan)
+        has_prior = np.zeros(len(pts), bool)
         for k, rows in groups:
-            results = self.segmenter.segment(frame(int(k)), self._prompts(pts, rows, priors))
+            prompts, h_ref[rows], has_prior[rows] = self._prompts(pts, rows, priors)
+            results = self.segmenter.segment(frame(int(k)), prompts)
             for r, res in zip(rows, results):
-                if self._usable(res.box):
+                if self._fits_image(res.box):
                     boxes[r] = res.box
                     scores[r] = res.score
             if progress is not None:
                 progress(len(rows))
+        least = self._least_areas(h_ref, has_prior, boxes[:, 3] - boxes[:, 1])
+        self._area_log.append(least)
+        small = np.prod(boxes[:, 2:] - boxes[:, :2], axis=1) < least     # NaN rows compare False
+        boxes[small] = np.nan
+        scores[small] = 0.0
         return boxes, scores
 
     def _finish(self, pts, boxes, s_seg, priors, fuse: str) -> PseudoTable:
@@ -602,10 +680,15 @@ class TFP:
                     priors[r] = centre_on(prior, pts.xy[r]) if cfg.recentre else prior
                 else:
                     state.pop(tid, None)
-            results = self.segmenter.segment(frame(int(k)), self._prompts(pts, rows, priors))
-            for r, res in zip(rows, results):
+            prompts, h_ref, has_prior = self._prompts(pts, rows, priors)
+            results = self.segmenter.segment(frame(int(k)), prompts)
+            # causal: no later masks to size a prompt without prior by; its segmenter's guess
+            least = self._least_areas(h_ref, np.ones(len(rows), bool), np.zeros(0))
+            self._area_log.append(least)
+            for r, res, a in zip(rows, results, least):
                 tid = int(pts.id[r])
-                if not self._usable(res.box):
+                box = res.box
+                if not self._fits_image(box) or float(np.prod(box[2:] - box[:2])) < a:
                     continue
                 boxes[r], s_seg[r] = res.box, res.score
                 meas = centre_on(res.box, pts.xy[r]) if cfg.recentre else res.box

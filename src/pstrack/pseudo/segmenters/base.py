@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+DEFAULT_HEIGHT = 0.45          # a person's height without any size cue, share of the image height
+
 
 @dataclass
 class Prompt:
@@ -70,6 +72,13 @@ class Segmenter(ABC):
         Returns:
             one :class:`SegResult` per prompt, in order.
         """
+
+    def expected_height(self, point, image_height: int) -> float:
+        """The height (pixels) this segmenter takes a person at ``point`` (x, y pixels) to have
+        when the prompt has no box: the scale TFP sets its negatives' distance and the least
+        mask size by before any mask is seen. By default ``DEFAULT_HEIGHT`` of the image
+        height (a backend that learns the sequence's sizes gives its own)."""
+        return DEFAULT_HEIGHT * float(image_height)
 
 
 def mask_box(mask: np.ndarray, origin: tuple[int, int] = (0, 0)) -> np.ndarray | None:

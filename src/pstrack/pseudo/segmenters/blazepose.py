@@ -160,6 +160,13 @@ class BlazePoseSegmenter(Segmenter):
             return candidate_sides(image_height, self.ladder)
         return np.array([base] + [base * f for f in spread])
 
+    def expected_height(self, point, image_height: int) -> float:
+        """The sequence's height model at the click's row (pixels; :meth:`prepare`), or the
+        default share of the image height before one is fitted."""
+        if self.height_model is not None:
+            return float(self.height_model.height(float(point[1])))
+        return super().expected_height(point, image_height)
+
     def segment(self, image: np.ndarray, prompts: list[Prompt]) -> list[SegResult]:
         """Each prompt's mask from the crop(s) about its click (see the module docstring)."""
         out = []

@@ -98,10 +98,19 @@ class GrabCutSegmenter(Segmenter):
         self.motion_gate = float(motion_gate)
         self.background: np.ndarray | None = None
 
-    def set_background(self, background: np.ndarray | None) -> None:
+    def set_background(self, background: np.ndarray | None, threshold: float | None = None) -> None:
         """Use a static background image (float32 RGB ``(H, W, 3)``) as motion cue for
-        the frames segmented next, or ``None`` for the colour path."""
+        the frames segmented next, or ``None`` for the colour path; ``threshold`` (grey
+        levels, e.g. derived from the background's noise,
+        :func:`~pstrack.pseudo.background.background_model`) replaces ``motion_threshold``."""
         self.background = None if background is None else np.asarray(background, np.float32)
+        if threshold is not None:
+            self.motion_threshold = float(threshold)
+
+    def expected_height(self, point, image_height: int) -> float:
+        """The height (pixels) GrabCut assumes a person has without a prior box: its default
+        region's, ``default_height`` of the image height."""
+        return self.default_height * float(image_height)
 
     def default_region(self, point: np.ndarray, width: int, height: int) -> np.ndarray:
         """The image-derived region (xyxy pixels) used when a prompt has no box: a box of
