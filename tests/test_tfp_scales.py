@@ -13,7 +13,14 @@ import pytest
 from pstrack.boxes import iou_pairs
 from pstrack.labels.points import PointTable
 from pstrack.pseudo.background import background_model, background_noise, median_background
-from pstrack.pseudo.labelling import PseudoConfig, make_segmenter, run_tfp
+from pstrack.pseudo.labelling import (
+    PseudoConfig,
+    make_segmenter,
+    motion_summary,
+    run_tfp,
+    summary_line,
+    tfp_summary,
+)
 
 FIXED = {"motion_threshold": 30.0, "tau_dist": 80.0, "min_box_area": 16.0}
 
@@ -57,9 +64,10 @@ def run(gain: float = 1.0, scale: int = 1, fixed: bool = False):
     constants of before), and the TFP object."""
     scene = Scene(gain, scale)
     cfg = PseudoConfig(segmenter="grabcut", **(FIXED if fixed else {}))
-    table, tfp, bg, _ = run_tfp(cfg, scene, scene.points, make_segmenter(cfg))
+    result = run_tfp(cfg, scene, scene.points, make_segmenter(cfg))
+    table, tfp, bg, _ = result
     assert bg is not None                          # the motion cue is on in every variant
-    return table.xyxy / scale, tfp
+    return table.xyxy / scale, tfp, result
 
 
 def boxes(look: str, fixed: bool = False) -> np.ndarray:
@@ -95,3 +103,16 @@ def test_the_same_scene_dimmed_or_scaled_gives_matching_boxes(look):
     # moving (their difference to the background falls under 30 grey levels); on the scaled
     # one the neighbour is 100 px away, no longer a negative, and the overlapping bodies merge
     assert iou_pairs(boxes(look, fixed=True), boxes("base", fixed=True)).min() < 0.88
+
+
+def test_the_log_line_says_what_was_chosen():
+    _, tfp, result = run(*LOOKS["base"])
+    summary = {**tfp_summary(tfp, result[2], result[3]), **motion_summary(tfp)}
+    line = summary_line(summary)
+    noise = tfp.background.noise
+    assert f"moving: over {22 * noise:.1f} grey levels (the background's noise {noise:.2f} x 22)" in line
+    assert f"negatives within 1 x the person height (median {tfp.scales['tau_dist'][1]['median']:g}" in line
+    fixed = run(*LOOKS["base"], True)
+    line = summary_line({**tfp_summary(fixed[1]), **motion_summary(fixed[1])})
+    assert "moving: over 30.0 grey levels (fixed)" in line
+    assert "negatives within 80 px (fixed)" in line

@@ -48,7 +48,13 @@ from pstrack.fingerprint import (
 from pstrack.labels.points import load_sequence_points, points_path
 from pstrack.labels.pseudo_boxes import pseudo_path, write_pseudo
 from pstrack.locks import folder_lock, refuse_input_as_output
-from pstrack.pseudo.background import NOISE_FACTOR, background_model, clicks_on_motion
+from pstrack.pseudo.background import (
+    NOISE_FACTOR,
+    background_model,
+    background_noise,
+    clicks_on_motion,
+    motion_threshold_from_noise,
+)
 from pstrack.pseudo.segmenters import SEGMENTERS, build_segmenter
 from pstrack.pseudo.tfp import TFP, TFPConfig
 
@@ -243,7 +249,7 @@ def process_sequence(cfg: PseudoConfig, seq, segmenter=None, progress=None) -> P
     table, tfp, bg, on_motion = runs[name]
     path = write_pseudo(pseudo_path(cfg.out, seq.name), table)
     summary = tfp_summary(tfp, bg, on_motion)
-    summary.update(motion_summary(runs))
+    summary.update(motion_summary(tfp))
     summary.update(segmenter=name, segmenter_why=why)
     logger.info(f"pseudo {seq.name}: " + summary_line(summary))
     return path
@@ -307,19 +313,17 @@ def run_tfp(cfg: PseudoConfig, seq, points, seg, progress=None):
     return table, tfp, bg, on_motion
 
 
-def motion_summary(runs: dict) -> dict:
-    """What the GrabCut run of :func:`process_sequence`'s ``runs`` took as moving (plain
-    types): the background's noise level and the threshold (grey levels), and whether it
-    was derived from the noise."""
-    for table, tfp, _, _ in runs.values():
-        model = getattr(tfp, "background", None)
-        if model is not None:
-            return {"motion_threshold": round(model.threshold, 2), "motion_derived": bool(model.derived),
-                    "motion_factor": round(model.threshold / model.noise, 3)
-                    if model.derived and model.noise > 0 else None,
-                    "background_noise": None if not np.isfinite(model.noise) else round(model.noise, 3),
-                    "background_moving": None if not np.isfinite(model.moving) else round(model.moving, 3)}
-    return {}
+def motion_summary(tfp: TFP) -> dict:
+    """What a :func:`run_tfp` run took as moving (plain types; empty without a background
+    model): the threshold and the background's noise level (grey levels), and whether the
+    threshold was derived from the noise."""
+    model = getattr(tfp, "background", None)
+    if model is None:
+        return {}
+    return {"motion_threshold": round(model.threshold, 2), "motion_derived": bool(model.derived),
+            "motion_factor": round(model.threshold / model.noise, 3) if model.derived and model.noise > 0 else None,
+            "background_noise": None if not np.isfinite(model.noise) else round(model.noise, 3),
+            "background_moving": None if not np.isfinite(model.moving) else round(model.moving, 3)}
 
 
 def load_template(cfg: PseudoConfig):
@@ -339,11 +343,17 @@ def gate_background(cfg: PseudoConfig, frame, points, bg, threshold: float | Non
     """``(background or None, share of clicks on motion)``: with ``motion: auto`` a
     background on which fewer than ``motion_min_clicks`` of the clicks move is dropped
     (it still holds the people; see :func:`~pstrack.pseudo.background.clicks_on_motion`).
-    ``threshold``: grey levels that count as moving (default: the config's, else 30)."""
+    ``threshold``: grey levels that count as moving (default: the config's, else derived from
+    the noise of the clicked frames against ``bg``, :func:`~pstrack.pseudo.background.background_noise`)."""
     if bg is None:
         return None, float("nan")
     if threshold is None:
-        threshold = cfg.motion_threshold if cfg.motion_threshold is not None else 30.0
+        threshold = cfg.motion_threshold
+    if threshold is None:
+        frames = np.unique(points.frame)
+        pick = frames[np.unique(np.linspace(0, len(frames) - 1, min(10, len(frames))).round().astype(int))]
+        threshold = motion_threshold_from_noise(background_noise([frame(int(k)) for k in pick], bg),
+                                                cfg.motion_noise_factor)
     share = clicks_on_motion(frame, bg, points, threshold)
     if cfg.motion == "auto" and cfg.motion_min_clicks > 0 and not share >= cfg.motion_min_clicks:
         return None, share

@@ -38,8 +38,8 @@ model fitted on the sequence, GrabCut's default region). The negatives' distance
 target's box). A mask box under ``min_box_share`` times the squared reference height
 (pixels^2) counts as failed; for a prompt without prior the reference is the median height
 of that pass's masks (the person size the pass shows). ``tau_dist`` / ``min_box_area``
-(pixels) fix them instead. The same scene filmed twice as
-large gives the same negatives and failures. :attr:`TFP.scales` reports what was used.
+(pixels) fix them instead. The same scene filmed twice as large gives the same negatives
+and failures. :attr:`TFP.scales` reports what was used.
 
 Boxes are centred on the point when ``recentre`` (points are box centres in the paper's
 protocol). Noisy clicks (offline mode): the click noise of the sequence is estimated from
@@ -680,7 +680,7 @@ class TFP:
                     priors[r] = centre_on(prior, pts.xy[r]) if cfg.recentre else prior
                 else:
                     state.pop(tid, None)
-            prompts, h_ref, has_prior = self._prompts(pts, rows, priors)
+            prompts, h_ref, _ = self._prompts(pts, rows, priors)
             results = self.segmenter.segment(frame(int(k)), prompts)
             # causal: no later masks to size a prompt without prior by; its segmenter's guess
             least = self._least_areas(h_ref, np.ones(len(rows), bool), np.zeros(0))
