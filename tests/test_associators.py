@@ -122,6 +122,7 @@ def test_cli_associator_reaches_the_tracker(monkeypatch, tmp_path):
 
     monkeypatch.setattr(cmd, "track_dataset", fake_track_dataset)
     monkeypatch.setattr(cmd, "read_run_config", lambda path: {"arch": "dense"})
+    monkeypatch.setattr(cmd, "tracks_record", lambda *a: {"settings": {}})   # no data to digest
     assert main(["track", "--run", str(tmp_path / "run"), "--data", str(tmp_path / "d"),
                  "--out", str(tmp_path / "o"), "--associator", "ocsort",
                  "--association", "score_threshold=0.3", "min_iou=0.1", "min_hits=2"]) == 0

@@ -67,6 +67,7 @@ def test_cli_fill_gaps_reaches_track_dataset_and_bad_values_are_refused(monkeypa
     got = {}
     monkeypatch.setattr(cmd, "track_dataset", lambda *a, **kw: got.update(kw) or {})
     monkeypatch.setattr(cmd, "read_run_config", lambda path: {"arch": "dense"})
+    monkeypatch.setattr(cmd, "tracks_record", lambda *a: {"settings": {}})   # no data to digest
     base = ["track", "--run", str(tmp_path / "run"), "--data", str(tmp_path / "d"), "--out", str(tmp_path / "o")]
     assert main(base) == 0 and got["fill_gaps"] == 20                      # the default
     assert main([*base, "--fill-gaps", "0"]) == 0 and got["fill_gaps"] == 0

@@ -166,8 +166,7 @@ def run(args: argparse.Namespace) -> int:
                 "smooth_seconds": getattr(args, "smooth_seconds", DEFAULT_SMOOTH_SECONDS),
                 "flip_test": getattr(args, "flip_test", False),
                 "nms_iou": getattr(args, "nms_iou", DEFAULT_NMS_IOU)}
-    record = tracks_record(settings, args.model, getattr(args, "weights", None),
-                           find_sequences(args.data, split=args.split))
+    record = tracks_record(settings, args.model, getattr(args, "weights", None), args.data, args.split)
     with writing_folder(args.out, "tracks"):
         replace = check_tracks_folder(args.out, record, getattr(args, "overwrite", False))
         start_tracks_folder(args.out, record, replace)

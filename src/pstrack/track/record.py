@@ -26,9 +26,13 @@ def weights_file(run: str | Path, weights: str | Path | None) -> Path:
     return run / "model.pt" if (run / "model.pt").is_file() else run / "checkpoint.pt"
 
 
-def tracks_record(settings: dict, run: str | Path, weights: str | Path | None, seqs) -> dict:
-    """The record of tracking ``seqs`` (every sequence of the data, not one shard's) with
+def tracks_record(settings: dict, run: str | Path, weights: str | Path | None, data: str | Path,
+                  split: str | None = None) -> dict:
+    """The record of tracking the sequences of ``data`` (all of them, not one shard's) with
     the run ``run`` (``weights``: the file tracked with) and ``settings`` (JSON-able)."""
+    from pstrack.data.sequence import find_sequences
+
+    seqs = find_sequences(data, split=split)
     return {"settings": settings,
             "inputs": {"run config": file_digest(Path(run) / "config.yaml"),
                        "weights": file_digest(weights_file(run, weights)),
@@ -38,12 +42,15 @@ def tracks_record(settings: dict, run: str | Path, weights: str | Path | None, s
 def check_tracks_folder(out: str | Path, record: dict, overwrite: bool) -> bool:
     """Check ``out`` against the tracks ``record`` would make; returns whether the tracks
     there are another job's to be replaced (``overwrite``). A folder holding tracks without
-    a record, or of another record, raises :class:`PstrackError` unless ``overwrite``."""
+    a record, or of another record, raises :class:`PstrackError` unless ``overwrite``; one
+    without tracks takes the new record."""
     out = Path(out)
     found = read_record(out / RECORD_NAME)
     has_tracks = out.is_dir() and any(out.glob("*.txt"))
+    if not has_tracks:
+        return False                        # nothing here to keep or to lose
     if found is None:
-        if has_tracks and not overwrite:
+        if not overwrite:
             raise PstrackError(f"this folder already holds tracks without a record of what made them; "
                                f"{RESTART}", out)
         return has_tracks
