@@ -132,3 +132,24 @@ def first_quarter_losses(model, opt, schedule: dict, clips, targets, steps: int,
         if on_step is not None:
             on_step(step, losses)
     return losses
+
+
+def firing_dense_run(run: Path) -> Path:
+    """An untrained tiny dense-detector run folder (64x64 input) whose heat-map fires
+    everywhere, so that ``pstrack track`` writes tracks: for tests of what the tracking
+    commands write, not of what they find."""
+    import torch
+
+    from pstrack.config import save_config
+    from pstrack.model.detector import PointDetector
+    from pstrack.train import TrainConfig
+
+    torch.manual_seed(0)
+    cfg = TrainConfig(input_size=(64, 64), model={"head_channels": 8, "embed_dim": 4, "score_threshold": 0.0})
+    run.mkdir(parents=True)
+    save_config(cfg, run / "config.yaml")
+    model = PointDetector(cfg.detector_config())
+    with torch.no_grad():
+        model.heads.heatmap[-1].bias.fill_(6.0)
+    torch.save(model.state_dict(), run / "model.pt")
+    return run

@@ -8,7 +8,6 @@ import pytest
 import torch
 
 from pstrack.cli import main
-from pstrack.config import save_config
 from pstrack.data.groundtruth import read_gt
 from pstrack.data.sequence import find_sequences
 from pstrack.data.shards import assign_shards, parse_shard, select_shard
@@ -111,18 +110,9 @@ def test_merge_refuses_missing_or_unfinished_or_mixed_shards(dataset, tmp_path):
 
 
 def test_track_shards_are_disjoint_and_equal_the_whole_run(dataset, tmp_path):
-    from pstrack.model.detector import PointDetector
-    from pstrack.train import TrainConfig
+    from helpers import firing_dense_run
 
-    torch.manual_seed(0)
-    cfg = TrainConfig(input_size=(64, 64), model={"head_channels": 8, "embed_dim": 4, "score_threshold": 0.0})
-    run = tmp_path / "run"
-    run.mkdir()
-    save_config(cfg, run / "config.yaml")
-    model = PointDetector(cfg.detector_config())
-    with torch.no_grad():
-        model.heads.heatmap[-1].bias.fill_(6.0)
-    torch.save(model.state_dict(), run / "model.pt")
+    run = firing_dense_run(tmp_path / "run")
     base = ["track", "--run", str(run), "--data", str(dataset / "data"), "--device", "cpu"]
     n = torch.get_num_threads()
     torch.set_num_threads(1)

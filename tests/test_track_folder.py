@@ -8,27 +8,18 @@ import pytest
 import torch
 
 from pstrack.cli import main
-from pstrack.config import save_config
 
 
 @pytest.fixture(scope="module")
 def job(tmp_path_factory):
+    from helpers import firing_dense_run
+
     from pstrack.data.synthetic import generate_dataset
-    from pstrack.model.detector import PointDetector
-    from pstrack.train import TrainConfig
 
     root = tmp_path_factory.mktemp("track_folder")
     generate_dataset(root / "data", num_seqs=2, num_frames=5, num_objects=2, seed=5, width=96, height=80)
     generate_dataset(root / "other", num_seqs=1, num_frames=5, num_objects=2, seed=6, width=96, height=80)
-    torch.manual_seed(0)
-    cfg = TrainConfig(input_size=(64, 64), model={"head_channels": 8, "embed_dim": 4, "score_threshold": 0.0})
-    run = root / "run"
-    run.mkdir()
-    save_config(cfg, run / "config.yaml")
-    model = PointDetector(cfg.detector_config())
-    with torch.no_grad():
-        model.heads.heatmap[-1].bias.fill_(6.0)
-    torch.save(model.state_dict(), run / "model.pt")
+    firing_dense_run(root / "run")
     return root
 
 

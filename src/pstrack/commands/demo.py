@@ -35,7 +35,7 @@ def demo_config(work: str = "pstrack-demo", data: str | None = None, epochs: int
     """The demo's :class:`~pstrack.pipeline.PipelineConfig`: 4 synthetic sequences of 120
     frames; points of frames 1-80 of each to train on, frames 81-120 held out to score (each
     synthetic sequence has its own outfit colours, so the split is in time, as MOT17's
-    "half" protocol); a ResNet-18 detector at 256x320 trained with bf16 on the CPU. With
+    "half" protocol); a ResNet-18 detector at 256x320 trained in bf16 on a CPU with bf16 units (float32 elsewhere). With
     ``data`` the same on a real dataset (all its sequences, split by ``train_frames`` /
     ``eval_frames`` when given, else by the default half split of
     :mod:`pstrack.data.splits`; overlapping ranges are refused). The last 20 % of the
