@@ -95,7 +95,11 @@ def test_a_run_without_gt_tracks_every_frame_and_never_opens_a_gt_file(tmp_path,
     monkeypatch.undo()
     out = capsys.readouterr()
     assert gt_reads == []
-    assert opened and not [p for p in opened if "gt" in p.parts or p.name == "gt.txt"]
+    # the run's own MOT export (work/export_points/mot/<seq>/gt/) is read back only to seal
+    # the step's outputs by digest; nothing else named gt may be opened
+    exported = work / "export_points"
+    assert opened and not [p for p in opened if ("gt" in p.parts or p.name == "gt.txt")
+                           and exported not in p.parents]
     # box mode needs boxes: skipped, said in one line; the points run trains on the clicked frames
     assert "[train_box] skipped: box supervision trains on gt boxes" in out.err + out.out
     steps = {p.stem for p in (work / "steps").glob("*.json")}

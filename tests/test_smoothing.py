@@ -80,6 +80,7 @@ def test_cli_smooth_seconds_reaches_track_dataset_and_bad_values_are_refused(mon
     got = {}
     monkeypatch.setattr(cmd, "track_dataset", lambda *a, **kw: got.update(kw) or {})
     monkeypatch.setattr(cmd, "read_run_config", lambda path: {"arch": "dense"})
+    monkeypatch.setattr(cmd, "tracks_record", lambda *a: {"settings": {}})   # no data to digest
     base = ["track", "--run", str(tmp_path / "run"), "--data", str(tmp_path / "d"), "--out", str(tmp_path / "o")]
     assert main([*base, "--smooth-seconds", "0.2"]) == 0 and got["smooth_seconds"] == 0.2
     with pytest.raises(SystemExit):

@@ -422,9 +422,11 @@ def summary_line(summary: dict) -> str:
             + (f" ({summary['clicks_on_motion']:.2f} of the clicks on motion)"
                if summary.get("clicks_on_motion") is not None else "")
             + (f"; moving: over {summary['motion_threshold']:.1f} grey levels"
-               + (f" (the background's noise {summary['background_noise']:.2f} x "
-                  f"{summary['motion_factor']:g})" if summary.get("motion_derived")
-                  and summary.get("background_noise") is not None else " (fixed)")
+               + ((f" (the background's noise {summary['background_noise']:.2f} x "
+                   f"{summary['motion_factor']:g})" if summary.get("motion_factor") is not None
+                   else f" (the background's noise {summary['background_noise']:.2f}: at least 1)")
+                  if summary.get("motion_derived") and summary.get("background_noise") is not None
+                  else " (fixed)")
                if summary.get("motion_threshold") is not None else "")
             + "".join(f"; {label} {_scale_text(summary['scales'][key], unit)}"
                       for key, label, unit in (("tau_dist", "negatives within", "px"),
