@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pstrack.boxes import xywh_to_xyxy
 from pstrack.data.motio import read_rows
 from pstrack.errors import PstrackError
 from pstrack.fsutil import atomic_write_text, check_name
@@ -46,7 +47,7 @@ class DrawnBoxes:
     @property
     def xyxy(self) -> np.ndarray:
         """``(N, 4)`` x1, y1, x2, y2 pixels."""
-        return np.concatenate([self.xywh[:, :2], self.xywh[:, :2] + self.xywh[:, 2:]], axis=1)
+        return xywh_to_xyxy(self.xywh)
 
     @property
     def centres(self) -> np.ndarray:
